@@ -1,0 +1,114 @@
+"""Validated CSV reading: every cell read as text, converted here, errors name file/line/column.
+
+Line numbers are 1-based with the header on line 1, so data row ``i`` (0-based) is on line
+``i + 2``. Blank lines keep their place in the numbering and are dropped.
+"""
+
+from __future__ import annotations
+
+import re
+import warnings
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from cobev.data.errors import DataError, DataWarning
+
+
+def read_table(
+    path: Path, required: tuple[str, ...], optional: tuple[str, ...] = ()
+) -> tuple[pd.DataFrame, np.ndarray]:
+    """Read a CSV as strings and check its header.
+
+    Args:
+        path: the CSV file.
+        required: columns that must be present (any order).
+        optional: columns that may be present without a warning.
+
+    Returns:
+        table: (N, C) DataFrame of ``str`` cells (``""`` where empty), blank lines dropped.
+        lines: (N,) int64 1-based file line of each row.
+
+    Raises:
+        DataError: missing file, empty file, bad encoding, wrong field count, missing column.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise DataError("no such file", path)
+    with open(path, "rb") as f:
+        head = f.read(1 << 16)
+    if not head.strip():
+        raise DataError("file is empty (expected a CSV header and rows)", path, 1)
+    if b"\r\n" in head:
+        warnings.warn(f"{path}: CRLF line endings (accepted)", DataWarning, stacklevel=3)
+    try:
+        table = pd.read_csv(
+            path, dtype=str, keep_default_na=False, na_filter=False, skip_blank_lines=False,
+            encoding="utf-8-sig",
+        )
+    except pd.errors.ParserError as exc:
+        m = re.search(r"line (\d+)", str(exc))
+        raise DataError(
+            f"malformed CSV row ({str(exc).strip()})", path, int(m.group(1)) if m else None
+        ) from None
+    except UnicodeDecodeError as exc:
+        raise DataError(f"not UTF-8 text ({exc.reason} at byte {exc.start})", path) from None
+    except (pd.errors.EmptyDataError, ValueError) as exc:
+        raise DataError(f"unreadable CSV ({exc})", path) from None
+    table.columns = [str(c).strip() for c in table.columns]
+    missing = [c for c in required if c not in table.columns]
+    if missing:
+        raise DataError(
+            f"missing column(s) {missing}; the header has {list(table.columns)}",
+            path, 1, missing[0],
+        )
+    extra = [c for c in table.columns if c not in required and c not in optional]
+    if extra:
+        warnings.warn(f"{path}: ignoring extra column(s) {extra}", DataWarning, stacklevel=3)
+    lines = np.arange(len(table), dtype=np.int64) + 2
+    keep = (table != "").any(axis=1).to_numpy()
+    if not keep.all():
+        table, lines = table[keep], lines[keep]
+    return table, lines
+
+
+def numbers(
+    table: pd.DataFrame, column: str, lines: np.ndarray, path: Path, allow_empty: bool = False
+) -> np.ndarray:
+    """(N,) float64 values of ``column``; NaN only where empty and ``allow_empty``.
+
+    Raises:
+        DataError: naming the line and column of the first empty, non-numeric or non-finite value.
+    """
+    text = table[column]
+    values = pd.to_numeric(text, errors="coerce").to_numpy(dtype=np.float64)
+    bad = ~np.isfinite(values)
+    if allow_empty and bad.any():
+        bad &= (text.str.strip() != "").to_numpy()
+    if bad.any():
+        i = int(np.argmax(bad))
+        raw = str(text.iloc[i])
+        reason = "empty value" if not raw.strip() else f"{raw!r} is not a finite number"
+        raise DataError(reason, path, int(lines[i]), column)
+    return values
+
+
+def integers(table: pd.DataFrame, column: str, lines: np.ndarray, path: Path) -> np.ndarray:
+    """(N,) int64 values of ``column``, which must be integral (``1.0`` is accepted)."""
+    values = numbers(table, column, lines, path)
+    bad = values != np.round(values)
+    if bad.any():
+        i = int(np.argmax(bad))
+        raise DataError(f"{table[column].iloc[i]!r} is not an integer", path, int(lines[i]), column)
+    return values.astype(np.int64)
+
+
+def strings(table: pd.DataFrame, column: str, lines: np.ndarray, path: Path) -> np.ndarray:
+    """(N,) object array of stripped non-empty strings of ``column``."""
+    values = table[column].str.strip().to_numpy(dtype=object)
+    empty = values == ""
+    if empty.any():
+        i = int(np.argmax(empty))
+        raise DataError("empty value", path, int(lines[i]), column)
+    return values

@@ -1,0 +1,215 @@
+"""A data root in either INTERACTION release layout, and the built-in synthetic root.
+
+- v1.0: ``maps/<scene>.osm[_xy]`` + ``recorded_trackfiles/<scene>/vehicle_tracks_NNN.csv``
+  (+ ``pedestrian_tracks_NNN.csv``); recordings are named ``"NNN"``.
+- v1.2: ``maps/<scene>.osm[_xy]`` + ``train/<scene>_train.csv`` and/or ``val/<scene>_val.csv``;
+  recordings are ``"<split>_<case>"``, e.g. ``"train_1"``.
+
+Map coverage rule (:func:`check_map_covers`, applied by :meth:`DataRoot.load`): a recording
+does not match its map when more than 20% of its track points lie outside the map's bounding
+box (over all boundary vertices) expanded by 50 m on every side.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import shutil
+import tempfile
+from pathlib import Path
+
+from cobev.data.errors import DataError
+from cobev.data.interaction import read_case_ids, read_v10_recording, read_v12_cases
+from cobev.data.osm import read_map
+from cobev.data.recording import Recording
+from cobev.data.roadmap import RoadMap
+
+SPLITS = ("train", "val")
+_TRACKS = re.compile(r"^(?:vehicle|pedestrian)_tracks_(.+)\.csv$")
+
+
+def check_map_covers(
+    recording: Recording, roadmap: RoadMap, margin_m: float = 50.0, max_outside_fraction: float = 0.2
+) -> None:
+    """Raise :class:`DataError` if the map does not cover the recording's tracks.
+
+    A track point is outside when it lies outside ``roadmap.bounds`` grown by ``margin_m``; the
+    recording fails when more than ``max_outside_fraction`` of its points are outside.
+    """
+    x0, y0, x1, y1 = roadmap.bounds
+    xy = recording.state[:, :2]  # Shape: (N, 2)
+    outside = (
+        (xy[:, 0] < x0 - margin_m) | (xy[:, 0] > x1 + margin_m)
+        | (xy[:, 1] < y0 - margin_m) | (xy[:, 1] > y1 + margin_m)
+    )
+    frac = float(outside.mean())
+    if frac > max_outside_fraction:
+        c = xy.mean(axis=0)
+        raise DataError(
+            f"map {roadmap.name} (x {x0:.1f}..{x1:.1f}, y {y0:.1f}..{y1:.1f}) does not match "
+            f"recording {recording.scene}/{recording.name}: {100 * frac:.0f}% of its track points "
+            f"(centre {c[0]:.1f}, {c[1]:.1f}) lie more than {margin_m:g} m outside the map",
+            roadmap.source or None,
+        )
+
+
+def _layout(path: Path) -> str | None:
+    if not (path / "maps").is_dir():
+        return None
+    if (path / "recorded_trackfiles").is_dir():
+        return "v1.0"
+    if any((path / s).is_dir() for s in SPLITS):
+        return "v1.2"
+    return None
+
+
+class DataRoot:
+    """An INTERACTION-format data root.
+
+    Attributes:
+        path: the root folder.
+        layout: ``"v1.0"`` or ``"v1.2"``.
+    """
+
+    def __init__(self, path: str | Path) -> None:
+        self.path = Path(path)
+        if not self.path.is_dir():
+            raise DataError("no such data root folder", self.path)
+        layout = _layout(self.path)
+        if layout is None:
+            subs = sorted(p for p in self.path.iterdir() if p.is_dir() and _layout(p))
+            if subs:
+                names = ", ".join(f"{p.name} ({_layout(p)})" for p in subs)
+                raise DataError(f"not a data root itself, but these subfolders are: {names}; "
+                                "pass one of them", self.path)
+            raise DataError("not a data root: expected maps/ with recorded_trackfiles/ (v1.0) "
+                            "or with train/ and/or val/ (v1.2)", self.path)
+        self.layout = layout
+        self._cache: dict = {}
+
+    def __repr__(self) -> str:
+        return f"DataRoot({str(self.path)!r}, layout={self.layout!r})"
+
+    # ------------------------------------------------------------------ listing
+    def _v12_files(self) -> dict[str, dict[str, Path]]:
+        out: dict[str, dict[str, Path]] = {}
+        for split in SPLITS:
+            for f in sorted((self.path / split).glob(f"*_{split}.csv")):
+                out.setdefault(f.name[: -len(split) - 5], {})[split] = f
+        return out
+
+    def scenes(self) -> list[str]:
+        """Sorted scene names that have track files."""
+        if self.layout == "v1.2":
+            return sorted(self._v12_files())
+        base = self.path / "recorded_trackfiles"
+        return sorted(d.name for d in base.iterdir()
+                      if d.is_dir() and any(_TRACKS.match(f.name) for f in d.iterdir()))
+
+    def _check_scene(self, scene: str) -> None:
+        if scene not in self.scenes():
+            raise DataError(f"unknown scene {scene!r}; available: {self.scenes()}", self.path)
+
+    def recordings(self, scene: str) -> list[str]:
+        """Recording names of ``scene``: ``"000"`` (v1.0) or ``"train_1"`` (v1.2)."""
+        self._check_scene(scene)
+        if self.layout == "v1.0":
+            folder = self.path / "recorded_trackfiles" / scene
+            names = {m.group(1) for f in folder.iterdir() if (m := _TRACKS.match(f.name))}
+            return sorted(names)
+        out = []
+        for split, f in self._v12_files()[scene].items():
+            key = ("cases", f)
+            if key not in self._cache:
+                self._cache[key] = read_case_ids(f)
+            out += [f"{split}_{c}" for c in self._cache[key]]
+        return out
+
+    def track_files(self, scene: str, recording: str) -> list[Path]:
+        """The CSV file(s) that hold ``recording``."""
+        if recording not in self.recordings(scene):
+            raise DataError(f"unknown recording {recording!r} of scene {scene!r}; available: "
+                            f"{_short(self.recordings(scene))}", self.path)
+        if self.layout == "v1.0":
+            folder = self.path / "recorded_trackfiles" / scene
+            files = [folder / f"{k}_tracks_{recording}.csv" for k in ("vehicle", "pedestrian")]
+            return [f for f in files if f.is_file()]
+        return [self._v12_files()[scene][recording.split("_", 1)[0]]]
+
+    # ------------------------------------------------------------------ loading
+    def load(
+        self, scene: str, recording: str, *, pedestrian_size_m: float = 1.0, check_map: bool = True
+    ) -> Recording:
+        """Read one recording (validated); with ``check_map``, check the map covers it."""
+        files = self.track_files(scene, recording)
+        if self.layout == "v1.0":
+            folder = files[0].parent
+            veh, ped = (folder / f"{k}_tracks_{recording}.csv" for k in ("vehicle", "pedestrian"))
+            rec = read_v10_recording(veh if veh.is_file() else None, ped if ped.is_file() else None,
+                                     scene=scene, name=recording, pedestrian_size_m=pedestrian_size_m)
+        else:
+            key = ("cases-data", files[0], pedestrian_size_m)
+            if key not in self._cache:
+                self._cache = {k: v for k, v in self._cache.items() if k[0] != "cases-data"}
+                recs = read_v12_cases(files[0], scene=scene, pedestrian_size_m=pedestrian_size_m)
+                self._cache[key] = {r.name: r for r in recs}
+            rec = self._cache[key][recording]
+        if check_map:
+            check_map_covers(rec, self.map(scene))
+        return rec
+
+    def map_path(self, scene: str) -> Path:
+        """``maps/<scene>.osm_xy`` if present, else ``maps/<scene>.osm``."""
+        for ext in (".osm_xy", ".osm"):
+            p = self.path / "maps" / f"{scene}{ext}"
+            if p.is_file():
+                return p
+        have = sorted({p.stem for p in (self.path / "maps").glob("*.osm*")})
+        raise DataError(f"no map for scene {scene!r} (maps/{scene}.osm_xy or .osm); maps: {have}",
+                        self.path / "maps")
+
+    def map(self, scene: str) -> RoadMap:
+        """The scene's RoadMap (read once per DataRoot)."""
+        key = ("map", scene)
+        if key not in self._cache:
+            self._cache[key] = read_map(self.map_path(scene))
+        return self._cache[key]
+
+
+def _short(names: list[str], n: int = 20) -> str:
+    return str(names[:n]) + (f" ... ({len(names)} in all)" if len(names) > n else "")
+
+
+def synthetic_cache_dir() -> Path:
+    """Where the built-in synthetic root lives: ``$COBEV_CACHE/synthetic-v1`` if ``COBEV_CACHE``
+    is set, else ``~/.cache/cobev/synthetic-v1``."""
+    base = os.environ.get("COBEV_CACHE")
+    return (Path(base) if base else Path.home() / ".cache" / "cobev") / "synthetic-v1"
+
+
+def default_data_root(regenerate: bool = False) -> Path:
+    """The built-in synthetic data root, generated (seed 0) on first use.
+
+    The scenes are written into a temporary folder beside the target and renamed into place,
+    so a half-written root is never used; if another process wins the race, its root is used.
+    """
+    root = synthetic_cache_dir()
+    if root.is_dir() and not regenerate:
+        return root
+    from cobev.data.synthetic import write_synthetic_root
+
+    root.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(dir=root.parent, prefix=f".{root.name}.tmp-"))
+    try:
+        out = tmp / root.name
+        write_synthetic_root(out, seed=0)
+        if regenerate and root.exists():
+            os.replace(root, tmp / "old")
+        try:
+            os.rename(out, root)
+        except OSError:
+            if not root.is_dir():
+                raise
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    return root
