@@ -1,0 +1,82 @@
+"""Build forecaster training samples from scenes (synthetic by default, or a data root).
+
+Default source: the synthetic presets generated with **training seeds** (1000, 1001, ...),
+disjoint from the seed-0 scenes of the built-in root that ``cobev evaluate`` uses, so the
+evaluation scenarios are held out from training by construction. The held-out split for the
+reported metrics is by time block within the training recordings (``split_held_out``: windows
+never overlap across the split).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+from dataclasses import dataclass
+
+import numpy as np
+
+from cobev.config import SimConfig
+from cobev.forecast.dataset import ForecastSamples, scenario_samples
+from cobev.forecast.model import ForecastConfig
+
+SYNTHETIC_PRESETS = ("intersection", "roundabout", "merge")
+
+
+@dataclass(frozen=True)
+class BuildConfig:
+    """Which scenarios become samples.
+
+    Attributes:
+        scenarios_per_recording: seeded sample of scenarios per recording.
+        stride_frames: frames between scenario windows.
+        include_supporters: also learn from the supporters' views (not only the ego's).
+        seed: sampling seed.
+    """
+
+    scenarios_per_recording: int = 150
+    stride_frames: int = 10
+    include_supporters: bool = True
+    seed: int = 0
+
+
+def samples_from_recordings(
+    recordings: Iterable, cfg: ForecastConfig, bcfg: BuildConfig, sim: SimConfig | None = None,
+    progress: bool = True,
+) -> ForecastSamples:
+    """Samples of a seeded subset of each recording's scenarios (source = recording order)."""
+    from cobev.scenarios.windows import WindowConfig, make_scenarios
+
+    sim = sim or SimConfig()
+    parts = []
+    for source, rec in enumerate(recordings):
+        scen = make_scenarios(rec, WindowConfig(stride_frames=bcfg.stride_frames), seed=bcfg.seed)
+        rng = np.random.default_rng(np.random.SeedSequence([bcfg.seed, source]))
+        pick = rng.permutation(len(scen))[: bcfg.scenarios_per_recording]
+        chosen = [scen[i] for i in np.sort(pick)]
+        if not bcfg.include_supporters:
+            import dataclasses
+
+            chosen = [dataclasses.replace(s, comm=(), comm_ids=()) for s in chosen]
+        part = scenario_samples(rec, chosen, cfg, sim, source)
+        parts.append(part)
+        if progress:
+            print(f"  {rec.scene}/{rec.name}: {len(part)} samples from {len(chosen)} scenarios", flush=True)
+    return ForecastSamples.concatenate(parts)
+
+
+def synthetic_recordings(seeds: Iterable[int], duration_s: float, presets=SYNTHETIC_PRESETS):
+    """Recordings of the synthetic presets at training seeds (never seed 0, the eval root)."""
+    from cobev.data.synthetic import generate_scene
+
+    for seed in seeds:
+        if seed == 0:
+            raise ValueError("seed 0 is the evaluation root's; train on other seeds")
+        for name in presets:
+            rec, _ = generate_scene(name, seed=seed, duration_s=duration_s)
+            yield rec
+
+
+def root_recordings(root, scenes=None):
+    """Every recording of ``scenes`` (default all) of a DataRoot."""
+    for scene in scenes or root.scenes():
+        for name in root.recordings(scene):
+            yield root.load(scene, name)

@@ -1,0 +1,216 @@
+"""Eq. (1)-(3): the forecaster Phi, its output Forecast (P, M), and ground-truth forecasts.
+
+``ForecastNet`` is a small U-Net over the one-hot BEV classes of a subsampled observation
+window (default t = -20, -15, -10, -5, 0; 20 input channels). The encoder works at 1/2, 1/4
+and 1/8 resolution (dilated 3x3 convolutions at 1/8 give a receptive field of about 60 m);
+the decoder upsamples bilinearly back to 1/2 with skips, predicts logits for every
+(future step, class) there, upsamples them bilinearly to full resolution and adds a full-
+resolution 1x1 "skip" from the last observed frame's one-hot, so static structure (the
+OUT_OF_RANGE disc, near shadows) stays sharp at cell level.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from cobev.classes import NUM_CLASSES, BevClass
+
+
+@dataclass(frozen=True)
+class ForecastConfig:
+    """Shape and width of the forecaster.
+
+    Attributes:
+        input_frames: observation times fed to the net, relative to t = 0 (the last observed
+            frame), ascending, each in [-29, 0], ending at 0 (the frame the rasters align to).
+        horizon: T+, number of future steps forecast (t = 1..horizon).
+        grid: (rows, cols) of the BEV raster; both divisible by 8.
+        channels: encoder widths at 1/2, 1/4 and 1/8 resolution.
+    """
+
+    input_frames: tuple[int, ...] = (-20, -15, -10, -5, 0)
+    horizon: int = 10
+    grid: tuple[int, int] = (160, 160)
+    channels: tuple[int, int, int] = (16, 32, 64)
+
+    def __post_init__(self) -> None:
+        fr = tuple(int(f) for f in self.input_frames)
+        if not fr or list(fr) != sorted(set(fr)) or fr[0] < -29 or fr[-1] != 0:
+            raise ValueError(f"input_frames must be ascending, unique, in [-29, 0], end at 0: {fr}")
+        if self.horizon < 1:
+            raise ValueError("horizon must be >= 1")
+        if self.grid[0] % 8 or self.grid[1] % 8:
+            raise ValueError(f"grid {self.grid} must be divisible by 8")
+        if len(self.channels) != 3:
+            raise ValueError("channels must hold three widths")
+        object.__setattr__(self, "input_frames", fr)
+        object.__setattr__(self, "grid", tuple(int(g) for g in self.grid))
+        object.__setattr__(self, "channels", tuple(int(c) for c in self.channels))
+
+    @property
+    def num_inputs(self) -> int:
+        return len(self.input_frames)
+
+    def obs_indices(self, window: int = 30) -> np.ndarray:
+        """Indices into a ``window``-frame observation sequence (last = t 0) of the inputs."""
+        return np.asarray(self.input_frames, dtype=np.int64) + window - 1
+
+    def to_dict(self) -> dict:
+        return {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(self).items()}
+
+    @classmethod
+    def from_dict(cls, d: dict) -> ForecastConfig:
+        return cls(
+            input_frames=tuple(d["input_frames"]), horizon=int(d["horizon"]),
+            grid=tuple(d["grid"]), channels=tuple(d["channels"]),
+        )
+
+
+def _block(cin: int, cout: int, stride: int = 1, dilation: int = 1) -> nn.Sequential:
+    return nn.Sequential(
+        nn.Conv2d(cin, cout, 3, stride=stride, padding=dilation, dilation=dilation, bias=False),
+        nn.BatchNorm2d(cout),
+        nn.ReLU(inplace=True),
+    )
+
+
+class ForecastNet(nn.Module):
+    """Eq. (1): P^{1:T+} = Phi(X^{T-:0}) as logits.
+
+    Input: (B, F, H, W) uint8 class rasters or (B, F*4, H, W) float one-hot.
+    Output: (B, T, 4, H, W) float logits.
+    """
+
+    def __init__(self, cfg: ForecastConfig = ForecastConfig()) -> None:
+        super().__init__()
+        self.cfg = cfg
+        c1, c2, c3 = cfg.channels
+        cin = cfg.num_inputs * NUM_CLASSES
+        out = cfg.horizon * NUM_CLASSES
+        self.enc1 = _block(cin, c1, stride=2)  # 1/2
+        self.enc2 = _block(c1, c2, stride=2)  # 1/4
+        self.enc3 = nn.Sequential(  # 1/8, dilated context
+            _block(c2, c3, stride=2), _block(c3, c3, dilation=2), _block(c3, c3, dilation=4)
+        )
+        self.dec2 = _block(c3 + c2, c2)
+        self.dec1 = _block(c2 + c1, c1)
+        self.head = nn.Conv2d(c1, out, 1)
+        self.skip = nn.Conv2d(NUM_CLASSES, out, 1)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        if x.dtype == torch.uint8:
+            x = one_hot_inputs(x)
+        b, _, h, w = x.shape
+        e1 = self.enc1(x)
+        e2 = self.enc2(e1)
+        e3 = self.enc3(e2)
+        d2 = self.dec2(torch.cat([_up(e3, e2), e2], 1))
+        d1 = self.dec1(torch.cat([_up(d2, e1), e1], 1))
+        logits = F.interpolate(self.head(d1), size=(h, w), mode="bilinear", align_corners=False)
+        logits = logits + self.skip(x[:, -NUM_CLASSES:])
+        return logits.view(b, self.cfg.horizon, NUM_CLASSES, h, w)
+
+
+def _up(x: torch.Tensor, like: torch.Tensor) -> torch.Tensor:
+    return F.interpolate(x, size=like.shape[-2:], mode="bilinear", align_corners=False)
+
+
+def one_hot_inputs(classes: torch.Tensor) -> torch.Tensor:
+    """(B, F, H, W) uint8 classes -> (B, F*4, H, W) float32 one-hot, frame-major."""
+    b, f, h, w = classes.shape
+    oh = F.one_hot(classes.long(), NUM_CLASSES)  # Shape: (B, F, H, W, 4)
+    return oh.permute(0, 1, 4, 2, 3).reshape(b, f * NUM_CLASSES, h, w).float()
+
+
+@dataclass(frozen=True)
+class Forecast:
+    """One agent's forecast, in its grid at t = 0 (docs/conventions.md).
+
+    Attributes:
+        P: (T, 4, H, W) float32 softmax confidences over the classes (Eq. 1), summing to 1.
+        M: (T, H, W) uint8 argmax class (Eq. 3).
+    """
+
+    P: np.ndarray
+    M: np.ndarray = field(default=None)  # type: ignore[assignment]
+
+    def __post_init__(self) -> None:
+        if self.P.ndim != 4 or self.P.shape[1] != NUM_CLASSES:
+            raise ValueError(f"Forecast.P must be (T, 4, H, W), got {self.P.shape}")
+        if self.M is None:
+            object.__setattr__(self, "M", semantic_masks(self.P))
+        if self.M.shape != self.P.shape[:1] + self.P.shape[2:]:
+            raise ValueError(f"Forecast.M {self.M.shape} does not match P {self.P.shape}")
+
+    @property
+    def horizon(self) -> int:
+        return int(self.P.shape[0])
+
+
+def semantic_masks(P: np.ndarray) -> np.ndarray:
+    """Eq. (3): M^{1:T+} = argmax_C P^{1:T+}; (..., 4, H, W) -> (..., H, W) uint8.
+
+    Ties go to the lower class, as ``np.argmax``.
+    """
+    P = np.asarray(P)
+    best = P[..., 0, :, :].copy()
+    out = np.zeros(best.shape, dtype=np.uint8)
+    for c in range(1, P.shape[-3]):
+        better = P[..., c, :, :] > best
+        np.maximum(best, P[..., c, :, :], out=best)
+        out[better] = c
+    return out
+
+
+def forecast(model: ForecastNet, obs_seq: np.ndarray) -> Forecast | list[Forecast]:
+    """Eq. (1)-(3): run Phi on aligned observations.
+
+    Args:
+        model: a ForecastNet (put in eval mode here).
+        obs_seq: (F, H, W) uint8 already subsampled to ``model.cfg.input_frames``, or a batch
+            (B, F, H, W). A full 30-frame window is subsampled automatically.
+
+    Returns:
+        A Forecast, or a list of them for a batch.
+    """
+    obs = np.asarray(obs_seq)
+    single = obs.ndim == 3
+    if single:
+        obs = obs[None]
+    if obs.shape[1] != model.cfg.num_inputs:
+        obs = obs[:, model.cfg.obs_indices(obs.shape[1])]
+    model.eval()
+    with torch.inference_mode():
+        logits = model(torch.from_numpy(np.ascontiguousarray(obs, dtype=np.uint8)))
+        probs = torch.softmax(logits, dim=2)
+        # argmax over a size-4 middle axis is slow in torch; over a contiguous last axis not.
+        masks = logits.permute(0, 1, 3, 4, 2).contiguous().argmax(-1).to(torch.uint8)
+    out = [Forecast(p.numpy(), m.numpy()) for p, m in zip(probs, masks, strict=True)]
+    return out[0] if single else out
+
+
+def ground_truth_forecast(future: np.ndarray) -> Forecast:
+    """A Forecast that is the true future: one-hot P of (T, H, W) uint8 future observations.
+
+    Used for the oracle rows of Table 1 (ranking with the true future).
+    """
+    future = np.asarray(future, dtype=np.uint8)
+    if future.ndim != 3 or future.max(initial=0) >= NUM_CLASSES:
+        raise ValueError(f"future must be (T, H, W) classes, got {future.shape}")
+    P = np.eye(NUM_CLASSES, dtype=np.float32)[future]  # Shape: (T, H, W, 4)
+    return Forecast(np.ascontiguousarray(P.transpose(0, 3, 1, 2)), future.copy())
+
+
+def num_parameters(model: nn.Module) -> int:
+    return sum(p.numel() for p in model.parameters())
+
+
+__all__ = [
+    "BevClass", "Forecast", "ForecastConfig", "ForecastNet", "forecast", "ground_truth_forecast",
+    "num_parameters", "one_hot_inputs", "semantic_masks",
+]

@@ -1,0 +1,36 @@
+"""Overcome, part 2: SDF costmaps, distributed extraction, selection and fusion (Eq. 4-17).
+
+See README.md.
+"""
+
+from cobev.planning.costmap import D_MAX_M, sdf
+from cobev.planning.extract import (
+    EXTRACTION_STRATEGIES,
+    ScoreTable,
+    candidates_in_agent_frame,
+    extract_scores,
+    footprint_cells,
+    score_candidates,
+)
+from cobev.planning.fusion import (
+    FUSION_MODES,
+    SELECTION_RULES,
+    ChannelConfig,
+    FusionMode,
+    Plan,
+    channel_bytes,
+    concern,
+    fuse_sum,
+    fuse_uncertainty,
+    plan,
+    prioritize,
+    raster_bytes,
+    uncertainty_weight,
+)
+
+__all__ = [
+    "D_MAX_M", "EXTRACTION_STRATEGIES", "FUSION_MODES", "SELECTION_RULES", "ChannelConfig",
+    "FusionMode", "Plan", "ScoreTable", "candidates_in_agent_frame", "channel_bytes", "concern",
+    "extract_scores", "footprint_cells", "fuse_sum", "fuse_uncertainty", "plan", "prioritize",
+    "raster_bytes", "score_candidates", "sdf", "uncertainty_weight",
+]

@@ -1,0 +1,226 @@
+"""Eq. (5)-(10): distributed costmap extraction of the ego's candidates on one agent's forecast.
+
+Footprint projection. The ego's box (``ego_length`` along the pose heading, ``ego_width``
+across) is placed at each candidate pose in the agent's grid; the pixels "under the footprint"
+are the cells whose **centres lie inside the closed box** (exact test, vectorised: a fixed
+square window of cells around each pose is tested at once). A box too small to contain any cell
+centre falls back to the one cell containing the pose. Cells of the footprint that fall off the
+agent's grid are unknown: their SDF is ``+d_max`` (free as far as the agent knows), their M is
+OUT_OF_RANGE and their P is one-hot OUT_OF_RANGE (so they add nothing to f_o, p_o, f_s, p_s).
+
+Strategies ``[.]_min``, ``[.]_max``, ``[.]_avg`` reduce the footprint cells of one pose to a
+value; they live in ``EXTRACTION_STRATEGIES`` by name.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from cobev.classes import BevClass
+from cobev.config import GridConfig
+from cobev.forecast.model import Forecast
+from cobev.geometry import agent_from_world, se2_matrix, transform_poses
+from cobev.planning.costmap import D_MAX_M
+from cobev.planning.registry import Registry
+
+EXTRACTION_STRATEGIES = Registry("extraction strategy")
+
+
+@EXTRACTION_STRATEGIES.register("min")
+def extract_min(values: np.ndarray, inside: np.ndarray) -> np.ndarray:
+    """Eq. (6) ``[.]_min``: the smallest value under the footprint; (..., K) -> (...)."""
+    return np.where(inside, values, np.inf).min(axis=-1)
+
+
+@EXTRACTION_STRATEGIES.register("max")
+def extract_max(values: np.ndarray, inside: np.ndarray) -> np.ndarray:
+    """Eq. (6) ``[.]_max``: the largest value under the footprint."""
+    return np.where(inside, values, -np.inf).max(axis=-1)
+
+
+@EXTRACTION_STRATEGIES.register("avg")
+def extract_avg(values: np.ndarray, inside: np.ndarray) -> np.ndarray:
+    """Eq. (6)-(10) ``[.]_avg``: the mean over the footprint cells."""
+    return (values * inside).sum(axis=-1) / inside.sum(axis=-1)
+
+
+def candidates_in_agent_frame(
+    candidates_ego: np.ndarray, ego_pose_world: np.ndarray, agent_pose_world: np.ndarray
+) -> np.ndarray:
+    """Eq. (5): S_{a,i}^t = R_a^e S_{e,i}^t, the ego's candidates in agent a's frame.
+
+    Args:
+        candidates_ego: (N, T, 3) poses (x, y, yaw) in the ego frame at t = 0.
+        ego_pose_world: (3,) the pose the ego broadcasts.
+        agent_pose_world: (3,) agent a's own pose at t = 0 (its grid's frame).
+
+    Returns:
+        (N, T, 3) poses in agent a's frame.
+    """
+    r_ae = agent_from_world(np.asarray(agent_pose_world, float)) @ se2_matrix(*ego_pose_world)
+    return transform_poses(r_ae, candidates_ego)
+
+
+@dataclass(frozen=True)
+class Footprint:
+    """Cells under the ego's box at each pose, in one agent's grid.
+
+    Attributes:
+        rows, cols: (..., K) int cell indices of a window of K cells per pose (may be off-grid).
+        inside: (..., K) bool, cell centre inside the box.
+        on_grid: (..., K) bool, the cell exists in the grid.
+    """
+
+    rows: np.ndarray
+    cols: np.ndarray
+    inside: np.ndarray
+    on_grid: np.ndarray
+
+
+def footprint_cells(
+    poses_agent: np.ndarray, grid: GridConfig, length_m: float, width_m: float
+) -> Footprint:
+    """The cells whose centres lie inside the (length x width) box at each pose (..., 3)."""
+    poses = np.asarray(poses_agent, dtype=np.float64)
+    res = grid.resolution_m
+    rows_n, cols_n = grid.size
+    half_diag = 0.5 * float(np.hypot(length_m, width_m))
+    k = int(np.ceil(half_diag / res)) + 1
+    off = np.arange(-k, k + 1)
+    # Shape: (K,) window offsets.
+    dr, dc = (a.ravel() for a in np.meshgrid(off, off, indexing="ij"))
+    # Continuous cell coordinates of the pose centre (conventions: col ~ +x, row ~ -y).
+    row_c = 0.5 * rows_n - poses[..., 1] / res
+    col_c = 0.5 * cols_n + poses[..., 0] / res
+    r0 = np.floor(row_c).astype(np.int64)
+    c0 = np.floor(col_c).astype(np.int64)
+    rows = r0[..., None] + dr  # Shape: (..., K)
+    cols = c0[..., None] + dc
+    # Agent-frame centres of the window cells, relative to the pose.
+    dx = (cols + 0.5 - 0.5 * cols_n) * res - poses[..., 0, None]
+    dy = (0.5 * rows_n - rows - 0.5) * res - poses[..., 1, None]
+    cy, sy = np.cos(poses[..., 2])[..., None], np.sin(poses[..., 2])[..., None]
+    along = cy * dx + sy * dy
+    across = -sy * dx + cy * dy
+    eps = 1e-9
+    inside = (np.abs(along) <= 0.5 * length_m + eps) & (np.abs(across) <= 0.5 * width_m + eps)
+    centre = (dr == 0) & (dc == 0)
+    empty = ~inside.any(axis=-1, keepdims=True)
+    inside = inside | (empty & centre)
+    on_grid = (rows >= 0) & (rows < rows_n) & (cols >= 0) & (cols < cols_n)
+    return Footprint(rows, cols, inside, on_grid)
+
+
+def _gather(raster: np.ndarray, fp: Footprint, fill: float) -> np.ndarray:
+    """Values of ``raster`` (T, H, W) at the footprint cells of poses (N, T, K); ``fill`` off-grid."""
+    t_idx = np.arange(raster.shape[0])[None, :, None]
+    r = np.clip(fp.rows, 0, raster.shape[1] - 1)
+    c = np.clip(fp.cols, 0, raster.shape[2] - 1)
+    vals = raster[t_idx, r, c]
+    return np.where(fp.on_grid, vals, fill)
+
+
+def footprint_occupied_max(m_occ_avg: np.ndarray) -> np.ndarray:
+    """Eq. (7): f_o = max_t (M^t[S^t]_avg), M = occupied; (N, T) -> (N,)."""
+    return m_occ_avg.max(axis=-1)
+
+
+def footprint_occupied_confidence(p_occ_avg: np.ndarray) -> np.ndarray:
+    """Eq. (8): p_o = sum_t P_occupied^t[S^t]_avg; (N, T) -> (N,)."""
+    return p_occ_avg.sum(axis=-1)
+
+
+def footprint_shadow_sum(m_shadow_avg: np.ndarray) -> np.ndarray:
+    """Eq. (9): f_s = sum_t (M^t[S^t]_avg), M = shadow; (N, T) -> (N,)."""
+    return m_shadow_avg.sum(axis=-1)
+
+
+def footprint_shadow_confidence(p_shadow_avg: np.ndarray) -> np.ndarray:
+    """Eq. (10): p_s = sum_t P_shadow^t[S^t]_avg; (N, T) -> (N,)."""
+    return p_shadow_avg.sum(axis=-1)
+
+
+@dataclass(frozen=True)
+class ScoreTable:
+    """One agent's scores of the ego's N candidates over T steps.
+
+    Attributes:
+        C: (N, T) float32 costmap values C^t (Eq. 6), metres, higher = safer.
+        f_o: (N,) float32 Eq. (7), in [0, 1].
+        p_o: (N,) float32 Eq. (8), in [0, T].
+        f_s: (N,) float32 Eq. (9), in [0, T].
+        p_s: (N,) float32 Eq. (10), in [0, T].
+    """
+
+    C: np.ndarray
+    f_o: np.ndarray
+    p_o: np.ndarray
+    f_s: np.ndarray
+    p_s: np.ndarray
+
+    def __post_init__(self) -> None:
+        n = self.C.shape[0]
+        if self.C.ndim != 2 or any(getattr(self, k).shape != (n,) for k in ("f_o", "p_o", "f_s", "p_s")):
+            raise ValueError("ScoreTable wants C (N, T) and f_o, p_o, f_s, p_s (N,)")
+
+    @property
+    def num_candidates(self) -> int:
+        return int(self.C.shape[0])
+
+    def min_score(self) -> np.ndarray:
+        """(N,) min_t C^t_i, the per-candidate score that Eq. (13)-(15) sum."""
+        return self.C.min(axis=1)
+
+
+def extract_scores(
+    fc: Forecast, sdf_maps: np.ndarray, poses_agent: np.ndarray, grid: GridConfig,
+    ego_length: float, ego_width: float, strategy: str = "min", d_max_m: float = D_MAX_M,
+) -> ScoreTable:
+    """Eq. (6)-(10) on candidate poses (N, T, 3) already in the agent's frame."""
+    poses = np.asarray(poses_agent, dtype=np.float64)
+    T = fc.horizon
+    if poses.ndim != 3 or poses.shape[1] != T or poses.shape[2] != 3:
+        raise ValueError(f"candidate poses must be (N, {T}, 3), got {poses.shape}")
+    if sdf_maps.shape != fc.M.shape:
+        raise ValueError(f"sdf {sdf_maps.shape} does not match forecast {fc.M.shape}")
+    reduce = EXTRACTION_STRATEGIES.get_named(strategy)
+    fp = footprint_cells(poses, grid, ego_length, ego_width)
+    C = reduce(_gather(sdf_maps, fp, d_max_m), fp.inside)
+    m = fc.M
+    oor = float(BevClass.OUT_OF_RANGE)
+    m_vals = _gather(m, fp, oor)
+    m_occ = extract_avg((m_vals == BevClass.OCCUPIED).astype(np.float64), fp.inside)
+    m_sh = extract_avg((m_vals == BevClass.SHADOW).astype(np.float64), fp.inside)
+    p_occ = extract_avg(_gather(fc.P[:, BevClass.OCCUPIED], fp, 0.0), fp.inside)
+    p_sh = extract_avg(_gather(fc.P[:, BevClass.SHADOW], fp, 0.0), fp.inside)
+    f32 = np.float32
+    return ScoreTable(
+        C=C.astype(f32),
+        f_o=footprint_occupied_max(m_occ).astype(f32),
+        p_o=footprint_occupied_confidence(p_occ).astype(f32),
+        f_s=footprint_shadow_sum(m_sh).astype(f32),
+        p_s=footprint_shadow_confidence(p_sh).astype(f32),
+    )
+
+
+def score_candidates(
+    fc: Forecast, sdf_maps: np.ndarray, candidates_ego: np.ndarray, ego_pose_world: np.ndarray,
+    agent_pose_world: np.ndarray, grid: GridConfig, ego_length: float, ego_width: float,
+    strategy: str = "min", d_max_m: float = D_MAX_M,
+) -> ScoreTable:
+    """Eq. (5)-(10): what agent a computes for the ego's candidates from the broadcast pose.
+
+    Args:
+        fc: agent a's forecast (its grid at t = 0).
+        sdf_maps: (T, H, W) float32 SDF of ``fc.M == OCCUPIED`` (Eq. 4).
+        candidates_ego: (N, T, 3) ego-frame candidates.
+        ego_pose_world, agent_pose_world: (3,) world poses at t = 0 (equal for the ego itself).
+        grid: the grid of ``fc``.
+        ego_length, ego_width: the ego's box, metres.
+        strategy: name in ``EXTRACTION_STRATEGIES``.
+        d_max_m: the SDF clip; value of off-grid cells.
+    """
+    poses = candidates_in_agent_frame(candidates_ego, ego_pose_world, agent_pose_world)
+    return extract_scores(fc, sdf_maps, poses, grid, ego_length, ego_width, strategy, d_max_m)

@@ -1,0 +1,129 @@
+"""Forecaster: shapes, Eq. (1)-(3), ground-truth forecasts, safe save/load, short training."""
+
+import numpy as np
+import pytest
+import torch
+
+from cobev.classes import BevClass
+from cobev.forecast import (
+    Forecast,
+    ForecastConfig,
+    ForecastNet,
+    forecast,
+    ground_truth_forecast,
+    load_forecaster,
+    save_forecaster,
+    semantic_masks,
+)
+from cobev.forecast.dataset import ForecastSamples, split_held_out, toy_samples
+from cobev.forecast.metrics import SegMetrics, confusion
+from cobev.forecast.train import FitConfig, class_weights, fit
+
+SMALL = ForecastConfig(input_frames=(-4, -2, 0), horizon=3, grid=(32, 32), channels=(8, 16, 16))
+
+
+def test_forecast_shapes_and_softmax():
+    torch.manual_seed(0)
+    model = ForecastNet(SMALL)
+    obs = np.random.default_rng(0).integers(0, 4, (3, 32, 32), dtype=np.uint8)
+    fc = forecast(model, obs)
+    assert fc.P.shape == (3, 4, 32, 32) and fc.P.dtype == np.float32
+    assert fc.M.shape == (3, 32, 32) and fc.M.dtype == np.uint8
+    np.testing.assert_allclose(fc.P.sum(axis=1), 1.0, atol=1e-5)
+    np.testing.assert_array_equal(fc.M, np.argmax(fc.P, axis=1))  # Eq. 3
+    batch = forecast(model, np.stack([obs, obs]))
+    assert len(batch) == 2 and np.allclose(batch[1].P, fc.P, atol=1e-5)
+    # A 30-frame window is subsampled to the configured inputs.
+    window = np.zeros((30, 32, 32), np.uint8)
+    window[[25, 27, 29]] = obs
+    np.testing.assert_allclose(forecast(model, window).P, fc.P, atol=1e-6)
+
+
+def test_semantic_masks_ties_go_to_lower_class():
+    P = np.zeros((1, 4, 1, 2), np.float32)
+    P[0, :, 0, 0] = [0.1, 0.4, 0.4, 0.1]
+    P[0, :, 0, 1] = [0.0, 0.0, 0.2, 0.8]
+    np.testing.assert_array_equal(semantic_masks(P), [[[1, 3]]])
+
+
+def test_ground_truth_forecast_is_one_hot():
+    fut = np.array([[[0, 1], [2, 3]]], np.uint8)
+    fc = ground_truth_forecast(fut)
+    assert fc.P[0, BevClass.OCCUPIED, 0, 1] == 1.0 and fc.P[0, :, 0, 1].sum() == 1.0
+    np.testing.assert_array_equal(fc.M, fut)
+    with pytest.raises(ValueError):
+        Forecast(np.zeros((2, 3, 4, 4), np.float32))
+
+
+def test_config_validation():
+    with pytest.raises(ValueError):
+        ForecastConfig(input_frames=(-5, -10, 0))
+    with pytest.raises(ValueError):
+        ForecastConfig(input_frames=(-5, -1))  # must end at t = 0
+    with pytest.raises(ValueError):
+        ForecastConfig(grid=(100, 100))
+    assert ForecastConfig.from_dict(SMALL.to_dict()) == SMALL
+
+
+def test_save_load_round_trip_weights_only(tmp_path):
+    torch.manual_seed(1)
+    model = ForecastNet(SMALL)
+    path = save_forecaster(tmp_path / "f.pt", model, metadata={"note": "test", "epochs": 1})
+    payload = torch.load(path, weights_only=True)  # plain containers only
+    assert payload["config"]["grid"] == [32, 32]
+    loaded, cfg = load_forecaster(path)
+    assert cfg == SMALL
+    obs = np.random.default_rng(2).integers(0, 4, (3, 32, 32), dtype=np.uint8)
+    np.testing.assert_allclose(forecast(loaded, obs).P, forecast(model, obs).P, atol=1e-6)
+    (tmp_path / "bad.pt").write_bytes(b"not a checkpoint")
+    with pytest.raises(ValueError, match="bad.pt"):
+        load_forecaster(tmp_path / "bad.pt")
+
+
+def test_metrics_hand_worked():
+    pred = np.array([0, 0, 1, 1, 2])
+    true = np.array([0, 1, 1, 1, 3])
+    m = SegMetrics.from_confusion(confusion(pred, true))
+    assert m.pixel_accuracy == pytest.approx(3 / 5)
+    # IoU: empty 1/(1+2-1)=0.5, occupied 2/(3+2-2)=2/3, shadow 0/(0+1-0)=0, oor 0.
+    np.testing.assert_allclose(m.iou, [0.5, 2 / 3, 0.0, 0.0])
+    # Recall over present true classes: empty 1, occupied 2/3, oor 0.
+    assert m.mean_class_accuracy == pytest.approx((1 + 2 / 3 + 0) / 3)
+
+
+def test_class_weights_favour_rare_classes():
+    y = np.array([0] * 90 + [1] * 10, np.uint8)
+    w = class_weights(y, power=0.5)
+    assert w[1] > w[0] and w[2] == 0 and np.isclose(w[:2].mean(), 1.0)
+
+
+def test_split_has_no_overlapping_windows():
+    source = np.repeat([0, 1], 100)
+    frame0 = np.tile(np.arange(100) * 10, 2)
+    tr, va = split_held_out(source, frame0, 0.25, seed=0, block_frames=200)
+    assert len(tr) and len(va) and not set(tr) & set(va)
+    for s in (0, 1):
+        a = frame0[tr][source[tr] == s]
+        b = frame0[va][source[va] == s]
+        if len(a) and len(b):
+            assert np.abs(a[:, None] - b[None]).min() >= 40
+
+
+def test_samples_npz_round_trip(tmp_path):
+    s = toy_samples(3, SMALL, seed=0)
+    s2 = ForecastSamples.load(s.save(tmp_path / "s.npz"))
+    np.testing.assert_array_equal(s.x, s2.x)
+    np.testing.assert_array_equal(s.y, s2.y)
+    assert {BevClass.OCCUPIED, BevClass.SHADOW, BevClass.OUT_OF_RANGE} <= set(np.unique(s.y))
+
+
+def test_short_training_run_lowers_the_loss(tmp_path):
+    train_set = toy_samples(24, SMALL, seed=0)
+    val_set = toy_samples(8, SMALL, seed=1)
+    res = fit(train_set, val_set, SMALL, FitConfig(epochs=4, batch_size=4, lr=1e-2, progress=False),
+              checkpoint_dir=tmp_path)
+    losses = [h["train_loss"] for h in res.history]
+    assert losses[-1] < 0.8 * losses[0]
+    assert res.history[-1]["pixel_accuracy"] > res.history[0]["pixel_accuracy"]
+    assert (tmp_path / "checkpoint.pt").is_file()
+    assert set(res.metrics) >= {"iou_occupied", "pixel_accuracy", "mean_class_accuracy"}
