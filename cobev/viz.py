@@ -69,7 +69,7 @@ def draw_frame_png(
     rows, cols = np.nonzero(observation.classes == BevClass.SHADOW)
     if rows.size:
         pts = transform_points(world_from_cell, np.stack([rows + 0.5, cols + 0.5], axis=1))
-        ax.scatter(pts[:, 0], pts[:, 1], s=1.0, c=[CLASS_COLORS[BevClass.SHADOW]], alpha=0.35,
+        ax.scatter(pts[:, 0], pts[:, 1], s=3.0, c=[CLASS_COLORS[BevClass.SHADOW]], alpha=0.3,
                    marker="s", linewidths=0, zorder=2)
     # Rays: hits red up to the hit, misses faint up to the range.
     sx, sy = scan.sensor_pose[:2]

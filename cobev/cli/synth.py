@@ -7,8 +7,6 @@ from pathlib import Path
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
-    from cobev.data.synthetic import SCENES
-
     p = sub.add_parser(
         "synth",
         help="generate synthetic scenes as an INTERACTION-format data root",
@@ -22,17 +20,21 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", type=Path, required=True, help="output data root (must not exist or be empty)")
     p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     p.add_argument("--duration-s", type=float, default=120.0, help="seconds of traffic per scene (default 120)")
-    p.add_argument("--scenes", nargs="+", default=list(SCENES), choices=list(SCENES), metavar="NAME",
-                   help=f"scenes to generate (default all: {', '.join(SCENES)})")
+    p.add_argument("--scenes", nargs="+", default=None, metavar="NAME",
+                   help="scenes to generate (default all: SYN_Intersection SYN_Roundabout SYN_Merge)")
     p.set_defaults(run=run)
 
 
 def run(args: argparse.Namespace) -> int:
-    from cobev.data.synthetic import write_synthetic_root
+    from cobev.data.synthetic import SCENES, write_synthetic_root
 
+    scenes = tuple(args.scenes or SCENES)
+    unknown = sorted(set(scenes) - set(SCENES))
+    if unknown:
+        raise ValueError(f"--scenes: unknown {unknown}; choose from {list(SCENES)}")
     out = Path(args.out)
     if out.exists() and any(out.iterdir()):
         raise FileExistsError(f"--out {out} exists and is not empty")
-    write_synthetic_root(out, seed=args.seed, duration_s=args.duration_s, scenes=tuple(args.scenes))
-    print(f"wrote {len(args.scenes)} synthetic scenes to {out}")
+    write_synthetic_root(out, seed=args.seed, duration_s=args.duration_s, scenes=scenes)
+    print(f"wrote {len(scenes)} synthetic scenes to {out}")
     return 0
