@@ -1,0 +1,59 @@
+"""``cobev augment``: add an adversarial occluder and pedestrian to one target's window."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from cobev.cli.common import add_data_option
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "augment",
+        help="add an adversarial occluder + pedestrian around one target (paper 'Augment')",
+        description=(
+            "Spawn a truck-sized occluder that crosses in front of the target during the "
+            "observation window and a pedestrian that walks in its shadow and into the target's "
+            "path during the planning window; both are checked by re-simulation. Writes "
+            "DIR/augmentation.json and makes DIR a v1.0 data root holding the augmented "
+            "recording and the map (read it with --data DIR)."
+        ),
+    )
+    add_data_option(p)
+    p.add_argument("--scene", required=True, metavar="NAME", help="scene name")
+    p.add_argument("--recording", default="0",
+                   help="recording name (e.g. 000) or its index in the scene's list (default 0)")
+    p.add_argument("--frame0", type=int, required=True, metavar="F",
+                   help="last observed frame of the target's window")
+    p.add_argument("--target", required=True, metavar="ID", help="track id of the target vehicle")
+    p.add_argument("--seed", type=int, default=0, help="seed of the adversarial draws")
+    p.add_argument("--max-attempts", type=int, default=40, help="draws tried (default 40)")
+    p.add_argument("--out", type=Path, required=True, metavar="DIR", help="output directory")
+    p.add_argument("--force", action="store_true", help="overwrite files in a non-empty --out")
+    p.set_defaults(run=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from cobev.cli.common import open_root, prepare_out_dir
+    from cobev.cli.simulate import resolve_recording
+    from cobev.scenarios.adversary import generate_augmentation
+    from cobev.scenarios.augment import write_augmented_root
+
+    if args.max_attempts < 1:
+        raise ValueError(f"--max-attempts must be >= 1, got {args.max_attempts}")
+    root = open_root(args.data)
+    if args.scene not in root.scenes():
+        raise ValueError(f"unknown scene {args.scene!r}; scenes: {root.scenes()}")
+    name = resolve_recording(root, args.scene, str(args.recording))
+    recording = root.load(args.scene, name)
+    roadmap = root.map(args.scene)
+    aug = generate_augmentation(recording, roadmap, args.target, args.frame0, seed=args.seed,
+                                max_attempts=args.max_attempts)
+    out = prepare_out_dir(args.out, args.force)
+    path = write_augmented_root(recording, roadmap, aug, out, overwrite=args.force)
+    hits = int(aug.checks.get("n_candidates_hit_pedestrian", 0))
+    print(f"wrote {path}: occluder {aug.occluder_id} and pedestrian {aug.pedestrian_id} around "
+          f"target {aug.target_id} at frame0 {aug.frame0} (attempt {aug.attempts}); pedestrian "
+          f"unseen by the target, {hits} of its candidates hit it; data root: {out}")
+    return 0

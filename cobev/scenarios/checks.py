@@ -1,0 +1,114 @@
+"""Checks of an augmentation by re-simulation, and validation of augmentation requests.
+
+An augmentation passes when every check in ``augment.REQUIRED_CHECKS`` is True; the other
+checks are informative (DESIGN.md section 4: seen = at least one lidar ray hit).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import shapely
+
+from cobev.config import SimConfig
+from cobev.data.recording import Recording
+from cobev.data.roadmap import RoadMap
+from cobev.scenarios.augment import Augmentation, AugmentationError, apply_augmentation
+from cobev.scenarios.candidates import CandidateConfig
+from cobev.scenarios.collisions import obb_overlap
+from cobev.scenarios.identify import scenario_collisions
+from cobev.scenarios.windows import Scenario, WindowConfig, window_frames
+from cobev.sensing import seen_during
+
+_SIM = SimConfig()
+_CAND = CandidateConfig()
+_WIN = WindowConfig()
+
+
+def target_scenario(
+    recording: Recording, target_id: str, frame0: int, wcfg: WindowConfig = _WIN
+) -> Scenario:
+    """The target's window (no supporters), validating the request with clear errors."""
+    try:
+        target = recording.index_of(target_id)
+    except KeyError as err:
+        raise AugmentationError(str(err.args[0])) from None
+    obs, plan = window_frames(int(frame0), wcfg)
+    f0, f1 = recording.frame_range
+    if obs[0] < f0 or plan[-1] > f1:
+        raise AugmentationError(
+            f"frame0 {frame0} is outside recording {recording.scene}/{recording.name}: its window "
+            f"{int(obs[0])}..{int(plan[-1])} must lie in frames {f0}..{f1}"
+        )
+    if recording.is_pedestrian[target]:
+        raise AugmentationError(f"target {target_id} is a pedestrian/bicycle, not a vehicle")
+    if not recording.present_throughout(int(obs[0]), int(plan[-1]))[target]:
+        raise AugmentationError(
+            f"target {target_id} is not present throughout frames {int(obs[0])}..{int(plan[-1])} "
+            f"of {recording.scene}/{recording.name}"
+        )
+    return Scenario(recording.scene, recording.name, int(frame0), target, str(target_id), (), (),
+                    obs, plan)
+
+
+def check_augmentation(
+    recording: Recording, aug: Augmentation, roadmap: RoadMap | None = None,
+    sim_cfg: SimConfig = _SIM, cand_cfg: CandidateConfig = _CAND,
+    wcfg: WindowConfig = _WIN, margin_m: float = 0.0,
+) -> dict:
+    """Re-simulate ``recording`` + ``aug`` and report the checks (bool or float values).
+
+    ``pedestrian_unseen_by_target``: no ray of the target hits it at any observation frame;
+    ``pedestrian_collides``/``n_candidates_hit_pedestrian``: target candidates overlapping it;
+    ``spawn_clear``: added boxes overlap no existing agent at their first frame;
+    ``occluder_clear_of_target``: never overlaps the target; ``occluder_on_drivable_area``: its
+    centre stays within 1 m of the map's drivable area (True without a map);
+    ``*_clear_all_frames``: no overlap with existing agents at any frame (informative).
+    """
+    sc = target_scenario(recording, aug.target_id, aug.frame0, wcfg)
+    rec = apply_augmentation(recording, aug)
+    checks: dict = {}
+    ped = rec.index_of(aug.pedestrian_id) if aug.pedestrian_id else None
+    occ = rec.index_of(aug.occluder_id) if aug.occluder_id else None
+    seen = seen_during(rec, sc.ego, sc.obs_frames, sim_cfg.lidar)
+    col = scenario_collisions(rec, sc, cand_cfg)
+    if ped is not None:
+        checks["pedestrian_unseen_by_target"] = bool(not seen[ped])
+        k = np.flatnonzero(col.agents == ped)
+        n_hit = int(col.collides[:, k[0]].sum()) if k.size else 0
+        checks["pedestrian_collides"] = n_hit > 0
+        checks["n_candidates_hit_pedestrian"] = float(n_hit)
+        v = np.hypot(aug.pedestrian_state[:, 3], aug.pedestrian_state[:, 4])
+        checks["pedestrian_max_speed_mps"] = float(v.max()) if len(v) else 0.0
+    if occ is not None:
+        checks["occluder_seen_by_target"] = bool(seen[occ])
+    spawn, target_clear, all_clear = True, True, {}
+    for who, idx, frames in (("occluder", occ, aug.occluder_frames),
+                             ("pedestrian", ped, aug.pedestrian_frames)):
+        if idx is None:
+            continue
+        clear_all = True
+        for j, f in enumerate(frames):
+            b = rec.boxes_at(int(f))
+            me = np.flatnonzero(b.agent_index == idx)[0]
+            others = np.flatnonzero(b.agent_index != idx)
+            ov = obb_overlap(b.xy[me], b.yaw[me], b.length[me] + 2 * margin_m,
+                             b.width[me] + 2 * margin_m, b.xy[others], b.yaw[others],
+                             b.length[others], b.width[others])
+            hit = b.agent_index[others][ov]
+            if who == "occluder" and np.any(hit == sc.ego):
+                target_clear = False
+            if hit.size:
+                clear_all = False
+                if j == 0:
+                    spawn = False
+        all_clear[f"{who}_clear_all_frames"] = clear_all
+    checks["spawn_clear"] = spawn
+    checks["occluder_clear_of_target"] = target_clear
+    on_road = True
+    if roadmap is not None and occ is not None and len(roadmap.lanelets):
+        area = roadmap.drivable_area.buffer(1.0)
+        pts = shapely.points(aug.occluder_state[:, :2])
+        on_road = bool(np.all(shapely.contains(area, pts)))
+    checks["occluder_on_drivable_area"] = on_road
+    checks.update(all_clear)
+    return checks
