@@ -1,0 +1,402 @@
+"""One connected browser: its session, its scene layers, its panels, and the named callbacks.
+
+Every user action is a method ``on_*`` here; the GUI widgets call them and so do the tests.
+Each is wrapped by :func:`guarded`: an exception becomes a notification for that client and is
+logged; the server keeps running. Redraws happen inside ``server.atomic()`` so a client sees one
+consistent update.
+"""
+
+from __future__ import annotations
+
+import functools
+import logging
+import threading
+import time
+import traceback
+
+import numpy as np
+import viser
+
+from app import draw
+from app.catalog import Catalog, ScenarioEntry
+from app.layers import LAYERS, Layers, yaw_wxyz
+from app.session import T_MAX, T_MIN, Session
+
+log = logging.getLogger("cobev.app")
+
+
+def guarded(method=None, *, exclusive: bool = True):
+    """Run ``method``; on error notify the client and return None (never raise).
+
+    ``exclusive``: hold the app's lock, so one client's actions run one at a time (viser calls
+    callbacks from a thread pool).
+    """
+    if method is None:
+        return functools.partial(guarded, exclusive=exclusive)
+
+    @functools.wraps(method)
+    def wrapper(self: ClientApp, *args, **kwargs):
+        try:
+            if not exclusive:
+                return method(self, *args, **kwargs)
+            with self.lock:
+                return method(self, *args, **kwargs)
+        except Exception as exc:  # noqa: BLE001 - the server must survive any user action
+            log.warning("action %s failed: %s\n%s", method.__name__, exc, traceback.format_exc())
+            self.errors.append(f"{method.__name__}: {exc}")
+            self.notify("Action failed", f"{method.__name__}: {exc}", color="red")
+            return None
+
+    return wrapper
+
+
+class ClientApp:
+    """The dashboard of one client.
+
+    Args:
+        server: the viser server.
+        client: the client handle (its own scene and GUI).
+        catalog: the shared data catalog.
+        build_gui: build the panels (tests may drive a headless app without them).
+        settings: ``PipelineSettings`` of the session (default: the pipeline's defaults).
+    """
+
+    def __init__(
+        self,
+        server: viser.ViserServer,
+        client: viser.ClientHandle,
+        catalog: Catalog,
+        build_gui: bool = True,
+        settings=None,
+    ) -> None:
+        self.server = server
+        self.client = client
+        self.catalog = catalog
+        self.session = Session(catalog, settings)
+        self.layers: Layers | None = None
+        self.errors: list[str] = []
+        self.lock = threading.RLock()
+        self.ready = False
+        self._panel_cond = threading.Condition()
+        self._panel_dirty = False
+        self._panel_worker: threading.Thread | None = None
+        self.timings: dict[str, float] = {}
+        self.follow_ego = False
+        self.playing = False
+        self._gizmos: dict[int, viser.TransformControlsHandle] = {}
+        self._drag_pending: dict[int, tuple[float, float, float]] = {}
+        self._drag_lock = threading.Lock()
+        self.panels = None
+        if build_gui:
+            from app.panels import Panels
+
+            self.panels = Panels(self)
+
+    # ------------------------------------------------------------------ helpers
+    def notify(self, title: str, body: str, color: str | None = None) -> None:
+        try:
+            self.client.add_notification(title, body, auto_close_seconds=8.0, color=color)
+        except Exception:  # noqa: BLE001 - a closed connection must not raise again
+            log.debug("notification to a closed client dropped")
+
+    def _refresh_panels(self, what: str = "all") -> None:
+        if self.panels is None:
+            return
+        if what != "result":
+            self.panels.refresh(what)
+            return
+        # The results panel needs every mode (ego* forecasts once more): do it off the
+        # event-to-scene path, in a worker that coalesces bursts (a drag).
+        with self._panel_cond:
+            self._panel_dirty = True
+            self._panel_cond.notify()
+            if self._panel_worker is None:
+                self._panel_worker = threading.Thread(target=self._panel_loop, daemon=True)
+                self._panel_worker.start()
+
+    def _panel_loop(self) -> None:
+        while self.panels is not None:
+            with self._panel_cond:
+                while not self._panel_dirty:
+                    self._panel_cond.wait(timeout=1.0)
+                    if self.panels is None:
+                        return
+                self._panel_dirty = False
+            time.sleep(0.03)  # let the scene update go out first
+            try:
+                with self.lock:
+                    if self.panels is not None:
+                        self.panels.refresh("result")
+            except Exception as exc:  # noqa: BLE001 - keep the worker alive
+                log.warning("results panel refresh failed: %s", exc)
+
+    def flush_panels(self, timeout_s: float = 10.0) -> None:
+        """Wait until a pending results-panel refresh has run (tests)."""
+        t0 = time.monotonic()
+        while self._panel_dirty and time.monotonic() - t0 < timeout_s:
+            time.sleep(0.01)
+        with self.lock:
+            pass
+
+    # ------------------------------------------------------------------ drawing
+    def redraw(self, what: str = "all") -> None:
+        """Redraw the scene for the session's state: ``all``, ``result`` or ``frame``."""
+        t0 = time.perf_counter()
+        s = self.session
+        with s.lock:
+            view = s.frame_view()
+            result = s.result(all_modes=False)
+            with self.client.atomic():
+                if what == "all" or self.layers is None:
+                    self._reset_layers()
+                draw.frame(self.layers, view, s)
+                draw.result(self.layers, result, s, view.t)
+                if what != "frame":
+                    self._sync_gizmos()
+                if self.follow_ego:
+                    self._camera_on(
+                        view.xy[list(view.agent_index).index(s.scenario0.ego)]
+                        if s.scenario0.ego in view.agent_index
+                        else None
+                    )
+        self.timings[what] = time.perf_counter() - t0
+        if what != "frame":
+            self._refresh_panels("result")
+
+    def _reset_layers(self) -> None:
+        s = self.session
+        if self.layers is not None:
+            for h in list(self.layers.handles.values()):
+                h.remove()
+            visible = self.layers.visible
+        else:
+            visible = None
+        xmin, ymin, xmax, ymax = s.roadmap.bounds
+        origin = np.round([(xmin + xmax) / 2, (ymin + ymax) / 2])
+        self.layers = Layers(self.client.scene, origin)
+        if visible:
+            self.layers.visible.update(visible)
+        self.layers.draw_map(s.roadmap.boundaries)
+        ego = s.base.state_at(s.scenario0.ego, s.scenario0.frame0)
+        # The control panel covers the right of the page: look a little east of the ego.
+        self._camera_on(ego[:2] + [12.0, 0.0], height=75.0)
+
+    def _camera_on(self, xy, height: float | None = None) -> None:
+        if xy is None or self.layers is None:
+            return
+        p = self.layers.local(np.asarray(xy))
+        cam = self.client.camera
+        h = height if height is not None else max(float(cam.position[2] - cam.look_at[2]), 10.0)
+        cam.up_direction = (0.0, 1.0, 0.0)
+        cam.look_at = (float(p[0]), float(p[1]), 0.0)
+        cam.position = (float(p[0]), float(p[1]) - 0.01, h)
+
+    def _sync_gizmos(self) -> None:
+        """One transform control per placed agent, at its frame0 pose."""
+        s = self.session
+        placed = s.state.placed
+        for i in [i for i in self._gizmos if i >= len(placed)]:
+            self._gizmos.pop(i).remove()
+        for i, p in enumerate(placed):
+            pose = p.pose_at(s.scenario0.frame0)
+            pos = np.zeros(3)
+            pos[:2] = self.layers.local(pose[:2])
+            pos[2] = 2.0
+            if i not in self._gizmos:
+                g = self.client.scene.add_transform_controls(
+                    f"/edit/gizmo_{i}",
+                    scale=4.0,
+                    active_axes=(True, True, False),
+                    disable_sliders=True,
+                    depth_test=False,
+                    position=pos,
+                    wxyz=yaw_wxyz(pose[2]),
+                )
+                g.on_update(functools.partial(self._on_gizmo_event, i))
+                self._gizmos[i] = g
+            else:
+                self._gizmos[i].position = pos
+                self._gizmos[i].wxyz = yaw_wxyz(pose[2])
+
+    def _on_gizmo_event(self, index: int, event) -> None:
+        g = event.target
+        if getattr(event, "phase", "update") == "start":
+            self.session.begin_edit()
+            return
+        w, _, _, z = (float(v) for v in g.wxyz)
+        x, y = self.layers.origin + np.asarray(g.position[:2], dtype=float)
+        self.on_drag_placed(index, float(x), float(y), 2.0 * np.arctan2(z, w))
+
+    # ------------------------------------------------------------------ actions (named callbacks)
+    @guarded
+    def on_load(self, entry: ScenarioEntry) -> None:
+        """Open a scenario from the index."""
+        self.session.load(entry)
+        for g in self._gizmos.values():
+            g.remove()
+        self._gizmos.clear()
+        self.redraw("all")
+        self._refresh_panels("all")
+        self.ready = True
+
+    @guarded
+    def on_step_critical(self, step: int) -> None:
+        """Open the next (+1) or previous (-1) scenario of the filtered ranked list."""
+        rows = self.panels.rows() if self.panels is not None else self.catalog.entries()
+        if not rows:
+            raise ValueError("no scenario matches the filters")
+        cur = self.session.entry
+        i = rows.index(cur) if cur in rows else -1
+        self.on_load(rows[(i + step) % len(rows)])
+
+    @guarded
+    def on_time(self, t: int) -> None:
+        """Move to time offset ``t`` (frames from frame0)."""
+        self.session.set_time(t)
+        self.redraw("frame")
+
+    @guarded
+    def on_step_time(self, step: int) -> None:
+        t = self.session.t + step
+        if t > T_MAX:
+            t = T_MIN
+        elif t < T_MIN:
+            t = T_MAX
+        self.on_time(t)
+        self._refresh_panels("time")
+
+    @guarded
+    def on_toggle_comm(self, agent: int, on: bool) -> None:
+        self.session.set_comm(agent, on)
+        self.redraw("result")
+
+    @guarded
+    def on_num_comm(self, n: int) -> None:
+        self.session.set_num_comm(n)
+        self.redraw("result")
+        self._refresh_panels("comm")
+
+    @guarded
+    def on_mode(self, mode: str) -> None:
+        self.session.set_mode(mode)
+        self.redraw("result")
+
+    @guarded
+    def on_selection(self, rule: str) -> None:
+        self.session.set_selection(rule)
+        self.redraw("result")
+
+    @guarded
+    def on_extraction(self, strategy: str) -> None:
+        self.session.set_extraction(strategy)
+        self.redraw("result")
+
+    @guarded
+    def on_layer(self, layer: str, visible: bool) -> None:
+        if layer not in LAYERS:
+            raise KeyError(f"unknown layer {layer!r}")
+        self.layers.set_visible(layer, visible)
+
+    @guarded
+    def on_add_occluder(self) -> None:
+        self.session.add_occluder()
+        self.redraw("result")
+        self._refresh_panels("edit")
+
+    @guarded
+    def on_add_pedestrian(self) -> None:
+        self.session.add_pedestrian()
+        self.redraw("result")
+        self._refresh_panels("edit")
+
+    @guarded
+    def on_remove_placed(self, index: int) -> None:
+        self.session.remove_placed(index)
+        self.redraw("result")
+        self._refresh_panels("edit")
+
+    @guarded
+    def on_move_placed(self, index: int, x: float, y: float, yaw: float) -> None:
+        """Move placed agent ``index`` so its frame0 pose is (x, y, yaw), world frame."""
+        self.session.move_placed(index, x, y, yaw)
+        self.redraw("result")
+
+    @guarded(exclusive=False)
+    def on_drag_placed(self, index: int, x: float, y: float, yaw: float) -> None:
+        """A gizmo drag update: coalesced, so only the latest pose of a burst is computed."""
+        self._drag_pending[index] = (x, y, yaw)
+        while self._drag_pending:
+            if not self._drag_lock.acquire(blocking=False):
+                return  # the running drag loop picks up the pending pose
+            try:
+                while self._drag_pending:
+                    i, pose = self._drag_pending.popitem()
+                    with self.lock:
+                        self.session.move_placed(i, *pose, gesture=True)
+                        self.redraw("result")
+            finally:
+                self._drag_lock.release()
+
+    @guarded
+    def on_generate_adversarial(self, seed: int = 0) -> None:
+        aug = self.session.generate_adversarial(seed)
+        self.redraw("result")
+        self._refresh_panels("edit")
+        self.notify(
+            "Adversarial augmentation",
+            f"occluder {aug.occluder_id}, pedestrian {aug.pedestrian_id} after "
+            f"{aug.attempts} draw(s)",
+            color="green",
+        )
+
+    @guarded
+    def on_undo(self) -> None:
+        if not self.session.undo():
+            self.notify("Undo", "nothing to undo")
+            return
+        self.redraw("result")
+        self._refresh_panels("all")
+
+    @guarded
+    def on_follow_ego(self, on: bool) -> None:
+        self.follow_ego = bool(on)
+        if on:
+            self.redraw("frame")
+
+    @guarded(exclusive=False)
+    def on_play(self, on: bool) -> None:
+        """Play the window at 10 Hz in a background thread (looping), or pause."""
+        self.playing = bool(on)
+        if on and not getattr(self, "_player", None):
+            self._player = threading.Thread(target=self._play_loop, daemon=True)
+            self._player.start()
+
+    def _play_loop(self) -> None:
+        try:
+            while self.playing:
+                t0 = time.perf_counter()
+                self.on_step_time(+1)
+                time.sleep(max(0.0, 0.1 - (time.perf_counter() - t0)))
+        finally:
+            self._player = None
+
+    @guarded
+    def on_export_zip(self) -> bytes:
+        from app.export import scenario_zip
+
+        data, name = scenario_zip(self.session)
+        self.client.send_file_download(name, data)
+        return data
+
+    @guarded
+    def on_export_playback(self, fmt: str = "html") -> bytes:
+        from app.export import playback
+
+        data, name = playback(self.session, fmt)
+        self.client.send_file_download(name, data)
+        return data
+
+    def close(self) -> None:
+        """The client left: stop playback and stop touching its widgets."""
+        self.playing = False
+        self.panels = None

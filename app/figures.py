@@ -1,0 +1,63 @@
+"""The "Paper" tab: Table 1 from ``cobev evaluate`` output, Figure 4 from the identify index."""
+
+from __future__ import annotations
+
+import io
+
+import numpy as np
+
+from app.catalog import Catalog
+
+_NO_TABLE = (
+    "**Table 1** appears here once `cobev evaluate --out DIR` has run; start the dashboard "
+    "with `--results DIR` (or put `table.md` under `<root>/evaluate/`)."
+)
+
+
+def table1_markdown(catalog: Catalog) -> str:
+    """``table.md`` written by ``cobev evaluate``, or a hint where it would come from."""
+    path = catalog.output_file("table.md")
+    return path.read_text() if path is not None else _NO_TABLE
+
+
+def figure4_image(catalog: Catalog) -> np.ndarray | None:
+    """Figure 4 as an RGB image: ``histogram.png`` of ``cobev identify``, else drawn from the
+    catalog index (None while the index is still being built)."""
+    path = catalog.output_file("histogram.png")
+    if path is not None:
+        import cv2
+
+        img = cv2.imread(str(path), cv2.IMREAD_COLOR)
+        if img is not None:
+            return img[:, :, ::-1].copy()
+    if not catalog.ready:
+        return None
+    return histogram_image(catalog)
+
+
+def histogram_image(catalog: Catalog) -> np.ndarray:
+    """Counts of scenarios by candidates hitting unseen agents (log scale), original vs augmented."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    rows = catalog.entries()
+    fig, axes = plt.subplots(1, 2, figsize=(6.4, 2.6), dpi=100, sharey=True)
+    bins = np.arange(0, 66) - 0.5
+    for ax, aug, title in ((axes[0], False, "original"), (axes[1], True, "augmented")):
+        x = [e.n_collide_unseen for e in rows if e.augmented == aug]
+        if x:
+            ax.hist(x, bins=bins, color="tab:red" if aug else "tab:blue")
+            ax.set_yscale("log")
+        ax.set_title(f"{title} ({len(x)})", fontsize=9)
+        ax.set_xlabel("candidates hitting unseen agents", fontsize=8)
+    axes[0].set_ylabel("scenarios", fontsize=8)
+    fig.tight_layout()
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png")
+    plt.close(fig)
+    import cv2
+
+    img = cv2.imdecode(np.frombuffer(buf.getvalue(), np.uint8), cv2.IMREAD_COLOR)
+    return img[:, :, ::-1].copy()

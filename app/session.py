@@ -1,0 +1,357 @@
+"""Per-client session state: which scenario, what the user changed, and the cached results.
+
+The editable part is a frozen :class:`EditState`; every action returns a new one and pushes the
+old one on the undo stack. The time step is not part of it (scrubbing is not undone). Results
+come from ``cobev.pipeline.run_scenario`` (the same function the CLI uses) through a per-session
+``StageCache``: a mode switch re-runs only fusion, a communicator toggle only scores the new
+supporter, an occluder drag re-forecasts (the recording changed), a time scrub recomputes only
+that frame's scans and rasters, cached per frame.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import threading
+from dataclasses import replace
+
+import numpy as np
+
+from app.catalog import Catalog, ScenarioEntry
+from app.state import EditState, FrameView, Placed
+from cobev.data import Recording, RoadMap
+from cobev.geometry import se2_matrix, transform_poses
+from cobev.pipeline import MODES, PipelineSettings, ScenarioResult, StageCache, run_scenario
+from cobev.scenarios.augment import Augmentation, apply_augmentation
+from cobev.scenarios.windows import Scenario, eligible_vehicles, make_scenario
+from cobev.sensing import observe, seen_during
+
+#: Time offsets relative to frame0 the slider covers (observation and planning window).
+T_MIN, T_MAX = -29, 10
+MAX_COMM_CHOICES = 8
+
+
+class Session:
+    """One client's state and the calls into ``cobev`` (thread-safe: one lock per session)."""
+
+    def __init__(self, catalog: Catalog, settings: PipelineSettings | None = None) -> None:
+        self.catalog = catalog
+        self.base_settings = settings or PipelineSettings()
+        self.cache = StageCache(maxsize=1024)
+        self.lock = threading.RLock()
+        self.entry: ScenarioEntry | None = None
+        self.undo_stack: list[EditState] = []
+        self.t = 0
+        self._recordings: dict[tuple, tuple[tuple[Placed, ...], Recording]] = {}
+        self._last_tag: str | None = None
+
+    # ------------------------------------------------------------------ loading
+    def load(self, entry: ScenarioEntry) -> None:
+        """Open a scenario of the index (clears edits and the undo stack)."""
+        with self.lock:
+            rec = self.catalog.load(entry.source, entry.scene, entry.recording)
+            self.base = rec
+            self.roadmap: RoadMap = self.catalog.map(entry.source, entry.scene)
+            ego = rec.index_of(entry.ego_id)
+            self.scenario0: Scenario = make_scenario(
+                rec, entry.frame0, ego, self.catalog.window, self.catalog.seed
+            )
+            self.entry = entry
+            self.comm_choices = self._comm_choices()
+            self.state = EditState(comm=tuple(self.scenario0.comm))
+            self.undo_stack.clear()
+            self.cache.clear()
+            self._recordings.clear()
+            self.t = 0
+
+    def _comm_choices(self) -> tuple[int, ...]:
+        """Vehicles that may be switched on as supporters: present over the whole window, within
+        the communication range; the scenario's own supporters first, then by distance."""
+        sc, rec = self.scenario0, self.base
+        pool = eligible_vehicles(rec, sc.frame0, self.catalog.window)
+        pool = pool[pool != sc.ego]
+        ego_xy = rec.state_at(sc.ego, sc.frame0)[:2]
+        dist = np.array(
+            [np.linalg.norm(rec.state_at(int(a), sc.frame0)[:2] - ego_xy) for a in pool]
+        )
+        near = [
+            int(a)
+            for a in pool[np.argsort(dist, kind="stable")]
+            if np.linalg.norm(rec.state_at(int(a), sc.frame0)[:2] - ego_xy)
+            <= self.catalog.window.comm_range_m
+        ]
+        ordered = list(sc.comm) + [a for a in near if a not in sc.comm]
+        return tuple(ordered[:MAX_COMM_CHOICES])
+
+    # ------------------------------------------------------------------ derived
+    @property
+    def recording(self) -> Recording:
+        """The base recording with the placed agents added (one object per edit state)."""
+        placed = self.state.placed
+        key = tuple(id(p) for p in placed)
+        hit = self._recordings.get(key)
+        if hit is None or any(a is not b for a, b in zip(hit[0], placed, strict=True)):
+            rec = self.base
+            for p in placed:
+                rec = apply_augmentation(
+                    rec, p.augmentation(self.scenario0.ego_id, self.scenario0.frame0)
+                )
+            if len(self._recordings) > 16:
+                self._recordings.clear()
+            hit = self._recordings[key] = (placed, rec)
+        return hit[1]
+
+    @property
+    def scenario(self) -> Scenario:
+        comm = tuple(sorted(self.state.comm))
+        ids = tuple(str(self.base.track_ids[a]) for a in comm)
+        return dataclasses.replace(self.scenario0, comm=comm, comm_ids=ids)
+
+    @property
+    def settings(self) -> PipelineSettings:
+        s = self.state
+        return replace(
+            self.base_settings, mode=s.mode, selection=s.selection, extraction=s.extraction
+        )
+
+    def result(self, all_modes: bool = True) -> ScenarioResult:
+        """The pipeline's result for the current state (stages memoised in ``self.cache``).
+
+        ``all_modes=False`` computes only the chosen mode (what the scene shows); the results
+        panel then asks for every mode, reusing the cached forecasts and scores.
+        """
+        with self.lock:
+            rec, sc = self.recording, self.scenario
+            st = replace(self.settings, all_modes=all_modes)
+            key = ("result", rec, sc.comm, st)
+            return self.cache.get(key, lambda: run_scenario(rec, self.roadmap, sc, st, self.cache))
+
+    def unseen(self) -> np.ndarray:
+        """(A,) bool over the edited recording: agents the ego saw at no observation frame."""
+        rec, sc = self.recording, self.scenario0
+        seen = self.cache.get(
+            ("seen", rec, sc.ego, sc.frame0),
+            lambda: seen_during(rec, sc.ego, sc.obs_frames, self.base_settings.sim.lidar),
+        )
+        out = ~seen
+        out[sc.ego] = False  # the ego is not an agent it failed to see
+        return out
+
+    def frame_view(self, t: int | None = None) -> FrameView:
+        """Boxes, roles, scans and rasters at time offset ``t`` (default: the current one)."""
+        with self.lock:
+            t = self.t if t is None else int(t)
+            rec, sc = self.recording, self.scenario
+            key = ("frame", rec, sc.comm, t)
+            return self.cache.get(key, lambda: self._frame_view(rec, sc, t))
+
+    def _frame_view(self, rec: Recording, sc: Scenario, t: int) -> FrameView:
+        frame = int(sc.frame0 + t)
+        boxes = rec.boxes_at(frame)
+        added = set(range(self.base.num_agents, rec.num_agents))
+        comm_on, choices = set(sc.comm), set(self.comm_choices)
+        roles = tuple(
+            "ego"
+            if a == sc.ego
+            else "comm"
+            if a in comm_on
+            else "idle"
+            if a in choices
+            else "added"
+            if a in added
+            else "pedestrian"
+            if rec.is_pedestrian[a]
+            else "other"
+            for a in boxes.agent_index.tolist()
+        )
+        sensors = (sc.ego, *sc.comm)
+        scans, obs = [], []
+        present = set(boxes.agent_index.tolist())
+        for a in sensors:
+            if a in present:
+                scan, ob = self.cache.get(
+                    ("observe", rec, a, frame),
+                    lambda a=a: observe(rec, a, frame, self.base_settings.sim),
+                )
+            else:
+                scan, ob = None, None
+            scans.append(scan)
+            obs.append(ob)
+        return FrameView(
+            t,
+            frame,
+            boxes.agent_index,
+            boxes.xy,
+            boxes.yaw,
+            boxes.length,
+            boxes.width,
+            roles,
+            self.unseen()[boxes.agent_index],
+            sensors,
+            tuple(scans),
+            tuple(obs),
+        )
+
+    # ------------------------------------------------------------------ actions
+    def _push(self, new: EditState, tag: str | None = None) -> EditState:
+        """Make ``new`` current; consecutive actions with the same ``tag`` (one drag) share one
+        undo entry."""
+        with self.lock:
+            if new != self.state:
+                if tag is None or tag != self._last_tag:
+                    self.undo_stack.append(self.state)
+                    del self.undo_stack[:-100]
+                self.state = new
+            self._last_tag = tag
+            return self.state
+
+    def begin_edit(self) -> None:
+        """Start a new gesture: the next tagged action gets its own undo entry."""
+        self._last_tag = None
+
+    def undo(self) -> bool:
+        """Restore the previous edit state; False when there is nothing to undo."""
+        with self.lock:
+            if not self.undo_stack:
+                return False
+            self.state = self.undo_stack.pop()
+            self._last_tag = None
+            return True
+
+    def set_time(self, t: int) -> int:
+        self.t = int(np.clip(int(t), T_MIN, T_MAX))
+        return self.t
+
+    def set_comm(self, agent: int, on: bool) -> EditState:
+        if agent not in self.comm_choices:
+            raise ValueError(f"agent {agent} cannot communicate in this scenario")
+        comm = set(self.state.comm)
+        (comm.add if on else comm.discard)(int(agent))
+        return self._push(replace(self.state, comm=tuple(sorted(comm))))
+
+    def set_num_comm(self, n: int) -> EditState:
+        """Switch on the first ``n`` communication-capable vehicles (the rest off)."""
+        n = int(np.clip(n, 0, len(self.comm_choices)))
+        return self._push(replace(self.state, comm=tuple(sorted(self.comm_choices[:n]))))
+
+    def set_mode(self, mode: str) -> EditState:
+        if mode not in MODES:
+            raise ValueError(f"unknown mode {mode!r}; modes: {', '.join(MODES)}")
+        return self._push(replace(self.state, mode=mode))
+
+    def set_selection(self, rule: str) -> EditState:
+        from cobev.planning import SELECTION_RULES
+
+        SELECTION_RULES.get_named(rule)
+        return self._push(replace(self.state, selection=rule))
+
+    def set_extraction(self, strategy: str) -> EditState:
+        from cobev.planning import EXTRACTION_STRATEGIES
+
+        EXTRACTION_STRATEGIES.get_named(strategy)
+        return self._push(replace(self.state, extraction=strategy))
+
+    def _next_id(self, prefix: str) -> str:
+        """The smallest ``<prefix><n>`` not yet a track id of the edited recording."""
+        have = set(self.recording.track_ids.tolist())
+        n = 1
+        while f"{prefix}{n}" in have:
+            n += 1
+        return f"{prefix}{n}"
+
+    def add_occluder(self, pose: np.ndarray | None = None, size=(10.0, 2.5)) -> Placed:
+        """A parked truck over the whole window, by default 8 m ahead and 4 m left of the ego."""
+        sc = self.scenario0
+        if pose is None:
+            ego = self.base.state_at(sc.ego, sc.frame0)[:3]
+            pose = transform_poses(se2_matrix(*ego), np.array([8.0, 4.0, 0.0]))
+        frames = sc.frames
+        p = Placed(
+            "occluder",
+            self._next_id("A"),
+            frames,
+            np.tile(np.asarray(pose, float), (len(frames), 1)),
+            (float(size[0]), float(size[1])),
+        )
+        self._push(replace(self.state, placed=self.state.placed + (p,)))
+        return p
+
+    def add_pedestrian(self, pose: np.ndarray | None = None, speed_mps: float = 1.4) -> Placed:
+        """A pedestrian walking across the ego's path, by default reaching it at t = 1 s."""
+        sc = self.scenario0
+        ego = self.base.state_at(sc.ego, sc.frame0)
+        speed = float(np.hypot(ego[3], ego[4]))
+        if pose is None:
+            local = np.array([max(speed * 1.0, 3.0), 1.4 * 1.0, -np.pi / 2])
+            pose = transform_poses(se2_matrix(*ego[:3]), local)
+        frames = sc.frames
+        dt = (frames - sc.plan_frames[-1]) * 0.1
+        heading = np.array([np.cos(pose[2]), np.sin(pose[2])])
+        xy = np.asarray(pose[:2]) + dt[:, None] * speed_mps * heading
+        poses = np.concatenate([xy, np.full((len(frames), 1), pose[2])], axis=1)
+        p = Placed("pedestrian", self._next_id("PA"), frames, poses, (1.0, 1.0))
+        self._push(replace(self.state, placed=self.state.placed + (p,)))
+        return p
+
+    def move_placed(
+        self, index: int, x: float, y: float, yaw: float, gesture: bool = False
+    ) -> Placed:
+        """Move a placed agent so that its pose at frame0 is (x, y, yaw), world frame.
+
+        ``gesture``: part of one drag; the moves of a drag share one undo entry.
+        """
+        placed = list(self.state.placed)
+        placed[index] = placed[index].moved(self.scenario0.frame0, np.array([x, y, yaw], float))
+        tag = f"move:{placed[index].track_id}" if gesture else None
+        self._push(replace(self.state, placed=tuple(placed)), tag=tag)
+        return placed[index]
+
+    def remove_placed(self, index: int) -> EditState:
+        placed = list(self.state.placed)
+        placed.pop(index)
+        return self._push(replace(self.state, placed=tuple(placed)))
+
+    def generate_adversarial(self, seed: int = 0) -> Augmentation:
+        """An adversarial occluder + pedestrian for the ego (``generate_augmentation``)."""
+        from cobev.scenarios.adversary import generate_augmentation
+
+        sc = self.scenario0
+        aug = generate_augmentation(
+            self.recording,
+            self.roadmap,
+            sc.ego_id,
+            sc.frame0,
+            seed=seed,
+            sim_cfg=self.base_settings.sim,
+            wcfg=self.catalog.window,
+        )
+        new = []
+        if aug.occluder_id is not None:
+            new.append(
+                Placed(
+                    "occluder",
+                    aug.occluder_id,
+                    aug.occluder_frames,
+                    aug.occluder_state[:, :3],
+                    aug.occluder_size,
+                    "adversarial",
+                )
+            )
+        if aug.pedestrian_id is not None:
+            s = aug.pedestrian_size_m
+            new.append(
+                Placed(
+                    "pedestrian",
+                    aug.pedestrian_id,
+                    aug.pedestrian_frames,
+                    aug.pedestrian_state[:, :3],
+                    (s, s),
+                    "adversarial",
+                )
+            )
+        self._push(replace(self.state, placed=self.state.placed + tuple(new)))
+        return aug
+
+    def augmentations(self) -> list[Augmentation]:
+        """The placed agents as augmentations of the base recording (for export)."""
+        sc = self.scenario0
+        return [p.augmentation(sc.ego_id, sc.frame0) for p in self.state.placed]

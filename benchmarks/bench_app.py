@@ -1,0 +1,248 @@
+"""Dashboard latency: from a user event to the updated scene arriving at the client.
+
+A real ViserServer runs the dashboard on the synthetic root (or ``--data``); clients speak
+viser's websocket protocol (``app.headless``): they send exactly what a browser sends when a
+widget changes or a gizmo is dragged, and the clock stops when the redrawn scene node arrives
+back (``/candidates/all`` for edits, ``/agents/boxes`` for a time step). Browser rendering is
+not included. Scenario: the most critical one with ego + 3 communicators.
+
+Measured: occluder drag (every step a new pose: nothing cached, 4 agents re-forecast and
+re-scored), communicator toggle, fusion-mode switch (first visit of a state and repeats), time
+scrub one frame (first pass and repeat), and 8 concurrent clients dragging at once. Run with the
+oracle forecaster and with the CNN (same architecture as the shipped model; random weights when
+none are shipped, same cost).
+
+Usage: ``python benchmarks/bench_app.py [--data ROOT] [--repeats N]``; writes
+``benchmarks/results/app.json`` and ``app.md``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import statistics
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+
+HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE.parent))
+
+from app.catalog import Catalog  # noqa: E402
+from app.headless import HeadlessClient  # noqa: E402
+from app.server import Dashboard  # noqa: E402
+from cobev.pipeline import MODE_LABELS, PipelineSettings  # noqa: E402
+
+BARS_MS = {"edit": 100.0, "scrub": 50.0}
+
+
+def free_port() -> int:
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def ms(xs) -> dict:
+    xs = [1000.0 * x for x in xs]
+    return {
+        "median_ms": round(statistics.median(xs), 2),
+        "p90_ms": round(float(np.percentile(xs, 90)), 2),
+        "n": len(xs),
+    }
+
+
+def connect(dash: Dashboard, entry):
+    known = set(dash.apps)
+    client = HeadlessClient(dash.port)
+    app = dash.wait_for_new_app(known, timeout_s=120)
+    app.on_load(entry)
+    app.on_add_occluder()
+    gizmo = client.wait_for(lambda r: r.type == "TransformControlsMessage", since=0.0)
+    return client, app, gizmo
+
+
+def drag_once(client, app, gizmo, k: int) -> float:
+    pos = np.asarray(app._gizmos[0].position, dtype=float) + [0.25 * ((k % 8) - 4), 0.2, 0.0]
+    yaw = 0.05 * (k % 5)
+    t = client.drag(gizmo.name, pos, (np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)), gizmo.owner)
+    return client.node_received("/candidates/all", t, timeout_s=60) - t
+
+
+def single_client(dash: Dashboard, entry, repeats: int) -> dict:
+    client, app, gizmo = connect(dash, entry)
+    out = {}
+    try:
+        drag_once(client, app, gizmo, 0)  # warm-up
+        out["drag_occluder"] = ms([drag_once(client, app, gizmo, k + 1) for k in range(repeats)])
+        agent = app.session.comm_choices[0]
+        label = f"vehicle {app.session.base.track_ids[agent]}"
+        on = agent in app.session.state.comm
+        lat = []
+        for k in range(repeats):
+            t = client.set_gui(label, (not on) if k % 2 == 0 else on)
+            lat.append(client.node_received("/candidates/all", t) - t)
+        out["toggle_communicator"] = ms(lat)
+        first, again = [], []
+        for rnd in range(max(2, repeats // 5)):
+            for m in ("naive", "selective", "uncertainty", "ego", "ego*"):
+                t = client.set_gui("Fusion mode", MODE_LABELS[m])
+                (first if rnd == 0 else again).append(
+                    client.node_received("/candidates/all", t) - t
+                )
+        out["mode_switch_first_visit"] = ms(first)
+        out["mode_switch_repeat"] = ms(again)
+        out["mode_switch"] = ms(first + again)
+        cold, warm = [], []
+        for rnd in range(2):
+            for tt in range(-29, 11):
+                t = client.set_gui("Time t (frames)", tt)
+                (cold if rnd == 0 else warm).append(client.node_received("/agents/boxes", t) - t)
+        out["time_scrub_first_pass"] = ms(cold)
+        out["time_scrub_repeat"] = ms(warm)
+        out["time_scrub"] = ms(cold + warm)
+        out["supporters"] = len(app.session.state.comm)
+        out["errors"] = list(app.errors)
+    finally:
+        client.close()
+    return out
+
+
+def concurrent(dash: Dashboard, entry, n_clients: int, repeats: int) -> dict:
+    sessions = [connect(dash, entry) for _ in range(n_clients)]
+    lat: list[float] = []
+    lock = threading.Lock()
+
+    def work(i: int) -> None:
+        c, a, g = sessions[i]
+        for k in range(repeats):
+            x = drag_once(c, a, g, k + i)
+            with lock:
+                lat.append(x)
+
+    t0 = time.perf_counter()
+    threads = [threading.Thread(target=work, args=(i,)) for i in range(n_clients)]
+    for th in threads:
+        th.start()
+    for th in threads:
+        th.join()
+    wall = time.perf_counter() - t0
+    for c, _, _ in sessions:
+        c.close()
+    res = ms(lat)
+    res["edits_per_s"] = round(len(lat) / wall, 2)
+    res["clients"] = n_clients
+    return res
+
+
+def cnn_weights(tmp: Path) -> str:
+    from cobev.forecast import DEFAULT_WEIGHTS, ForecastNet, save_forecaster
+
+    if DEFAULT_WEIGHTS.is_file():
+        return ""
+    import torch
+
+    torch.manual_seed(0)
+    return str(save_forecaster(tmp / "random.pt", ForecastNet()))
+
+
+def machine() -> str:
+    cpu = platform.machine()
+    for line in Path("/proc/cpuinfo").read_text().splitlines():
+        if line.startswith("model name"):
+            cpu = line.split(":", 1)[1].strip()
+            break
+    return f"{platform.system()} {platform.machine()}, {os.cpu_count()} cores ({cpu}), Python {platform.python_version()}"
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--data", default=None, help="data root (default: the synthetic root)")
+    parser.add_argument("--repeats", type=int, default=20)
+    parser.add_argument("--clients", type=int, default=8)
+    args = parser.parse_args()
+    if args.data is None:
+        from cobev.data import default_data_root
+
+        args.data = str(default_data_root())
+    catalog = Catalog([args.data])
+    entries = [e for e in catalog.entries() if len(e.comm_ids) == 3]
+    if not entries:
+        raise SystemExit("no scenario with 3 communicators in the data")
+    entry = entries[0]
+    results = {
+        "machine": machine(),
+        "load_avg_before": os.getloadavg(),
+        "data": args.data,
+        "scenario": list(entry.__dict__.values())[1:5],
+        "bars_ms": BARS_MS,
+        "runs": {},
+    }
+    with tempfile.TemporaryDirectory() as tmp:
+        for name, settings in (
+            ("oracle", PipelineSettings(forecaster="oracle")),
+            ("cnn", PipelineSettings(forecaster="cnn", weights=cnn_weights(Path(tmp)))),
+        ):
+            dash = Dashboard(catalog, port=free_port(), settings=settings)
+            try:
+                run = single_client(dash, entry, args.repeats)
+                run["concurrent"] = concurrent(dash, entry, args.clients, max(3, args.repeats // 4))
+            finally:
+                dash.stop()
+            results["runs"][name] = run
+            print(name, json.dumps(run, indent=1))
+    results["load_avg_after"] = os.getloadavg()
+    out = HERE / "results"
+    out.mkdir(exist_ok=True)
+    (out / "app.json").write_text(json.dumps(results, indent=1))
+    (out / "app.md").write_text(markdown(results))
+    return 0
+
+
+def markdown(r: dict) -> str:
+    lines = [
+        "# app: dashboard event-to-scene latency",
+        "",
+        f"Machine: {r['machine']}; load average before/after: "
+        f"{', '.join(f'{x:.2f}' for x in r['load_avg_before'])} / "
+        f"{', '.join(f'{x:.2f}' for x in r['load_avg_after'])}.",
+        f"Data: `{r['data']}`, scenario {r['scenario']} (ego + 3 communicators). "
+        "Latency = user event sent by a websocket client until the redrawn scene node "
+        "arrives back (no browser rendering).",
+        "",
+        "| what | forecaster | median | p90 | n | bar |",
+        "| --- | --- | --- | --- | --- | --- |",
+    ]
+    rows = [
+        ("drag occluder (nothing cached)", "drag_occluder", "edit"),
+        ("toggle communicator", "toggle_communicator", "edit"),
+        ("mode switch (all)", "mode_switch", "edit"),
+        ("mode switch, first visit", "mode_switch_first_visit", "edit"),
+        ("time scrub one frame (all)", "time_scrub", "scrub"),
+        ("time scrub, first pass", "time_scrub_first_pass", "scrub"),
+    ]
+    for name, run in r["runs"].items():
+        for label, key, bar in rows:
+            m = run[key]
+            ok = "ok" if m["median_ms"] <= BARS_MS[bar] else "**over**"
+            lines.append(
+                f"| {label} | {name} | {m['median_ms']:.1f} ms | {m['p90_ms']:.1f} ms | "
+                f"{m['n']} | <= {BARS_MS[bar]:.0f} ms {ok} |"
+            )
+        c = run["concurrent"]
+        lines.append(
+            f"| {c['clients']} clients dragging at once | {name} | {c['median_ms']:.1f} ms | "
+            f"{c['p90_ms']:.1f} ms | {c['n']} | {c['edits_per_s']} edits/s served |"
+        )
+    return "\n".join(lines) + "\n"
+
+
+if __name__ == "__main__":
+    sys.exit(main())

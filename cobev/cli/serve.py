@@ -1,0 +1,47 @@
+"""``cobev serve``: the viser dashboard (app/) on a data root."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from cobev.cli.common import add_data_option
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "serve",
+        help="open the dashboard in a browser (scenarios, sensing, forecasts, fusion, edits)",
+        description=(
+            "Serve the interactive dashboard: browse scenarios ranked by criticality, see lidar "
+            "rays, shadow masks, forecasts, SDF costmaps and the 64 candidates, toggle "
+            "communicators, switch fusion modes, drag occluders, and export what you built. "
+            "Each browser gets its own session. Binds 127.0.0.1 unless --host says otherwise."
+        ),
+    )
+    add_data_option(p, multiple=True)
+    p.add_argument(
+        "--host",
+        default="127.0.0.1",
+        help="interface to bind (default 127.0.0.1: this machine only)",
+    )
+    p.add_argument("--port", type=int, default=8080, help="TCP port (default 8080)")
+    p.add_argument(
+        "--results",
+        type=Path,
+        action="append",
+        default=[],
+        metavar="DIR",
+        help="output folder of 'cobev identify' or 'cobev evaluate' (scenario index, "
+        "Figure 4, Table 1); repeatable",
+    )
+    p.set_defaults(run=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from app.server import serve
+
+    if not 0 <= args.port <= 65535:
+        raise ValueError(f"--port must be in 0..65535, got {args.port}")
+    serve(args.data, host=args.host, port=args.port, results=args.results)
+    return 0

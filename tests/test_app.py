@@ -1,0 +1,194 @@
+"""Browser-free dashboard tests: a real ViserServer on a free port, clients that speak viser's
+websocket protocol (app.headless), and the same named callbacks the GUI widgets call."""
+
+from __future__ import annotations
+
+import io
+import json
+import zipfile
+
+import numpy as np
+import pytest
+from test_app_scene import FRAME0, TEST_SETTINGS, ego_entry, free_port, road_catalog
+
+from app.headless import HeadlessClient
+from app.server import Dashboard
+from cobev.classes import BevClass
+
+
+@pytest.fixture(scope="module")
+def dash():
+    d = Dashboard(road_catalog(), port=free_port(), settings=TEST_SETTINGS)
+    yield d
+    d.stop()
+
+
+@pytest.fixture()
+def client_app(dash):
+    """One connected client and its app, on ego 1's scenario, in ego-only mode."""
+    before = set(dash.apps)
+    c = HeadlessClient(dash.port)
+    app = dash.wait_for_new_app(before)
+    app.on_load(ego_entry(dash.catalog))
+    yield c, app
+    c.close()
+
+
+def shadow_cells(app) -> int:
+    ob = app.session.frame_view().observations[0]
+    return int((ob.classes == BevClass.SHADOW).sum())
+
+
+def test_scene_has_one_node_per_layer(client_app):
+    _, app = client_app
+    names = set(app.layers.handles)
+    for node in (
+        "/map/curbstone",
+        "/agents/boxes",
+        "/agents/unseen",
+        "/rays/all",
+        "/shadow/0",
+        "/forecast/0",
+        "/sdf/0",
+        "/candidates/all",
+        "/candidates/topk",
+        "/candidates/chosen",
+    ):
+        assert node in names
+    assert app.errors == []
+    assert app.panels.results.content.count("|") > 20  # the results table is filled
+    assert "P1" in app.panels.results.content  # the hidden pedestrian is reported unseen
+
+
+def test_occluder_on_line_of_sight_changes_shadow_and_ranking(client_app):
+    _, app = client_app
+    app.on_mode("ego")
+    app.on_add_occluder()
+    s = app.session
+    far = s.recording.state_at(s.scenario0.ego, FRAME0)[:2] + [-35.0, 12.0]
+    app.on_move_placed(0, far[0], far[1], 0.0)
+    shadow0, rank0 = shadow_cells(app), s.result(all_modes=False).ranking.copy()
+    ego_xy = s.recording.state_at(s.scenario0.ego, FRAME0)[:2]
+    # Between the ego and car 3 (12 m ahead in the other lane), along the line of sight.
+    app.on_move_placed(0, ego_xy[0] + 7.0, ego_xy[1] + 1.8, 0.25)
+    assert shadow_cells(app) > shadow0 + 50
+    rank1 = s.result(all_modes=False).ranking
+    assert not np.array_equal(rank0, rank1)
+    car3 = s.recording.index_of("3")
+    assert not s.frame_view().scans[0].hit_index.tolist().count(car3)  # car 3 now hidden
+    assert app.errors == []
+    # Undo brings the previous placement back, and its ranking.
+    assert app.session.undo()
+    assert np.array_equal(s.result(all_modes=False).ranking, rank0)
+
+
+def test_real_gui_messages_switch_mode_and_toggle_communicator(client_app):
+    c, app = client_app
+    t = c.set_gui("Fusion mode", "naive (ego + all)")
+    c.node_received("/candidates/all", t)
+    assert app.session.state.mode == "naive"
+    agent = app.session.comm_choices[0]
+    label = f"vehicle {app.session.base.track_ids[agent]}"
+    on = agent in app.session.state.comm
+    t = c.set_gui(label, not on)
+    c.node_received("/candidates/all", t)
+    assert (agent in app.session.state.comm) is (not on)
+    assert len(app.session.result().links) == len(app.session.state.comm)  # naive links all
+    t = c.set_gui("Time t (frames)", 5)
+    c.node_received("/agents/boxes", t)
+    assert app.session.t == 5
+    assert app.errors == []
+
+
+def test_gizmo_drag_message_moves_the_occluder(client_app):
+    c, app = client_app
+    app.on_add_occluder()
+    gizmo = c.wait_for(lambda r: r.type == "TransformControlsMessage", since=0.0)
+    before = app.session.state.placed[0].pose_at(FRAME0).copy()
+    pos = np.asarray(app._gizmos[0].position) + [2.0, 0.0, 0.0]
+    yaw = 0.3
+    t = c.drag(gizmo.name, pos, (np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)), gizmo.owner)
+    c.node_received("/candidates/all", t)
+    after = app.session.state.placed[0].pose_at(FRAME0)
+    assert after[0] == pytest.approx(before[0] + 2.0, abs=1e-3)
+    assert after[2] == pytest.approx(yaw, abs=1e-3)
+
+
+def test_two_sessions_are_isolated(dash):
+    known = set(dash.apps)
+    c1 = HeadlessClient(dash.port)
+    a1 = dash.wait_for_new_app(known)
+    c2 = HeadlessClient(dash.port)
+    a2 = dash.wait_for_new_app(known | {a1.client.client_id})
+    try:
+        for a in (a1, a2):
+            a.on_load(ego_entry(dash.catalog))
+        a1.on_mode("ego*")
+        a1.on_add_occluder()
+        assert a2.session.state.mode != "ego*"
+        assert a2.session.state.placed == ()
+        assert a2.session.recording.num_agents == a1.session.base.num_agents
+        c1.wait_for(lambda r: r.name == "/edit/gizmo_0", since=0.0)
+        a2.on_time(1)  # a later message to c2, so anything sent before it has arrived
+        c2.node_received("/agents/boxes", since=0.0)
+        assert "/edit/gizmo_0" not in {r.name for r in c2.received}
+    finally:
+        c1.close()
+        c2.close()
+
+
+def test_failed_action_notifies_and_server_survives(client_app):
+    c, app = client_app
+    assert app.on_mode("no-such-mode") is None
+    assert app.errors and "no-such-mode" in app.errors[-1]
+    c.wait_for(lambda r: r.type == "NotificationShowMessage", since=0.0)
+    app.on_remove_placed(7)  # nothing there
+    app.on_generate_adversarial(0)  # may fail on this tiny road; must not raise either way
+    app.on_time(2)
+    assert app.session.t == 2
+
+
+def test_time_scrub_moves_boxes_and_keeps_forecast_until_its_step_changes(client_app):
+    c, app = client_app
+    import time
+
+    t0 = time.perf_counter()
+    app.on_time(-5)
+    c.node_received("/agents/boxes", t0)  # everything sent before has arrived (FIFO)
+    xy_a = app.session.frame_view().xy.copy()
+    t = c.set_gui("Time t (frames)", -4)
+    c.node_received("/agents/boxes", t)
+    assert not np.allclose(app.session.frame_view().xy, xy_a)
+    assert not [r for r in c.received if r.time >= t and r.name == "/forecast/0"]
+    app.on_time(3)
+    assert app.layers._keys["forecast"][1] == 2  # step t = 3 shown
+
+
+def test_export_zip_is_a_data_root_and_playback_is_html(client_app, tmp_path):
+    _, app = client_app
+    app.on_add_occluder()
+    app.on_add_pedestrian()
+    data = app.on_export_zip()
+    zipfile.ZipFile(io.BytesIO(data)).extractall(tmp_path)
+    (root,) = [p for p in tmp_path.iterdir() if p.is_dir()]
+    from cobev.data import DataRoot
+
+    dr = DataRoot(root)
+    rec = dr.load(dr.scenes()[0], dr.recordings(dr.scenes()[0])[0])
+    assert {"A1", "PA1"} <= set(rec.track_ids.tolist())
+    aug = json.loads((root / "augmentation.json").read_text())
+    assert aug["occluder_id"] == "A1" and aug["pedestrian_id"] == "PA1"
+    html = app.on_export_playback("html")
+    assert b"__VISER_EMBED_DATA__" in html
+    assert app.errors == []
+
+
+def test_cli_serve_parser_defaults_to_localhost():
+    import argparse
+
+    from cobev.cli import serve
+
+    parser = argparse.ArgumentParser()
+    serve.add_parser(parser.add_subparsers())
+    args = parser.parse_args(["serve", "--data", "a", "--data", "b", "--port", "0"])
+    assert args.host == "127.0.0.1" and args.port == 0 and [str(p) for p in args.data] == ["a", "b"]
