@@ -164,7 +164,8 @@ def evaluate_scenario(
     obs, poses_own = [], []
     for i, a in enumerate(agents):
         fr = obs_frames if i == 0 else np.maximum(obs_frames - lag, f_first)
-        obs.append(observation_sequence(recording, a, fr, cfg.sim))
+        # A supporter removes the ego (whose pose it received) from what it scores for it.
+        obs.append(observation_sequence(recording, a, fr, cfg.sim, ignore=() if i == 0 else (ego,)))
         poses_own.append(recording.state_at(a, int(fr[-1]))[:3].copy())
     obs.append(observation_sequence(recording, ego, obs_frames, cfg.sim, ground_truth=True))
     fcs = forecaster(np.stack(obs))

@@ -1,7 +1,9 @@
 """Observations of recorded agents: one frame, an aligned observation window, forecast targets.
 
 All three call ``cobev.sensing.raster.observe_boxes``; the agent's own box is never an
-occluder and never drawn.
+occluder and never drawn. ``ignore`` removes further agents from the scene an agent observes:
+a supporter scoring the ego's candidates ignores the ego (whose pose it received), because the
+ego's box is the planner's own body, not an obstacle on its candidates.
 """
 
 from __future__ import annotations
@@ -30,6 +32,13 @@ def agent_pose(recording: Recording, agent: int, frame: int) -> np.ndarray:
     return state[:3].copy()
 
 
+def _scene_boxes(recording: Recording, frame: int, ignore: tuple[int, ...]):
+    boxes = recording.boxes_at(int(frame))
+    if ignore:
+        boxes = boxes.select(~np.isin(boxes.agent_index, np.asarray(ignore, dtype=np.int64)))
+    return boxes
+
+
 def observe(
     recording: Recording,
     agent: int,
@@ -37,6 +46,7 @@ def observe(
     cfg: SimConfig,
     ground_truth: bool = False,
     grid_pose: np.ndarray | None = None,
+    ignore: tuple[int, ...] = (),
 ) -> tuple[LidarScan, BevObservation]:
     """What ``agent`` senses at ``frame``: its scan and BEV raster (grid at its pose by default).
 
@@ -45,7 +55,7 @@ def observe(
     """
     pose = agent_pose(recording, agent, frame)
     return observe_boxes(
-        recording.boxes_at(int(frame)),
+        _scene_boxes(recording, frame, ignore),
         pose,
         cfg,
         agent,
@@ -60,6 +70,7 @@ def observation_sequence(
     frames: np.ndarray,
     cfg: SimConfig,
     ground_truth: bool = False,
+    ignore: tuple[int, ...] = (),
 ) -> np.ndarray:
     """The forecaster's input: frame j observed from the agent's pose at ``frames[j]``,
     rasterised directly in the grid of its pose at ``frames[-1]`` (aligned, no warping).
@@ -75,7 +86,7 @@ def observation_sequence(
     out = np.empty((len(frames), *cfg.grid.size), dtype=np.uint8)
     for j, f in enumerate(frames):
         _, obs = observe_boxes(
-            recording.boxes_at(int(f)),
+            _scene_boxes(recording, int(f), ignore),
             poses[j],
             cfg,
             agent,
@@ -93,6 +104,7 @@ def future_observations(
     frames: np.ndarray,
     cfg: SimConfig,
     ground_truth: bool = False,
+    ignore: tuple[int, ...] = (),
 ) -> np.ndarray:
     """The forecast target (DESIGN.md section 4): sensor and grid held at the agent's ``frame0``
     pose, every other agent at its pose at each of ``frames``, the agent's own box excluded.
@@ -109,7 +121,7 @@ def future_observations(
     for j, f in enumerate(frames):
         recording.check_frame(int(f))
         _, obs = observe_boxes(
-            recording.boxes_at(int(f)), pose, cfg, agent, ground_truth=ground_truth
+            _scene_boxes(recording, int(f), ignore), pose, cfg, agent, ground_truth=ground_truth
         )
         out[j] = obs.classes
     return out
