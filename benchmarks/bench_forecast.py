@@ -47,9 +47,11 @@ def main() -> None:
         net_ms = timeit(lambda: model(xt), args.n)
     one_ms = timeit(lambda: forecast(model, obs), args.n)
     four_ms = timeit(lambda: forecast(model, batch), max(5, args.n // 4))
-    mach = f"{platform.machine()}, {os.cpu_count()} cores, torch {torch.__version__}, {torch.get_num_threads()} threads"
+    mach = (f"{platform.machine()}, {os.cpu_count()} cores, torch {torch.__version__}, "
+            f"{torch.get_num_threads()} threads; load average before the run {os.getloadavg()[0]:.2f} "
+            "(the machine is shared, so a load above 0 slows these numbers)")
     res = {
-        "machine": mach, "weights": args.weights or "random init", "parameters": num_parameters(model),
+        "machine": mach, "weights": args.weights or "random init (same cost as trained weights)", "parameters": num_parameters(model),
         "net_forward_ms": net_ms, "forecast_one_agent_ms": one_ms, "forecast_per_agent_batch4_ms": four_ms / 4,
         "bar_ms": 15.0,
     }

@@ -62,7 +62,8 @@ def main() -> int:
     tabs = [score_candidates(fc, d, cands, ego, ego, grid, 4.5, 1.8)] * 4
     t_fuse = median_ms(lambda: plan(tabs[0], tabs[1:], "uncertainty"), 200)
     res = {
-        "machine": f"{platform.machine()}, {__import__('os').cpu_count()} cores, Python {platform.python_version()}",
+        "machine": (f"{platform.machine()}, {__import__('os').cpu_count()} cores, Python {platform.python_version()}; "
+                    f"load average before the run {__import__('os').getloadavg()[0]:.2f} (shared machine)"),
         "sdf_10x160x160_cv2_ms": t_cv2, "sdf_10x160x160_scipy_ms": t_scipy,
         "sdf_scipy_over_cv2": t_scipy / t_cv2, "sdf_backends_max_abs_diff_m": agree,
         "extract_64x10_candidates_ms": t_extract, "fuse_uncertainty_3_supporters_ms": t_fuse,

@@ -127,3 +127,31 @@ def test_short_training_run_lowers_the_loss(tmp_path):
     assert res.history[-1]["pixel_accuracy"] > res.history[0]["pixel_accuracy"]
     assert (tmp_path / "checkpoint.pt").is_file()
     assert set(res.metrics) >= {"iou_occupied", "pixel_accuracy", "mean_class_accuracy"}
+
+
+def test_lr_schedule_follows_the_time_limit():
+    from cobev.forecast.train import lr_factor
+
+    assert lr_factor(0, 100) == pytest.approx(1.0)
+    assert lr_factor(100, 100) == pytest.approx(0.05)
+    assert lr_factor(50, 100) == pytest.approx(0.525)
+    # Half the steps but the whole time limit spent: already at the floor.
+    assert lr_factor(50, 100, elapsed_s=10.0, time_limit_s=10.0) == pytest.approx(0.05)
+    assert lr_factor(10, 100, elapsed_s=5.0, time_limit_s=10.0) == pytest.approx(0.525)
+    assert lr_factor(60, 100, elapsed_s=1.0, time_limit_s=10.0) == pytest.approx(lr_factor(60, 100))
+
+
+def test_persistence_baselines():
+    from cobev.forecast.heldout import baseline_prediction, confusions, report
+
+    x = np.array([[[[0, 1], [2, 3]]]], dtype=np.uint8)  # (1, 1, 2, 2)
+    p = baseline_prediction("persist", x, 2)
+    assert p.shape == (1, 2, 2, 2) and (p == x[:, -1:]).all()
+    q = baseline_prediction("persist_static", x, 2)
+    assert q[0, 0].tolist() == [[0, 0], [2, 3]]
+    s = ForecastSamples(x, np.repeat(x, 2, axis=1), np.zeros(1, np.int64), np.zeros(1, np.int64))
+    r = report(confusions(None, s))
+    assert r["persist"]["all_steps"]["pixel_accuracy"] == 1.0
+    assert r["persist_static"]["all_steps"]["pixel_accuracy"] == 0.75
+    with pytest.raises(KeyError):
+        baseline_prediction("nope", x, 1)

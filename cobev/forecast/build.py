@@ -18,7 +18,8 @@ from cobev.config import SimConfig
 from cobev.forecast.dataset import ForecastSamples, scenario_samples
 from cobev.forecast.model import ForecastConfig
 
-SYNTHETIC_PRESETS = ("intersection", "roundabout", "merge")
+#: Synthetic scene names (``cobev.data.synthetic.SCENES``).
+SYNTHETIC_PRESETS = ("SYN_Intersection", "SYN_Roundabout", "SYN_Merge")
 
 
 @dataclass(frozen=True)

@@ -29,7 +29,8 @@ class FitConfig:
     Attributes:
         epochs: passes over the training samples.
         batch_size: samples per step.
-        lr: Adam learning rate (cosine-decayed to 5% over the run).
+        lr: Adam learning rate (cosine-decayed to 5% over the run: steps or the time limit,
+            whichever runs out first; ``lr_factor``).
         weight_decay: Adam weight decay.
         class_weight_power: class weights = (frequency) ** -power, normalised to mean 1 over
             the classes present (0.5: inverse square root, OCCUPIED weighted up).
@@ -89,6 +90,19 @@ def class_weights(y: np.ndarray, power: float = 0.5, max_weight: float = 20.0) -
     return np.clip(w, 0.0, max_weight).astype(np.float32)
 
 
+def lr_factor(step: int, total_steps: int, elapsed_s: float = 0.0,
+              time_limit_s: float | None = None) -> float:
+    """Cosine decay to 5% over the run's progress.
+
+    Progress is the larger of the share of steps done and, under a time limit, the share of
+    the time limit spent, so a run the time limit cuts short still ends at the low rate.
+    """
+    frac = min(step, total_steps) / max(total_steps, 1)
+    if time_limit_s is not None and time_limit_s > 0:
+        frac = max(frac, min(elapsed_s / time_limit_s, 1.0))
+    return float(0.05 + 0.95 * 0.5 * (1 + np.cos(np.pi * frac)))
+
+
 def loss_fn(logits: torch.Tensor, y: torch.Tensor, weights: torch.Tensor) -> torch.Tensor:
     """Class-weighted cross-entropy over (B, T, 4, H, W) logits and (B, T, H, W) targets."""
     b, t, c, h, w = logits.shape
@@ -122,8 +136,9 @@ def fit(
     opt = torch.optim.Adam(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
     steps_per_epoch = max(1, int(np.ceil(len(train_set) / cfg.batch_size)))
     total = steps_per_epoch * cfg.epochs
+    clock = {"t0": time.perf_counter()}
     sched = torch.optim.lr_scheduler.LambdaLR(
-        opt, lambda s: 0.05 + 0.95 * 0.5 * (1 + np.cos(np.pi * min(s, total) / total))
+        opt, lambda s: lr_factor(s, total, time.perf_counter() - clock["t0"], cfg.time_limit_s)
     )
     bar = None
     if cfg.progress:
@@ -131,7 +146,7 @@ def fit(
 
         bar = tqdm(total=total, desc="train", unit="step")
     history: list[dict] = []
-    t0 = time.perf_counter()
+    t0 = clock["t0"] = time.perf_counter()
     stop = False
     for epoch in range(cfg.epochs):
         model.train()
