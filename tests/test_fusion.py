@@ -93,3 +93,22 @@ def test_raster_bytes():
     assert raster_bytes(10, 160, 160) == 10 * 160 * 160 * 4 * 2
     assert raster_bytes(10, 160, 160, "uint8") == 256_000
     assert raster_bytes(10, 160, 160, "2bit") == 64_000
+
+
+def test_normalised_uncertainty_fusion_by_hand():
+    f32 = np.float32
+    # Ego: candidate 0 min C = 10 (free), candidate 1 min C = 4; u = 1 (no occupancy, no shadow).
+    ego = ScoreTable(np.array([[10.0, 12.0], [4.0, 6.0]], f32), np.zeros(2, f32), np.zeros(2, f32),
+                     np.zeros(2, f32), np.zeros(2, f32))
+    # Supporter sees occupancy on candidate 0: min C = -2, f_o = 1, p_o = 1 -> u = 2 * 2 = 4;
+    # candidate 1 free, min C = 10, u = 1.
+    sup = ScoreTable(np.array([[-2.0, -1.0], [10.0, 10.0]], f32), np.array([1.0, 0.0], f32),
+                     np.array([1.0, 0.0], f32), np.zeros(2, f32), np.zeros(2, f32))
+    p = plan(ego, [sup], "uncertainty_norm", selected=[0])
+    # F_0 = (1 * 10 + 4 * -2) / (1 + 4) = 0.4;  F_1 = (1 * 4 + 1 * 10) / 2 = 7.
+    np.testing.assert_allclose(p.scores, [0.4, 7.0])
+    assert list(p.ranking) == [1, 0]
+    # Eq. (15) as printed: F_0 = 10 - 8 = 2, F_1 = 14.
+    np.testing.assert_allclose(plan(ego, [sup], "uncertainty", selected=[0]).scores, [2.0, 14.0])
+    # Alone, the normalised mode is the ego's own min_t C, whatever u is.
+    np.testing.assert_allclose(plan(ego, [], "uncertainty_norm").scores, [10.0, 4.0])

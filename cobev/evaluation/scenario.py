@@ -207,6 +207,8 @@ def evaluate_scenario(
         for n_com in (1, 2, 3):
             add(f"{name}[{other_rule}]", n_com, plan(ego_tab, sups[:n_com], mode, other_rule))
     add("ego+all+uncertainty", 3, plan(ego_tab, sups, "uncertainty", selected=range(len(sups))))
+    for n_com in (1, 2, 3):  # our normalised reading of Eq. (15), beside the paper's
+        add("ego+concern+uncertainty-norm", n_com, plan(ego_tab, sups[:n_com], "uncertainty_norm", cfg.rule))
     return ScenarioResult(key, np.asarray(collides, bool), len(sups), tuple(out))
 
 

@@ -2,7 +2,7 @@
 
 Agent 0 is always the ego; supporters are numbered 0..S-1 in the order given. Plug-ins by name:
 ``SELECTION_RULES`` (``argmax``, ``more_concerned``) and ``FUSION_MODES`` (``ego``, ``naive``,
-``selective``, ``uncertainty``).
+``selective``, ``uncertainty``, and our normalised reading ``uncertainty_norm``).
 
 Bytes on the channel (float32 everywhere, ``ChannelConfig``): when any supporter is involved the
 ego broadcasts its pose and speed once (x, y, yaw, speed: 16 bytes); for the modes that select,
@@ -72,6 +72,20 @@ def fuse_uncertainty(tables: Sequence[ScoreTable]) -> np.ndarray:
     return np.sum([uncertainty_weight(t) * t.min_score() for t in tables], axis=0)
 
 
+def fuse_uncertainty_normalized(tables: Sequence[ScoreTable]) -> np.ndarray:
+    """A second reading of Eq. (15), not the paper's: the u-weighted *mean* of the agents' scores,
+    F_i = sum_a u_{a,i} min_t C_{a,i} / sum_a u_{a,i}; (N,) float64.
+
+    Eq. (15) as printed multiplies every score by u, so where all agents agree a candidate is
+    safe (C > 0) a larger u (more forecast occupancy under the footprint) makes it rank *safer*.
+    Normalising keeps u's stated role, letting confident agents assert themselves over uncertain
+    ones, without rewarding occupancy; with one agent it reduces to min_t C.
+    """
+    u = np.stack([uncertainty_weight(t) for t in tables])  # Shape: (agents, N)
+    c = np.stack([t.min_score().astype(np.float64) for t in tables])
+    return np.sum(u * c, axis=0) / np.sum(u, axis=0)
+
+
 def prioritize(fused: np.ndarray) -> np.ndarray:
     """Eq. (17): candidate indices sorted by fused score, highest (safest) first.
 
@@ -103,6 +117,7 @@ for _mode in (
     FusionMode("naive", "all", fuse_sum),
     FusionMode("selective", "selected", fuse_sum),
     FusionMode("uncertainty", "selected", fuse_uncertainty, sends_weights=True),
+    FusionMode("uncertainty_norm", "selected", fuse_uncertainty_normalized, sends_weights=True),
 ):
     FUSION_MODES.register(_mode.name)(_mode)
 
