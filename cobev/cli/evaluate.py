@@ -20,12 +20,15 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     add_data_option(p)
     p.add_argument("--scene", nargs="*", default=None, metavar="NAME", help="scenes (default: all)")
     p.add_argument("--weights", type=Path, default=None, help="forecaster weights (default: assets/forecaster.pt)")
-    p.add_argument("--max-scenarios", type=int, default=None, metavar="N")
-    p.add_argument("--max-per-recording", type=int, default=200, metavar="N")
+    p.add_argument("--max-scenarios", type=int, default=None, metavar="N",
+                   help="stop after N critical scenarios in total (default: all found)")
+    p.add_argument("--max-per-recording", type=int, default=200, metavar="N",
+                   help="at most N identified critical scenarios per recording, seeded sample (default 200)")
     p.add_argument("--augment-per-recording", type=int, default=10, metavar="N",
                    help="augmentation attempts per recording (0: identified scenarios only)")
-    p.add_argument("--stride-frames", type=int, default=10)
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--stride-frames", type=int, default=10, help="frames between scenario windows (default 10 = 1 s)")
+    p.add_argument("--seed", type=int, default=0,
+                   help="seeds scenario sampling, augmentation, random baselines and noise (default 0)")
     p.add_argument("--strategy", default="min", help="costmap extraction: min, max or avg")
     p.add_argument("--rule", default="more_concerned", help="selection rule: more_concerned or argmax")
     p.add_argument("--pose-noise-m", type=float, default=0.0, metavar="X",
@@ -33,10 +36,11 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--pose-noise-deg", type=float, default=None,
                    help="std of the yaw noise (default: equal to --pose-noise-m in degrees, OpenCOOD 0.2)")
     p.add_argument("--latency-ms", type=float, default=0.0, metavar="T", help="age of supporters' data (OpenCOOD: 100)")
-    p.add_argument("--title", default="")
-    p.add_argument("--out", type=Path, required=True, metavar="DIR")
+    p.add_argument("--title", default="", help="title of table.md and the plot")
+    p.add_argument("--out", type=Path, required=True, metavar="DIR",
+                   help="output directory: table.csv, table.md, table.png, scenarios.json")
     p.add_argument("--force", action="store_true", help="overwrite files in a non-empty DIR")
-    p.add_argument("--quiet", action="store_true")
+    p.add_argument("--quiet", action="store_true", help="no progress output")
     p.set_defaults(run=run)
     return p
 

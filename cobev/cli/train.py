@@ -25,16 +25,19 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--scene", nargs="*", default=None, metavar="NAME", help="scenes of --data (default: all)")
     p.add_argument("--synthetic-seeds", type=int, default=4, metavar="K", help="synthetic training seeds 1000..1000+K-1")
     p.add_argument("--duration-s", type=float, default=120.0, help="length of each synthetic recording")
-    p.add_argument("--scenarios-per-recording", type=int, default=60)
-    p.add_argument("--epochs", type=int, default=6)
-    p.add_argument("--batch-size", type=int, default=8)
-    p.add_argument("--lr", type=float, default=3e-3)
-    p.add_argument("--val-fraction", type=float, default=0.15)
+    p.add_argument("--scenarios-per-recording", type=int, default=60, metavar="N",
+                   help="seeded sample of scenario windows per recording (default 60)")
+    p.add_argument("--epochs", type=int, default=6, help="passes over the training split (default 6)")
+    p.add_argument("--batch-size", type=int, default=8, help="samples per step (default 8)")
+    p.add_argument("--lr", type=float, default=3e-3, help="Adam learning rate, cosine-decayed (default 3e-3)")
+    p.add_argument("--val-fraction", type=float, default=0.15,
+                   help="share of samples held out (by time block) for the metrics (default 0.15)")
     p.add_argument("--time-limit-s", type=float, default=960.0, help="stop training after this long (default 16 min, so build + fit stay within 20 min)")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--out", type=Path, required=True, metavar="DIR")
+    p.add_argument("--seed", type=int, default=0, help="seeds sampling, initialisation and shuffling (default 0)")
+    p.add_argument("--out", type=Path, required=True, metavar="DIR",
+                   help="output directory: forecaster.pt, checkpoint.pt, samples.npz (cache), metrics.json")
     p.add_argument("--force", action="store_true", help="overwrite files in a non-empty DIR")
-    p.add_argument("--quiet", action="store_true")
+    p.add_argument("--quiet", action="store_true", help="no progress output")
     p.set_defaults(run=run)
     return p
 
