@@ -65,3 +65,44 @@ def test_simulate_rejects_unknown_track(interaction_root, tmp_path, capsys):
     ])
     assert rc == 2
     assert "track id 'nope' is not in recording" in capsys.readouterr().err
+
+
+@pytest.fixture(scope="module")
+def synth_root(tmp_path_factory):
+    root = tmp_path_factory.mktemp("synth") / "root"
+    assert main(["synth", "--out", str(root), "--duration-s", "20"]) == 0
+    return root
+
+
+@pytest.mark.parametrize("scene", ["SYN_Intersection", "SYN_Roundabout", "SYN_Merge"])
+def test_simulate_each_synthetic_scene(synth_root, scene, tmp_path):
+    out = tmp_path / scene
+    assert main(["simulate", "--data", str(synth_root), "--scene", scene, "--frame", "150",
+                 "--out", str(out)]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["agents"], scene
+    classes = set()
+    for agent in summary["agents"].values():
+        bev = np.load(out / agent["scan"])["bev"]
+        classes |= set(np.unique(bev).tolist())
+    # Busy synthetic traffic: every class occurs in some agent's raster.
+    assert classes == {0, 1, 2, 3}
+    assert (out / "frame.png").is_file()
+
+
+def test_simulate_reports_malformed_csv_with_file_and_line(synth_root, tmp_path, capsys):
+    import shutil
+
+    bad = tmp_path / "bad"
+    shutil.copytree(synth_root, bad)
+    csv = bad / "recorded_trackfiles" / "SYN_Merge" / "vehicle_tracks_000.csv"
+    lines = csv.read_text().splitlines()
+    fields = lines[4].split(",")
+    fields[4] = "north"  # x of the 4th data row
+    lines[4] = ",".join(fields)
+    csv.write_text("\n".join(lines) + "\n")
+    rc = main(["simulate", "--data", str(bad), "--scene", "SYN_Merge", "--frame", "5",
+               "--out", str(tmp_path / "o")])
+    assert rc == 2
+    err = capsys.readouterr().err
+    assert "vehicle_tracks_000.csv" in err and "line 5" in err and "'x'" in err
