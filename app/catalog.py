@@ -1,23 +1,31 @@
 """What the dashboard can open: data roots (or in-memory scenes) and their scenario index.
 
 A :class:`Catalog` is shared by every client of a server and never changes what it loaded
-(recordings and maps are read once and kept). The scenario index ranks every (window, ego) of
-every recording by criticality (``Criticality.n_collide_unseen``, the x axis of Figure 4). It is
-read from an identify output (``criticality.csv`` in the root, or under ``<root>/identify/``)
-when present, else built on the fly by ``cobev.scenarios.identify``, with a progress callback.
+(recordings, maps and regenerated twins are computed once and kept). The scenario index ranks
+scenarios by criticality (``Criticality.n_collide_unseen``, the x axis of Figure 4). It is read
+from an identify output (``criticality.csv`` in a results folder, the root, or under
+``<root>/identify/``) when present; else a data root gets a quick index mined on the fly with
+augmented twins (:mod:`app.index`, cached under the cache dir) and an in-memory source has every
+window identified. Rows stream in while the index is built (``snapshot``, ``wait_change``).
+An augmented twin is regenerated when opened (``twin``) from the seed ``cobev identify`` used.
 """
 
 from __future__ import annotations
 
-import csv
+import logging
 import threading
+import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
+from app import index as idx
 from cobev.data import DataRoot, Recording, RoadMap
+from cobev.scenarios import Augmentation, AugmentationError, generate_augmentation
 from cobev.scenarios.identify import identify
 from cobev.scenarios.windows import WindowConfig, make_scenarios
+
+log = logging.getLogger("cobev.app")
 
 
 @dataclass(frozen=True)
@@ -31,6 +39,9 @@ class ScenarioEntry:
         n_collide_unseen: candidates that hit an agent the ego never saw (criticality).
         n_collide: candidates that hit anything.
         augmented: the source holds an augmentation (``augmentation.json``) or the row says so.
+        n_resolvable: colliding candidates some supporter can see the obstacle of.
+        twin: the row is an augmented twin to regenerate when opened (a mined index row with
+            ``aug_ok`` = 1; False for a root that already holds its augmentation).
     """
 
     source: int
@@ -42,6 +53,8 @@ class ScenarioEntry:
     n_collide_unseen: int
     n_collide: int
     augmented: bool = False
+    n_resolvable: int = 0
+    twin: bool = False
 
     @property
     def label(self) -> str:
@@ -81,13 +94,19 @@ class Catalog:
     Args:
         sources: data root paths, ``DataRoot`` objects or ``InMemorySource`` objects.
         window: how recordings are cut into scenarios.
-        seed: supporter draw seed (same as ``cobev identify``).
+        seed: supporter and twin seed (same as ``cobev identify``).
         results: folders written by ``cobev identify --out`` / ``cobev evaluate --out``
             (``criticality.csv``, ``histogram.png``, ``table.md``), searched before the roots.
+        quick_windows: windows per recording of a quick index.
     """
 
     def __init__(
-        self, sources, window: WindowConfig | None = None, seed: int = 0, results=()
+        self,
+        sources,
+        window: WindowConfig | None = None,
+        seed: int = 0,
+        results=(),
+        quick_windows: int = idx.QUICK_WINDOWS,
     ) -> None:
         self.sources = [DataRoot(s) if isinstance(s, (str, Path)) else s for s in sources]
         if not self.sources:
@@ -95,10 +114,17 @@ class Catalog:
         self.window = window if window is not None else WindowConfig()
         self.results = [Path(r) for r in results]
         self.seed = seed
+        self.quick_windows = quick_windows
         self._lock = threading.RLock()
+        self._build_lock = threading.Lock()
+        self._changed = threading.Condition()
         self._recordings: dict[tuple[int, str, str], Recording] = {}
         self._maps: dict[tuple[int, str], RoadMap] = {}
+        self._twins: dict[ScenarioEntry, Augmentation | None] = {}
         self._entries: list[ScenarioEntry] | None = None
+        self._partial: list[ScenarioEntry] = []
+        self._index_dirs: list[Path] = []
+        self.version = 0
         self.progress = 0.0
 
     # ------------------------------------------------------------------ data
@@ -115,14 +141,40 @@ class Catalog:
                 self._maps[(source, scene)] = self.sources[source].map(scene)
             return self._maps[(source, scene)]
 
+    def twin(self, entry: ScenarioEntry) -> Augmentation | None:
+        """The augmentation of an augmented twin row, regenerated with the seed ``cobev
+        identify`` drew for it (None for an original row, or when it does not regenerate)."""
+        if not entry.twin:
+            return None
+        with self._lock:
+            if entry not in self._twins:
+                rec = self.load(entry.source, entry.scene, entry.recording)
+                seed = idx.twin_seed(
+                    self.seed, entry.scene, entry.recording, entry.frame0, entry.ego_id
+                )
+                try:
+                    aug = generate_augmentation(
+                        rec,
+                        self.map(entry.source, entry.scene),
+                        entry.ego_id,
+                        entry.frame0,
+                        seed,
+                        wcfg=self.window,
+                    )
+                except AugmentationError as exc:
+                    log.warning("twin of %s did not regenerate: %s", entry.label, exc)
+                    aug = None
+                self._twins[entry] = aug
+            return self._twins[entry]
+
     def is_augmented(self, source: int) -> bool:
         path = getattr(self.sources[source], "path", None)
         return path is not None and (Path(path) / "augmentation.json").is_file()
 
     def output_file(self, name: str) -> Path | None:
-        """The first ``name`` in the results folders, then at or under ``identify/`` /
-        ``evaluate/`` of each data root."""
-        dirs = list(self.results)
+        """The first ``name`` in the results folders, the quick-index cache, then at or under
+        ``identify/`` / ``evaluate/`` of each data root."""
+        dirs = list(self.results) + list(self._index_dirs)
         for src in self.sources:
             if getattr(src, "path", None) is not None:
                 dirs += [Path(src.path), Path(src.path) / "identify", Path(src.path) / "evaluate"]
@@ -146,7 +198,7 @@ class Catalog:
                 if p.is_file()
             ]
         scenes = set(self.sources[source].scenes())
-        return [f for f in found if scenes & _scenes_in(f)]
+        return [f for f in found if scenes & idx.scenes_in(f)]
 
     # ------------------------------------------------------------------ index
     @property
@@ -154,26 +206,53 @@ class Catalog:
         return self._entries is not None
 
     def entries(self, progress: Callable[[float], None] | None = None) -> list[ScenarioEntry]:
-        """The ranked index (built once; later calls return it at once)."""
-        with self._lock:
-            if self._entries is None:
-                self._entries = self._build(progress)
-            return self._entries
+        """The ranked index (built once, by the first caller; the others wait for it)."""
+        if self._entries is None:
+            with self._build_lock:
+                if self._entries is None:
+                    self._build(progress)
+        return self._entries
 
-    def _build(self, progress: Callable[[float], None] | None) -> list[ScenarioEntry]:
-        out: list[ScenarioEntry] = []
+    def snapshot(self) -> list[ScenarioEntry]:
+        """The ranked index as far as it is built (all of it once ``ready``)."""
+        with self._changed:
+            return list(self._entries if self._entries is not None else self._partial)
+
+    def wait_change(self, version: int, timeout_s: float = 1.0) -> int:
+        """Block until the index has grown past ``version`` (or is complete); the new version."""
+        with self._changed:
+            self._changed.wait_for(
+                lambda: self.version != version or self._entries is not None, timeout_s
+            )
+            return self.version
+
+    def _publish(self, rows: list[ScenarioEntry], progress: float, cb) -> None:
+        with self._changed:
+            self._partial = sorted(self._partial + rows, key=rank_key)
+            self.progress = progress
+            self.version += 1
+            self._changed.notify_all()
+        if cb is not None:
+            cb(progress)
+
+    def _build(self, progress: Callable[[float], None] | None) -> None:
+        t0 = time.monotonic()
         jobs = []
         for i, src in enumerate(self.sources):
             files = self.index_files(i)
             if files:
-                out += _read_index(files[0], i, self.is_augmented(i), set(src.scenes()))
+                rows = idx.read_rows(files[0])
+                self._publish(_entries(rows, i, self.is_augmented(i), set(src.scenes())), 0.0, None)
+            elif getattr(src, "path", None) is not None:
+                self._quick_index(i, src, progress)
             else:
                 jobs += [(i, sc, rec) for sc in src.scenes() for rec in src.recordings(sc)]
         for j, (i, scene, rec_name) in enumerate(jobs):
             rec = self.load(i, scene, rec_name)
+            rows = []
             for s in make_scenarios(rec, self.window, self.seed):
                 c = identify(rec, s)
-                out.append(
+                rows.append(
                     ScenarioEntry(
                         i,
                         scene,
@@ -184,28 +263,38 @@ class Catalog:
                         c.n_collide_unseen,
                         c.n_collide,
                         self.is_augmented(i),
+                        len({k for v in c.resolvable_by.values() for k in v}),
                     )
                 )
-            self.progress = (j + 1) / len(jobs)
-            if progress is not None:
-                progress(self.progress)
-        self.progress = 1.0
-        out.sort(
-            key=lambda e: (
-                -e.n_collide_unseen,
-                -e.n_collide,
-                e.source,
-                e.scene,
-                e.recording,
-                e.frame0,
-                e.ego_id,
+            self._publish(rows, (j + 1) / len(jobs), progress)
+        with self._changed:
+            self._entries = list(self._partial)
+            self.progress = 1.0
+            self.version += 1
+            self._changed.notify_all()
+        log.info("scenario index: %d rows in %.1f s", len(self._entries), time.monotonic() - t0)
+
+    def _quick_index(self, i: int, src, progress) -> None:
+        """Read the cached quick index of a data root, or mine it (streaming) and cache it."""
+        cfg = idx.quick_config(self.window, self.seed, self.quick_windows)
+        out = idx.quick_index_dir(src.path, cfg)
+        scenes = set(src.scenes())
+        if (out / "criticality.csv").is_file():
+            self._index_dirs.append(out)
+            self._publish(
+                _entries(idx.read_rows(out / "criticality.csv"), i, False, scenes), 1.0, progress
             )
-        )
-        return out
+            return
+        rows_all: list[dict] = []
+        for rows, frac in idx.quick_rows(src, str(Path(src.path).resolve()), cfg):
+            rows_all += rows
+            self._publish(_entries(rows, i, False, scenes), frac, progress)
+        if idx.save_rows(rows_all, out) is not None:
+            self._index_dirs.append(out)
 
     def filtered(self, scene: str = "all", kind: str = "all") -> list[ScenarioEntry]:
         """Entries of one scene (or all) and kind (``all``, ``original``, ``augmented``)."""
-        rows = self.entries()
+        rows = self.snapshot()
         if scene != "all":
             rows = [e for e in rows if e.scene == scene]
         if kind != "all":
@@ -216,30 +305,43 @@ class Catalog:
         return sorted({sc for src in self.sources for sc in src.scenes()})
 
 
-def _scenes_in(path: Path) -> set[str]:
-    with open(path, newline="") as fh:
-        return {row.get("scene", "") for row in csv.DictReader(fh)}
+def rank_key(e: ScenarioEntry) -> tuple:
+    return (
+        -e.n_collide_unseen,
+        -e.n_resolvable,
+        -e.n_collide,
+        e.source,
+        e.scene,
+        e.recording,
+        e.frame0,
+        e.ego_id,
+        e.augmented,
+    )
 
 
-def _read_index(path: Path, source: int, augmented: bool, scenes: set[str]) -> list[ScenarioEntry]:
+def _entries(
+    rows: list[dict], source: int, augmented: bool, scenes: set[str]
+) -> list[ScenarioEntry]:
     """Rows of a ``Criticality.to_row`` CSV (``cobev identify`` output) for ``scenes``."""
     out = []
-    with open(path, newline="") as fh:
-        for row in csv.DictReader(fh):
-            if row.get("scene") not in scenes:
-                continue
-            aug = augmented or str(row.get("augmented", "")).lower() in ("1", "true")
-            out.append(
-                ScenarioEntry(
-                    source,
-                    row["scene"],
-                    row["recording"],
-                    int(row["frame0"]),
-                    row["ego_id"],
-                    tuple(c for c in row.get("comm_ids", "").split(";") if c),
-                    int(row["n_collide_unseen"]),
-                    int(row.get("n_collide", 0) or 0),
-                    aug,
-                )
+    for row in rows:
+        if row.get("scene") not in scenes:
+            continue
+        aug_row = str(row.get("augmented", "")).lower() in ("1", "true")
+        ok = str(row.get("aug_ok", "1")).strip() not in ("0", "False", "false")
+        out.append(
+            ScenarioEntry(
+                source,
+                row["scene"],
+                row["recording"],
+                int(row["frame0"]),
+                str(row["ego_id"]),
+                tuple(c for c in str(row.get("comm_ids", "")).split(";") if c),
+                int(row["n_collide_unseen"]),
+                int(row.get("n_collide", 0) or 0),
+                augmented or aug_row,
+                int(row.get("n_resolvable", 0) or 0),
+                twin=aug_row and ok and not augmented,
             )
+        )
     return out

@@ -14,15 +14,18 @@ import threading
 import time
 import traceback
 
-import numpy as np
 import viser
 
-from app import draw
 from app.catalog import Catalog, ScenarioEntry
-from app.layers import LAYERS, Layers, yaw_wxyz
+from app.layers import LAYERS, Layers
 from app.session import T_MAX, T_MIN, Session
+from app.view import SceneView
 
 log = logging.getLogger("cobev.app")
+
+
+#: Actions that do not mean the user took over the view (see ``ClientApp.auto_follow``).
+_PASSIVE = ("on_load", "on_layer", "on_export_zip", "on_export_playback")
 
 
 def guarded(method=None, *, exclusive: bool = True):
@@ -36,6 +39,8 @@ def guarded(method=None, *, exclusive: bool = True):
 
     @functools.wraps(method)
     def wrapper(self: ClientApp, *args, **kwargs):
+        if method.__name__ not in _PASSIVE:
+            self.auto_follow = False  # the user took over: stop jumping to better scenarios
         try:
             if not exclusive:
                 return method(self, *args, **kwargs)
@@ -50,7 +55,7 @@ def guarded(method=None, *, exclusive: bool = True):
     return wrapper
 
 
-class ClientApp:
+class ClientApp(SceneView):
     """The dashboard of one client.
 
     Args:
@@ -79,9 +84,12 @@ class ClientApp:
         self.ready = False
         self._panel_cond = threading.Condition()
         self._panel_dirty = False
+        self._panel_stamp = 0.0
         self._panel_worker: threading.Thread | None = None
         self.timings: dict[str, float] = {}
         self.follow_ego = False
+        self.rays_all = False
+        self.auto_follow = False
         self.playing = False
         self._gizmos: dict[int, viser.TransformControlsHandle] = {}
         self._drag_pending: dict[int, tuple[float, float, float]] = {}
@@ -99,138 +107,12 @@ class ClientApp:
         except Exception:  # noqa: BLE001 - a closed connection must not raise again
             log.debug("notification to a closed client dropped")
 
-    def _refresh_panels(self, what: str = "all") -> None:
-        if self.panels is None:
-            return
-        if what != "result":
-            self.panels.refresh(what)
-            return
-        # The results panel needs every mode (ego* forecasts once more): do it off the
-        # event-to-scene path, in a worker that coalesces bursts (a drag).
-        with self._panel_cond:
-            self._panel_dirty = True
-            self._panel_cond.notify()
-            if self._panel_worker is None:
-                self._panel_worker = threading.Thread(target=self._panel_loop, daemon=True)
-                self._panel_worker.start()
-
-    def _panel_loop(self) -> None:
-        while self.panels is not None:
-            with self._panel_cond:
-                while not self._panel_dirty:
-                    self._panel_cond.wait(timeout=1.0)
-                    if self.panels is None:
-                        return
-                self._panel_dirty = False
-            time.sleep(0.03)  # let the scene update go out first
-            try:
-                with self.lock:
-                    if self.panels is not None:
-                        self.panels.refresh("result")
-            except Exception as exc:  # noqa: BLE001 - keep the worker alive
-                log.warning("results panel refresh failed: %s", exc)
-
-    def flush_panels(self, timeout_s: float = 10.0) -> None:
-        """Wait until a pending results-panel refresh has run (tests)."""
-        t0 = time.monotonic()
-        while self._panel_dirty and time.monotonic() - t0 < timeout_s:
-            time.sleep(0.01)
-        with self.lock:
-            pass
-
-    # ------------------------------------------------------------------ drawing
-    def redraw(self, what: str = "all") -> None:
-        """Redraw the scene for the session's state: ``all``, ``result`` or ``frame``."""
-        t0 = time.perf_counter()
-        s = self.session
-        with s.lock:
-            view = s.frame_view()
-            result = s.result(all_modes=False)
-            with self.client.atomic():
-                if what == "all" or self.layers is None:
-                    self._reset_layers()
-                draw.frame(self.layers, view, s)
-                draw.result(self.layers, result, s, view.t)
-                if what != "frame":
-                    self._sync_gizmos()
-                if self.follow_ego:
-                    self._camera_on(
-                        view.xy[list(view.agent_index).index(s.scenario0.ego)]
-                        if s.scenario0.ego in view.agent_index
-                        else None
-                    )
-        self.timings[what] = time.perf_counter() - t0
-        if what != "frame":
-            self._refresh_panels("result")
-
-    def _reset_layers(self) -> None:
-        s = self.session
-        if self.layers is not None:
-            for h in list(self.layers.handles.values()):
-                h.remove()
-            visible = self.layers.visible
-        else:
-            visible = None
-        xmin, ymin, xmax, ymax = s.roadmap.bounds
-        origin = np.round([(xmin + xmax) / 2, (ymin + ymax) / 2])
-        self.layers = Layers(self.client.scene, origin)
-        if visible:
-            self.layers.visible.update(visible)
-        self.layers.draw_map(s.roadmap.boundaries)
-        ego = s.base.state_at(s.scenario0.ego, s.scenario0.frame0)
-        # The control panel covers the right of the page: look a little east of the ego.
-        self._camera_on(ego[:2] + [12.0, 0.0], height=75.0)
-
-    def _camera_on(self, xy, height: float | None = None) -> None:
-        if xy is None or self.layers is None:
-            return
-        p = self.layers.local(np.asarray(xy))
-        cam = self.client.camera
-        h = height if height is not None else max(float(cam.position[2] - cam.look_at[2]), 10.0)
-        cam.up_direction = (0.0, 1.0, 0.0)
-        cam.look_at = (float(p[0]), float(p[1]), 0.0)
-        cam.position = (float(p[0]), float(p[1]) - 0.01, h)
-
-    def _sync_gizmos(self) -> None:
-        """One transform control per placed agent, at its frame0 pose."""
-        s = self.session
-        placed = s.state.placed
-        for i in [i for i in self._gizmos if i >= len(placed)]:
-            self._gizmos.pop(i).remove()
-        for i, p in enumerate(placed):
-            pose = p.pose_at(s.scenario0.frame0)
-            pos = np.zeros(3)
-            pos[:2] = self.layers.local(pose[:2])
-            pos[2] = 2.0
-            if i not in self._gizmos:
-                g = self.client.scene.add_transform_controls(
-                    f"/edit/gizmo_{i}",
-                    scale=4.0,
-                    active_axes=(True, True, False),
-                    disable_sliders=True,
-                    depth_test=False,
-                    position=pos,
-                    wxyz=yaw_wxyz(pose[2]),
-                )
-                g.on_update(functools.partial(self._on_gizmo_event, i))
-                self._gizmos[i] = g
-            else:
-                self._gizmos[i].position = pos
-                self._gizmos[i].wxyz = yaw_wxyz(pose[2])
-
-    def _on_gizmo_event(self, index: int, event) -> None:
-        g = event.target
-        if getattr(event, "phase", "update") == "start":
-            self.session.begin_edit()
-            return
-        w, _, _, z = (float(v) for v in g.wxyz)
-        x, y = self.layers.origin + np.asarray(g.position[:2], dtype=float)
-        self.on_drag_placed(index, float(x), float(y), 2.0 * np.arctan2(z, w))
-
     # ------------------------------------------------------------------ actions (named callbacks)
     @guarded
-    def on_load(self, entry: ScenarioEntry) -> None:
-        """Open a scenario from the index."""
+    def on_load(self, entry: ScenarioEntry, auto: bool = False) -> None:
+        """Open a scenario from the index (``auto``: opened for the user, not by them; while
+        the index is still being built, a more critical scenario replaces it)."""
+        self.auto_follow = bool(auto)
         self.session.load(entry)
         for g in self._gizmos.values():
             g.remove()
@@ -296,6 +178,15 @@ class ClientApp:
         if layer not in LAYERS:
             raise KeyError(f"unknown layer {layer!r}")
         self.layers.set_visible(layer, visible)
+        if visible and layer in ("forecast", "sdf", "labels"):
+            self.redraw("result")  # hidden layers are not kept up to date
+
+    @guarded
+    def on_rays_all(self, on: bool) -> None:
+        """Rays and shadow of every communicator switched on (default: the ego and the
+        communicators it links to)."""
+        self.rays_all = bool(on)
+        self.redraw("frame")
 
     @guarded
     def on_add_occluder(self) -> None:
@@ -399,4 +290,5 @@ class ClientApp:
     def close(self) -> None:
         """The client left: stop playback and stop touching its widgets."""
         self.playing = False
+        self.closed = True
         self.panels = None

@@ -3,19 +3,28 @@
 Drawing only: colours, subsampling, raster styling. Each call passes a content key to
 ``Layers.changed`` so unchanged layers are not re-sent (a time scrub re-sends only the boxes,
 rays and shadow masks; forecasts only when the forecast step changes).
+
+What is drawn by default (the story of a scene at a glance): the ego and its communicators
+labelled, agents the ego never saw ringed in magenta, the rays and shadow of the ego and of the
+communicators it links to (sparse and faded), and the 64 candidates coloured by fused score with
+the top-10 outlined, the chosen one in blue and colliding ones crossed.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from app.layers import COMM_PALETTE, ROLE_COLORS, Layers, class_rgba, scalar_rgba
+from app.style import COMM_PALETTE, ROLE_COLORS, class_rgba, fade, scalar_rgba
 from cobev.classes import BevClass
 
 #: Draw every n-th lidar ray (720 per sensor is more than the eye needs).
-RAY_STRIDE = 8
+RAY_STRIDE = 12
+#: How much ray colours are washed towards white.
+RAY_FADE = 0.6
 #: Nearest-neighbour upsampling of rasters so cells stay crisp in the browser.
 UPSAMPLE = 2
+#: Unseen agents farther than this from the ego are ringed but not labelled.
+LABEL_UNSEEN_M = 30.0
 
 
 def sensor_color(i: int) -> tuple[int, int, int]:
@@ -27,35 +36,61 @@ def _up(img: np.ndarray) -> np.ndarray:
     return np.repeat(np.repeat(img, UPSAMPLE, axis=0), UPSAMPLE, axis=1) if UPSAMPLE > 1 else img
 
 
-def frame(layers: Layers, view, session) -> None:
-    """Boxes, rays and shadow masks at the view's frame."""
+def _grid_size_m(session) -> tuple[float, float]:
+    grid = session.base_settings.sim.grid
+    return (grid.size[0] * grid.resolution_m, grid.size[1] * grid.resolution_m)
+
+
+def frame(layers, view, session, show: set[int] | None = None) -> None:
+    """Boxes, rays and shadow masks at the view's frame.
+
+    ``show``: sensors whose rays and shadow are drawn (default: all of ``view.sensors``).
+    """
     sensors = view.sensors
+    show = set(sensors) if show is None else set(show)
     colors = np.array([ROLE_COLORS[r] for r in view.roles], dtype=np.uint8).reshape(-1, 3)
     for i, a in enumerate(sensors[1:], start=1):  # each supporter in its own colour
         colors[view.agent_index == a] = sensor_color(i)
     layers.draw_agents(view.xy, view.yaw, view.length, view.width, colors, view.unseen)
 
     rng = session.base_settings.sim.lidar.range_m
-    segs, cols = [], []
-    for i, scan in enumerate(view.scans):
-        if scan is None:
+    segs, cols, imgs, poses = [], [], [], []
+    for i, (a, scan, ob) in enumerate(zip(sensors, view.scans, view.observations, strict=True)):
+        if scan is None or a not in show:
             continue
         end = scan.endpoints(rng)[::RAY_STRIDE]
         start = np.broadcast_to(scan.sensor_pose[:2], end.shape)
         segs.append(np.stack([start, end], axis=1))
-        cols.append(sensor_color(i))
-    layers.draw_rays(segs, cols)
-
-    grid = session.base_settings.sim.grid
-    size = (grid.size[0] * grid.resolution_m, grid.size[1] * grid.resolution_m)
-    imgs, poses = [], []
-    for i, ob in enumerate(view.observations):
-        if ob is None:
-            continue
-        c = sensor_color(i)
-        imgs.append(_up(class_rgba(ob.classes, {BevClass.SHADOW: (*c, 90)})))
+        cols.append(fade(sensor_color(i), RAY_FADE))
+        shade = (90, 90, 110, 45) if i == 0 else (*sensor_color(i), 22)
+        imgs.append(_up(class_rgba(ob.classes, {BevClass.SHADOW: shade})))
         poses.append(ob.grid_pose)
-    layers.draw_rasters("shadow", imgs, poses, size)
+    layers.draw_rays(segs, cols)
+    layers.draw_rasters("shadow", imgs, poses, _grid_size_m(session))
+
+
+def labels(layers, view, res, session) -> None:
+    """Names of the ego, its communicators (linked or not) and the nearby unseen agents."""
+    ids = session.recording.track_ids
+    where = {int(a): i for i, a in enumerate(view.agent_index)}
+    texts, xy = [], []
+    sc = res.scenario
+    if sc.ego in where:
+        texts.append(f"ego {ids[sc.ego]}")
+        xy.append(view.xy[where[sc.ego]])
+    for a in sc.comm:
+        if a in where:
+            texts.append(f"{ids[a]}: {'linked' if a in res.links else 'not linked'}")
+            xy.append(view.xy[where[a]])
+    if sc.ego in where:
+        ego_xy = view.xy[where[sc.ego]]
+        for k in np.flatnonzero(view.unseen):
+            if np.linalg.norm(view.xy[k] - ego_xy) <= LABEL_UNSEEN_M:
+                texts.append(f"{ids[view.agent_index[k]]}: unseen by ego")
+                xy.append(view.xy[k])
+    key = (tuple(texts), np.asarray(xy).round(2).tobytes())
+    if layers.changed("labels", key):
+        layers.draw_labels(texts, np.asarray(xy).reshape(-1, 2))
 
 
 def forecast_step(t: int, horizon: int) -> int:
@@ -63,14 +98,13 @@ def forecast_step(t: int, horizon: int) -> int:
     return int(np.clip(t, 1, horizon)) - 1
 
 
-def result(layers: Layers, res, session, t: int) -> None:
+def result(layers, res, session, t: int) -> None:
     """Forecasts and SDF at the step for ``t``, and the candidates coloured by fused score."""
-    grid = session.base_settings.sim.grid
-    size = (grid.size[0] * grid.resolution_m, grid.size[1] * grid.resolution_m)
+    size = _grid_size_m(session)
     agents = (res.scenario.ego, *res.scenario.comm)
     horizon = res.forecasts[agents[0]].forecast.horizon
     k = forecast_step(t, horizon)
-    if layers.changed("forecast", (res, k)):
+    if layers.visible["forecast"] and layers.changed("forecast", (res, k)):
         imgs, poses = [], []
         for i, a in enumerate(agents):
             af = res.forecasts[a]
@@ -79,13 +113,13 @@ def result(layers: Layers, res, session, t: int) -> None:
                 _up(
                     class_rgba(
                         af.forecast.M[k],
-                        {BevClass.OCCUPIED: (200, 30, 30, 170), BevClass.SHADOW: (*c, 60)},
+                        {BevClass.OCCUPIED: (200, 30, 30, 170), BevClass.SHADOW: (*c, 50)},
                     )
                 )
             )
             poses.append(af.pose)
         layers.draw_rasters("forecast", imgs, poses, size)
-    if layers.changed("sdf", (res, k)):
+    if layers.visible["sdf"] and layers.changed("sdf", (res, k)):
         af = res.forecasts[agents[0]]
         d_max = session.base_settings.d_max_m
         layers.draw_rasters(

@@ -7,15 +7,21 @@ is ignored so refreshing a widget never re-triggers an action.
 from __future__ import annotations
 
 import threading
-
-import numpy as np
+import time
 
 from app.layers import DEFAULT_HIDDEN, LAYERS
+from app.results import results_markdown
 from app.session import T_MAX, T_MIN
 from cobev.pipeline import MODE_LABELS, MODES
 from cobev.planning import EXTRACTION_STRATEGIES, SELECTION_RULES
 
 MAX_LIST = 300
+_LEGEND = (
+    "**Legend.** Boxes: red = ego, blue/purple/yellow = communicators, pale blue = could "
+    "communicate, grey = others, orange = pedestrians, dark = added. Magenta ring = never seen "
+    "by the ego. Candidates: red (worst fused score) to green (best); outlined = top-10; thick "
+    "blue = chosen; red X = collides (ground truth)."
+)
 _MODE_BY_LABEL = {v: k for k, v in MODE_LABELS.items()}
 
 
@@ -139,15 +145,34 @@ class Panels:
             for name in LAYERS:
                 box = self.gui.add_checkbox(name, name not in DEFAULT_HIDDEN)
                 box.on_update(_user(lambda e, n=name: self.app.on_layer(n, bool(e.target.value))))
+            rays = self.gui.add_checkbox(
+                "rays of every communicator",
+                False,
+                hint="default: the ego and the communicators it links to",
+            )
+            rays.on_update(_user(lambda e: self.app.on_rays_all(bool(e.target.value))))
+            self.gui.add_markdown(_LEGEND)
 
     def _figures_tab(self, tab) -> None:
         from app import figures
 
         with tab:
             self.gui.add_markdown(figures.table1_markdown(self.app.catalog))
-            img = figures.figure4_image(self.app.catalog)
-            if img is not None:
-                self.gui.add_image(img, label="Figure 4: candidates hitting unseen agents")
+            self._fig_folder = self.gui.add_folder("Figure 4", expand_by_default=True)
+        self._fig4 = None
+        self._figure4()
+
+    def _figure4(self) -> None:
+        from app import figures
+
+        if self._fig4 is not None:
+            return
+        img = figures.figure4_image(self.app.catalog)
+        if img is not None:
+            with self._fig_folder:
+                self._fig4 = self.gui.add_image(
+                    img, label="candidates hitting unseen agents (index)"
+                )
 
     # ------------------------------------------------------------------ behaviour
     def _set_play(self, on: bool) -> None:
@@ -174,17 +199,31 @@ class Panels:
         return f"#{self._rank[e]} {e.label}"
 
     def build_index(self) -> None:
-        """Build the catalog index in a thread, showing progress; then open the most critical."""
+        """Follow the catalog's index as it is built (progress bar, list), open the most
+        critical scenario as soon as there is one, and move to a more critical one while the
+        user has not touched anything (``app.auto_follow``)."""
+        threading.Thread(target=self._follow_index, daemon=True).start()
 
-        def work() -> None:
-            self.progress.visible = True
-            self.app.catalog.entries(progress=lambda f: setattr(self.progress, "value", 100.0 * f))
-            self.progress.visible = False
+    def _follow_index(self) -> None:
+        from app.catalog import rank_key
+
+        cat, app = self.app.catalog, self.app
+        self.progress.visible = not cat.ready
+        version = -1
+        while app.panels is not None:
+            version = cat.wait_change(version, timeout_s=1.0)
+            self.progress.value = 100.0 * cat.progress
+            rows = cat.snapshot()
             self.refresh("list")
-            if self.app.session.entry is None and self._rows:
-                self.app.on_load(self._rows[0])
-
-        threading.Thread(target=work, daemon=True).start()
+            cur = app.session.entry
+            if rows and (cur is None or (app.auto_follow and rank_key(rows[0]) < rank_key(cur))):
+                app.on_load(rows[0], auto=True)
+            if cat.ready:
+                break
+            time.sleep(0.3)  # refresh the list a few times a second at most
+        self.progress.visible = False
+        self.refresh("list")
+        self._figure4()
 
     def refresh(self, what: str = "all") -> None:
         """Bring widgets in line with the session (``list``, ``time``, ``comm``, ``edit``,
@@ -228,52 +267,3 @@ class Panels:
                 self.comm_boxes[a] = box
         self.num_comm.max = max(len(s.comm_choices), 1)
         self.num_comm.value = len(s.state.comm)
-
-
-def unseen_present(session) -> np.ndarray:
-    """Agents in the window (present at any of its frames, the ego excluded) the ego never saw."""
-    rec, sc = session.recording, session.scenario0
-    _, present = rec.window(sc.frames)
-    mask = session.unseen() & present.any(axis=1)
-    mask[sc.ego] = False
-    return np.flatnonzero(mask)
-
-
-def results_markdown(session) -> str:
-    """The results panel: every mode side by side, then concern, links and bytes."""
-    res = session.result()
-    sc = res.scenario
-    ids = session.recording.track_ids
-    lines = [
-        f"**{sc.scene}/{sc.recording}** frame0 {sc.frame0}, ego {sc.ego_id}, "
-        f"{int(res.colliding.sum())}/{len(res.colliding)} candidates collide",
-        "",
-        "| mode | top-1 | top-10 | links | bytes |",
-        "| --- | --- | --- | --- | --- |",
-    ]
-    for m in MODES:
-        o = res.outcomes.get(m)
-        if o is None:
-            continue
-        mark = " **(on)**" if m == res.mode else ""
-        lines.append(
-            f"| {MODE_LABELS[m]}{mark} | {100 * o.topk_collision[1]:.0f}% | "
-            f"{100 * o.topk_collision[10]:.0f}% | {o.links} | {o.bytes} |"
-        )
-    lines += ["", "| agent | role | concern w |", "| --- | --- | --- |"]
-    for a, w in res.concern.items():
-        role = "ego" if a == sc.ego else ("linked" if a in res.links else "supporter")
-        lines.append(f"| {ids[a]} | {role} | {w:.1f} |")
-    src = {af.source for af in res.forecasts.values()}
-    best = int(res.ranking[0])
-    lines += [
-        "",
-        f"Chosen candidate {best} ({'collides' if res.colliding[best] else 'safe'}); "
-        f"links: {', '.join(str(ids[a]) for a in res.links) or 'none'}; {res.bytes} bytes; "
-        f"forecaster: {', '.join(sorted(src))}",
-    ]
-    lines += [
-        "",
-        f"never seen by the ego: {', '.join(str(ids[a]) for a in unseen_present(session)) or 'none'}",
-    ]
-    return "\n".join(lines)

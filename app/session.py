@@ -17,26 +17,36 @@ from dataclasses import replace
 import numpy as np
 
 from app.catalog import Catalog, ScenarioEntry
+from app.edits import EditsMixin, placed_from_augmentation
 from app.state import EditState, FrameView, Placed
 from cobev.data import Recording, RoadMap
-from cobev.geometry import se2_matrix, transform_poses
-from cobev.pipeline import MODES, PipelineSettings, ScenarioResult, StageCache, run_scenario
-from cobev.scenarios.augment import Augmentation, apply_augmentation
+from cobev.pipeline import (
+    MODES,
+    PipelineSettings,
+    ScenarioResult,
+    StageCache,
+    run_scenario,
+    scene_observation,
+)
+from cobev.scenarios.augment import apply_augmentation
 from cobev.scenarios.windows import Scenario, eligible_vehicles, make_scenario
-from cobev.sensing import observe, seen_during
+from cobev.sensing import seen_during
 
 #: Time offsets relative to frame0 the slider covers (observation and planning window).
 T_MIN, T_MAX = -29, 10
 MAX_COMM_CHOICES = 8
 
 
-class Session:
-    """One client's state and the calls into ``cobev`` (thread-safe: one lock per session)."""
+class Session(EditsMixin):
+    """One client's state and the calls into ``cobev`` (thread-safe: one lock per session).
+
+    The placement edits (add, move, remove, generate) come from :class:`app.edits.EditsMixin`.
+    """
 
     def __init__(self, catalog: Catalog, settings: PipelineSettings | None = None) -> None:
         self.catalog = catalog
         self.base_settings = settings or PipelineSettings()
-        self.cache = StageCache(maxsize=1024)
+        self.cache = StageCache()
         self.lock = threading.RLock()
         self.entry: ScenarioEntry | None = None
         self.undo_stack: list[EditState] = []
@@ -46,8 +56,13 @@ class Session:
 
     # ------------------------------------------------------------------ loading
     def load(self, entry: ScenarioEntry) -> None:
-        """Open a scenario of the index (clears edits and the undo stack)."""
+        """Open a scenario of the index (clears edits and the undo stack).
+
+        An augmented twin of a mined index is regenerated (``Catalog.twin``) and its occluder
+        and pedestrian become placed agents: the user can drag them like their own.
+        """
         with self.lock:
+            twin = self.catalog.twin(entry)
             rec = self.catalog.load(entry.source, entry.scene, entry.recording)
             self.base = rec
             self.roadmap: RoadMap = self.catalog.map(entry.source, entry.scene)
@@ -57,7 +72,8 @@ class Session:
             )
             self.entry = entry
             self.comm_choices = self._comm_choices()
-            self.state = EditState(comm=tuple(self.scenario0.comm))
+            placed = placed_from_augmentation(twin) if twin is not None else ()
+            self.state = EditState(comm=tuple(self.scenario0.comm), placed=placed)
             self.undo_stack.clear()
             self.cache.clear()
             self._recordings.clear()
@@ -168,9 +184,8 @@ class Session:
         present = set(boxes.agent_index.tolist())
         for a in sensors:
             if a in present:
-                scan, ob = self.cache.get(
-                    ("observe", rec, a, frame),
-                    lambda a=a: observe(rec, a, frame, self.base_settings.sim),
+                scan, ob = scene_observation(
+                    rec, a, frame, self.base_settings.sim, cache=self.cache
                 )
             else:
                 scan, ob = None, None
@@ -249,109 +264,3 @@ class Session:
 
         EXTRACTION_STRATEGIES.get_named(strategy)
         return self._push(replace(self.state, extraction=strategy))
-
-    def _next_id(self, prefix: str) -> str:
-        """The smallest ``<prefix><n>`` not yet a track id of the edited recording."""
-        have = set(self.recording.track_ids.tolist())
-        n = 1
-        while f"{prefix}{n}" in have:
-            n += 1
-        return f"{prefix}{n}"
-
-    def add_occluder(self, pose: np.ndarray | None = None, size=(10.0, 2.5)) -> Placed:
-        """A parked truck over the whole window, by default 8 m ahead and 4 m left of the ego."""
-        sc = self.scenario0
-        if pose is None:
-            ego = self.base.state_at(sc.ego, sc.frame0)[:3]
-            pose = transform_poses(se2_matrix(*ego), np.array([8.0, 4.0, 0.0]))
-        frames = sc.frames
-        p = Placed(
-            "occluder",
-            self._next_id("A"),
-            frames,
-            np.tile(np.asarray(pose, float), (len(frames), 1)),
-            (float(size[0]), float(size[1])),
-        )
-        self._push(replace(self.state, placed=self.state.placed + (p,)))
-        return p
-
-    def add_pedestrian(self, pose: np.ndarray | None = None, speed_mps: float = 1.4) -> Placed:
-        """A pedestrian walking across the ego's path, by default reaching it at t = 1 s."""
-        sc = self.scenario0
-        ego = self.base.state_at(sc.ego, sc.frame0)
-        speed = float(np.hypot(ego[3], ego[4]))
-        if pose is None:
-            local = np.array([max(speed * 1.0, 3.0), 1.4 * 1.0, -np.pi / 2])
-            pose = transform_poses(se2_matrix(*ego[:3]), local)
-        frames = sc.frames
-        dt = (frames - sc.plan_frames[-1]) * 0.1
-        heading = np.array([np.cos(pose[2]), np.sin(pose[2])])
-        xy = np.asarray(pose[:2]) + dt[:, None] * speed_mps * heading
-        poses = np.concatenate([xy, np.full((len(frames), 1), pose[2])], axis=1)
-        p = Placed("pedestrian", self._next_id("PA"), frames, poses, (1.0, 1.0))
-        self._push(replace(self.state, placed=self.state.placed + (p,)))
-        return p
-
-    def move_placed(
-        self, index: int, x: float, y: float, yaw: float, gesture: bool = False
-    ) -> Placed:
-        """Move a placed agent so that its pose at frame0 is (x, y, yaw), world frame.
-
-        ``gesture``: part of one drag; the moves of a drag share one undo entry.
-        """
-        placed = list(self.state.placed)
-        placed[index] = placed[index].moved(self.scenario0.frame0, np.array([x, y, yaw], float))
-        tag = f"move:{placed[index].track_id}" if gesture else None
-        self._push(replace(self.state, placed=tuple(placed)), tag=tag)
-        return placed[index]
-
-    def remove_placed(self, index: int) -> EditState:
-        placed = list(self.state.placed)
-        placed.pop(index)
-        return self._push(replace(self.state, placed=tuple(placed)))
-
-    def generate_adversarial(self, seed: int = 0) -> Augmentation:
-        """An adversarial occluder + pedestrian for the ego (``generate_augmentation``)."""
-        from cobev.scenarios.adversary import generate_augmentation
-
-        sc = self.scenario0
-        aug = generate_augmentation(
-            self.recording,
-            self.roadmap,
-            sc.ego_id,
-            sc.frame0,
-            seed=seed,
-            sim_cfg=self.base_settings.sim,
-            wcfg=self.catalog.window,
-        )
-        new = []
-        if aug.occluder_id is not None:
-            new.append(
-                Placed(
-                    "occluder",
-                    aug.occluder_id,
-                    aug.occluder_frames,
-                    aug.occluder_state[:, :3],
-                    aug.occluder_size,
-                    "adversarial",
-                )
-            )
-        if aug.pedestrian_id is not None:
-            s = aug.pedestrian_size_m
-            new.append(
-                Placed(
-                    "pedestrian",
-                    aug.pedestrian_id,
-                    aug.pedestrian_frames,
-                    aug.pedestrian_state[:, :3],
-                    (s, s),
-                    "adversarial",
-                )
-            )
-        self._push(replace(self.state, placed=self.state.placed + tuple(new)))
-        return aug
-
-    def augmentations(self) -> list[Augmentation]:
-        """The placed agents as augmentations of the base recording (for export)."""
-        sc = self.scenario0
-        return [p.augmentation(sc.ego_id, sc.frame0) for p in self.state.placed]

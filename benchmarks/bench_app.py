@@ -6,11 +6,12 @@ widget changes or a gizmo is dragged, and the clock stops when the redrawn scene
 back (``/candidates/all`` for edits, ``/agents/boxes`` for a time step). Browser rendering is
 not included. Scenario: the most critical one with ego + 3 communicators.
 
-Measured: occluder drag (every step a new pose: nothing cached, 4 agents re-forecast and
-re-scored), communicator toggle, fusion-mode switch (first visit of a state and repeats), time
+Measured: occluder drag (every step a new pose near all four agents: their observation frames
+are re-simulated, the 4 agents re-forecast in one batched pass and re-scored from cached
+footprints), communicator toggle, fusion-mode switch (first visit of a state and repeats), time
 scrub one frame (first pass and repeat), and 8 concurrent clients dragging at once. Run with the
 oracle forecaster and with the CNN (same architecture as the shipped model; random weights when
-none are shipped, same cost).
+none are shipped, same cost). The 1-minute load average is recorded beside every figure.
 
 Usage: ``python benchmarks/bench_app.py [--data ROOT] [--repeats N]``; writes
 ``benchmarks/results/app.json`` and ``app.md``.
@@ -37,6 +38,7 @@ sys.path.insert(0, str(HERE.parent))
 from app.catalog import Catalog  # noqa: E402
 from app.headless import HeadlessClient  # noqa: E402
 from app.server import Dashboard  # noqa: E402
+from cobev.forecast import DEFAULT_WEIGHTS  # noqa: E402
 from cobev.pipeline import MODE_LABELS, PipelineSettings  # noqa: E402
 
 BARS_MS = {"edit": 100.0, "scrub": 50.0}
@@ -56,6 +58,7 @@ def ms(xs) -> dict:
         "median_ms": round(statistics.median(xs), 2),
         "p90_ms": round(float(np.percentile(xs, 90)), 2),
         "n": len(xs),
+        "load_1min": round(os.getloadavg()[0], 2),
     }
 
 
@@ -173,7 +176,10 @@ def main() -> int:
 
         args.data = str(default_data_root())
     catalog = Catalog([args.data])
-    entries = [e for e in catalog.entries() if len(e.comm_ids) == 3]
+    t0 = time.perf_counter()
+    rows = catalog.entries()
+    index_s = time.perf_counter() - t0
+    entries = [e for e in rows if len(e.comm_ids) == 3]
     if not entries:
         raise SystemExit("no scenario with 3 communicators in the data")
     entry = entries[0]
@@ -181,7 +187,9 @@ def main() -> int:
         "machine": machine(),
         "load_avg_before": os.getloadavg(),
         "data": args.data,
-        "scenario": list(entry.__dict__.values())[1:5],
+        "scenario": list(entry.__dict__.values())[1:5] + [entry.augmented],
+        "index_build_or_read_s": round(index_s, 2),
+        "weights": "assets/forecaster.pt" if DEFAULT_WEIGHTS.is_file() else "untrained",
         "bars_ms": BARS_MS,
         "runs": {},
     }
@@ -213,12 +221,13 @@ def markdown(r: dict) -> str:
         f"Machine: {r['machine']}; load average before/after: "
         f"{', '.join(f'{x:.2f}' for x in r['load_avg_before'])} / "
         f"{', '.join(f'{x:.2f}' for x in r['load_avg_after'])}.",
-        f"Data: `{r['data']}`, scenario {r['scenario']} (ego + 3 communicators). "
+        f"Data: `{r['data']}`, scenario {r['scenario']} (scene, recording, frame0, ego, "
+        f"augmented; ego + 3 communicators); CNN weights: {r['weights']}. "
         "Latency = user event sent by a websocket client until the redrawn scene node "
         "arrives back (no browser rendering).",
         "",
-        "| what | forecaster | median | p90 | n | bar |",
-        "| --- | --- | --- | --- | --- | --- |",
+        "| what | forecaster | median | p90 | n | load (1 min) | bar |",
+        "| --- | --- | --- | --- | --- | --- | --- |",
     ]
     rows = [
         ("drag occluder (nothing cached)", "drag_occluder", "edit"),
@@ -234,12 +243,13 @@ def markdown(r: dict) -> str:
             ok = "ok" if m["median_ms"] <= BARS_MS[bar] else "**over**"
             lines.append(
                 f"| {label} | {name} | {m['median_ms']:.1f} ms | {m['p90_ms']:.1f} ms | "
-                f"{m['n']} | <= {BARS_MS[bar]:.0f} ms {ok} |"
+                f"{m['n']} | {m['load_1min']:.2f} | <= {BARS_MS[bar]:.0f} ms {ok} |"
             )
         c = run["concurrent"]
         lines.append(
             f"| {c['clients']} clients dragging at once | {name} | {c['median_ms']:.1f} ms | "
-            f"{c['p90_ms']:.1f} ms | {c['n']} | {c['edits_per_s']} edits/s served |"
+            f"{c['p90_ms']:.1f} ms | {c['n']} | {c['load_1min']:.2f} | "
+            f"{c['edits_per_s']} edits/s served |"
         )
     return "\n".join(lines) + "\n"
 

@@ -9,8 +9,17 @@ top-k collision outcome of every mode side by side (ground-truth collisions of t
 
 Built only from the public functions of ``cobev.sensing``, ``cobev.scenarios``,
 ``cobev.forecast`` and ``cobev.planning``. Every stage is pure; an optional :class:`StageCache`
-memoises stage outputs by their inputs (the dashboard keeps one per session so that a mode switch
-re-runs only the fusion, and a time scrub nothing at all).
+memoises stage outputs by the *values* they depend on, so an edit re-runs only what it touched:
+
+- one observation frame of one agent is keyed by the boxes that can reach its lidar (centre
+  within range + half the box diagonal; sensing/README): an occluder dragged far from an agent
+  at a frame leaves that frame's raster cached;
+- a forecast is keyed by its input frames; the forecasts to (re)compute in one call run as one
+  batched forward pass of the CNN;
+- the ego's footprint in an agent's grid (Eq. 5 + the cells under the box) depends only on the
+  two poses and the candidate set, so it is computed once and reused across every drag, toggle
+  and mode switch; the scores (Eq. 6-10) gather from it;
+- a mode switch re-runs only selection and fusion, a time scrub nothing at all.
 """
 
 from __future__ import annotations
@@ -18,7 +27,7 @@ from __future__ import annotations
 import functools
 import threading
 from collections import OrderedDict
-from collections.abc import Callable, Hashable
+from collections.abc import Callable, Hashable, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -29,12 +38,27 @@ from cobev.data.recording import Recording
 from cobev.data.roadmap import RoadMap
 from cobev.forecast import Forecast, forecast, ground_truth_forecast, load_forecaster
 from cobev.geometry import se2_matrix, transform_poses
-from cobev.planning import D_MAX_M, ScoreTable, plan, score_candidates, sdf
+from cobev.planning import (
+    D_MAX_M,
+    EXTRACTION_STRATEGIES,
+    ScoreTable,
+    candidates_in_agent_frame,
+    footprint_cells,
+    plan,
+    sdf,
+)
 from cobev.planning import concern as concern_of
+from cobev.planning.extract import (
+    extract_avg,
+    footprint_occupied_confidence,
+    footprint_occupied_max,
+    footprint_shadow_confidence,
+    footprint_shadow_sum,
+)
 from cobev.scenarios.candidates import CandidateConfig, make_candidates
 from cobev.scenarios.identify import scenario_collisions
 from cobev.scenarios.windows import Scenario
-from cobev.sensing import future_observations, observation_sequence
+from cobev.sensing import BevObservation, LidarScan, observe_boxes
 
 #: The dashboard's modes: the fusion registry's plus ground-truth vision (ego*, Table 1).
 MODES = ("ego", "naive", "selective", "uncertainty", "ego*")
@@ -151,29 +175,77 @@ class ScenarioResult:
     outcomes: dict[str, ModeOutcome] = field(default_factory=dict)
 
 
-class StageCache:
-    """A thread-safe LRU memo of stage outputs keyed by hashable inputs (recordings by identity)."""
+#: Entries a StageCache keeps per stage (forecasts hold ~4 MB each; frames 26 kB).
+STAGE_LIMITS = {
+    "forecast": 40,
+    "result": 24,
+    "table": 400,
+    "footprint": 64,
+    "obsframe": 4096,
+    "frame": 256,
+    "collide": 32,
+}
 
-    def __init__(self, maxsize: int = 512) -> None:
+
+class StageCache:
+    """A thread-safe LRU memo of stage outputs, one LRU per stage.
+
+    Keys are tuples whose first item names the stage (``"forecast"``, ``"table"``, ...); each
+    stage keeps at most ``limits[stage]`` entries (``maxsize`` for stages not listed), so the big
+    outputs (forecasts) cannot crowd out the small ones nor grow without bound.
+    """
+
+    def __init__(self, maxsize: int = 512, limits: dict[str, int] | None = None) -> None:
         self.maxsize = maxsize
-        self._data: OrderedDict = OrderedDict()
+        self.limits = dict(STAGE_LIMITS if limits is None else limits)
+        self._data: dict[object, OrderedDict] = {}
         self._lock = threading.Lock()
 
+    def _lru(self, key: Hashable) -> OrderedDict:
+        stage = key[0] if isinstance(key, tuple) and key and isinstance(key[0], str) else None
+        return self._data.setdefault(stage, OrderedDict())
+
+    def peek(self, key: Hashable, default=None):
+        """The cached value of ``key`` (made most recent), or ``default``."""
+        with self._lock:
+            lru = self._lru(key)
+            if key in lru:
+                lru.move_to_end(key)
+                return lru[key]
+        return default
+
+    def put(self, key: Hashable, value) -> None:
+        with self._lock:
+            lru = self._lru(key)
+            lru[key] = value
+            stage = key[0] if isinstance(key, tuple) and key else None
+            limit = self.limits.get(stage, self.maxsize) if isinstance(stage, str) else self.maxsize
+            while len(lru) > limit:
+                lru.popitem(last=False)
+
     def get(self, key: Hashable, compute: Callable[[], object]):
-        with self._lock:
-            if key in self._data:
-                self._data.move_to_end(key)
-                return self._data[key]
-        value = compute()
-        with self._lock:
-            self._data[key] = value
-            while len(self._data) > self.maxsize:
-                self._data.popitem(last=False)
+        missing = object()
+        value = self.peek(key, missing)
+        if value is missing:
+            value = compute()
+            self.put(key, value)
         return value
+
+    def __len__(self) -> int:
+        with self._lock:
+            return sum(len(v) for v in self._data.values())
 
     def clear(self) -> None:
         with self._lock:
             self._data.clear()
+
+
+class _NoCache(StageCache):
+    def peek(self, key, default=None):
+        return default
+
+    def put(self, key, value) -> None:
+        return None
 
 
 @functools.lru_cache(maxsize=4)
@@ -192,6 +264,160 @@ def resolve_forecaster(settings: PipelineSettings) -> str:
     return "cnn"
 
 
+# ---------------------------------------------------------------------------------- sensing
+def scene_key(
+    recording: Recording,
+    frame: int,
+    sensor_xy: np.ndarray,
+    range_m: float,
+    ignore: tuple[int, ...] = (),
+) -> bytes:
+    """The boxes at ``frame`` that can change what a lidar at ``sensor_xy`` senses, as bytes.
+
+    A box whose centre is farther than ``range_m`` + half its diagonal from the sensor has no
+    point within range: no ray reaches it, it casts no shadow in range and is never drawn
+    (docs/conventions.md, Lidar and Classes). Two scenes with equal keys give equal rasters.
+    """
+    b = recording.boxes_at(int(frame))
+    d = np.hypot(b.xy[:, 0] - sensor_xy[0], b.xy[:, 1] - sensor_xy[1])
+    near = d <= range_m + 0.5 * np.hypot(b.length, b.width) + 1e-6
+    if ignore:
+        near &= ~np.isin(b.agent_index, np.asarray(ignore, dtype=np.int64))
+    cols = (b.agent_index[near].astype(np.float64), b.xy[near, 0], b.xy[near, 1], b.yaw[near])
+    return np.stack([*cols, b.length[near], b.width[near]], axis=1).tobytes()
+
+
+def scene_observation(
+    recording: Recording,
+    agent: int,
+    frame: int,
+    sim: SimConfig,
+    sensor_pose: np.ndarray | None = None,
+    grid_pose: np.ndarray | None = None,
+    ground_truth: bool = False,
+    ignore: tuple[int, ...] = (),
+    cache: StageCache | None = None,
+) -> tuple[LidarScan, BevObservation]:
+    """``agent``'s scan and raster of the scene at ``frame`` (``cobev.sensing.observe_boxes``),
+    memoised by :func:`scene_key`.
+
+    ``sensor_pose`` defaults to the agent's pose at ``frame``, ``grid_pose`` to the sensor pose.
+    ``observation_sequence`` = sensor at each frame, grid at the last; ``future_observations``
+    = sensor and grid at ``frame0``, scene at each planning frame (cobev.sensing.observe).
+    """
+    recording.check_frame(int(frame))
+    if sensor_pose is None:
+        st = recording.state_at(agent, int(frame))
+        if st is None:
+            raise ValueError(
+                f"agent {agent} (track {recording.track_ids[agent]}) is not present at frame "
+                f"{int(frame)} of {recording.scene}/{recording.name}"
+            )
+        sensor_pose = st[:3]
+    sensor_pose = np.asarray(sensor_pose, dtype=np.float64)
+    gp = None if grid_pose is None else np.asarray(grid_pose, dtype=np.float64)
+    if gp is not None and np.array_equal(gp, sensor_pose):
+        gp = None  # the same raster as the default grid: share one cache entry
+    key = (
+        "obsframe",
+        int(agent),
+        sensor_pose.tobytes(),
+        None if gp is None else gp.tobytes(),
+        bool(ground_truth),
+        tuple(ignore),
+        sim,
+        scene_key(recording, frame, sensor_pose, sim.lidar.range_m, tuple(ignore)),
+    )
+
+    def compute():
+        boxes = recording.boxes_at(int(frame))
+        if ignore:
+            boxes = boxes.select(~np.isin(boxes.agent_index, np.asarray(ignore, np.int64)))
+        return observe_boxes(
+            boxes, sensor_pose, sim, agent, grid_pose=gp, ground_truth=ground_truth
+        )
+
+    return (cache if cache is not None else _NoCache()).get(key, compute)
+
+
+def _forecast_inputs(recording, sc: Scenario, agent: int, gt: bool, source: str, settings, cache):
+    """(frame keys, lazy raster list) of one agent's forecaster input (CNN) or target (oracle)."""
+    sim = settings.sim
+    ignore = () if agent == sc.ego else (sc.ego,)
+    if source == "cnn":
+        _, fcfg = _load_model(settings.weights)
+        frames = np.asarray(sc.obs_frames)[fcfg.obs_indices(len(sc.obs_frames))]
+        poses = []
+        for f in frames:
+            st = recording.state_at(agent, int(f))
+            if st is None:
+                raise ValueError(f"agent {agent} is not present at frame {int(f)}")
+            poses.append(st[:3])
+        grid = poses[-1]
+        jobs = [(int(f), p, grid) for f, p in zip(frames, poses, strict=True)]
+    else:
+        st = recording.state_at(agent, int(sc.frame0))
+        if st is None:
+            raise ValueError(f"agent {agent} is not present at frame {int(sc.frame0)}")
+        jobs = [(int(f), st[:3], None) for f in np.asarray(sc.plan_frames)]
+    return [
+        scene_observation(recording, agent, f, sim, p, g, gt, ignore, cache)[1].classes
+        for f, p, g in jobs
+    ]
+
+
+def agent_forecasts(
+    recording: Recording,
+    scenario: Scenario,
+    requests: Sequence[tuple[int, bool]],
+    settings: PipelineSettings,
+    cache: StageCache | None = None,
+) -> dict[tuple[int, bool], AgentForecast]:
+    """Eq. (1)-(4) for several (agent, ground_truth) at once: one batched CNN forward pass over
+    those whose input frames changed since they were last forecast (all of them without a cache).
+
+    ``ground_truth`` observes with no occlusion (ego*). The oracle forecaster returns the true
+    future observations from the agent's t = 0 pose (DESIGN.md section 4, forecast target).
+    A supporter removes the ego (whose pose it received) from the scene it scores for it.
+    """
+    cache = cache if cache is not None else _NoCache()
+    source = resolve_forecaster(settings)
+    out: dict[tuple[int, bool], AgentForecast] = {}
+    todo = []
+    for agent, gt in requests:
+        seq = _forecast_inputs(recording, scenario, agent, gt, source, settings, cache)
+        pose = recording.state_at(agent, scenario.frame0)[:3].copy()
+        key = (
+            "forecast",
+            source,
+            settings.weights,
+            int(agent),
+            bool(gt),
+            settings.sim,
+            settings.d_max_m,
+            pose.tobytes(),
+            tuple(id(s) for s in seq),
+        )
+        hit = cache.peek(key)
+        if hit is not None and all(a is b for a, b in zip(hit[1], seq, strict=True)):
+            out[(agent, gt)] = hit[0]
+        else:
+            todo.append((agent, gt, key, seq, pose))
+    if not todo:
+        return out
+    if source == "cnn":
+        model, _ = _load_model(settings.weights)
+        fcs = forecast(model, np.stack([np.stack(t[3]) for t in todo]))
+    else:
+        fcs = [ground_truth_forecast(np.stack(t[3])) for t in todo]
+    for (agent, gt, key, seq, pose), fc in zip(todo, fcs, strict=True):
+        d = sdf(fc.M == BevClass.OCCUPIED, settings.sim.grid.resolution_m, settings.d_max_m)
+        af = AgentForecast(agent, pose, fc, d, source)
+        cache.put(key, (af, seq))  # the rasters are kept so their ids stay unique while cached
+        out[(agent, gt)] = af
+    return out
+
+
 def agent_forecast(
     recording: Recording,
     scenario: Scenario,
@@ -199,28 +425,85 @@ def agent_forecast(
     settings: PipelineSettings,
     ground_truth: bool = False,
 ) -> AgentForecast:
-    """Eq. (1)-(4) for one agent: forecast from its aligned observations, then the SDF.
+    """Eq. (1)-(4) for one agent (see :func:`agent_forecasts`)."""
+    return agent_forecasts(recording, scenario, [(agent, ground_truth)], settings)[
+        (agent, ground_truth)
+    ]
 
-    ``ground_truth`` observes with no occlusion (ego*). The oracle forecaster returns the true
-    future observations from the agent's t = 0 pose (DESIGN.md section 4, forecast target).
+
+# ---------------------------------------------------------------------------------- scoring
+@dataclass(frozen=True, eq=False)
+class FootprintPlan:
+    """The ego's footprint cells at every candidate pose in one agent's grid (Eq. 5 + the cells
+    under the box, ``cobev.planning.footprint_cells``), as flat gather indices.
+
+    Attributes:
+        inside: (N, T, K) bool, cell centre inside the box.
+        on_grid: (N, T, K) bool, the cell exists in the grid.
+        flat: (N, T, K) int64 index into a (T, H, W) raster, raveled (off-grid cells clipped).
+        flat_p: (N, T, K) int64 index of class 0 into a (T, C, H, W) probability tensor.
+        all_on_grid: every cell is on the grid (no fill needed).
     """
-    source = resolve_forecaster(settings)
-    sim = settings.sim
-    # A supporter removes the ego (whose pose it received) from what it scores for it.
-    ignore = () if agent == scenario.ego else (scenario.ego,)
-    if source == "cnn":
-        model, fcfg = _load_model(settings.weights)
-        frames = np.asarray(scenario.obs_frames)[fcfg.obs_indices(len(scenario.obs_frames))]
-        seq = observation_sequence(recording, agent, frames, sim, ground_truth, ignore=ignore)
-        fc = forecast(model, seq)
-    else:
-        fut = future_observations(
-            recording, agent, scenario.frame0, scenario.plan_frames, sim, ground_truth, ignore=ignore
-        )
-        fc = ground_truth_forecast(fut)
-    d = sdf(fc.M == BevClass.OCCUPIED, sim.grid.resolution_m, settings.d_max_m)
-    pose = recording.state_at(agent, scenario.frame0)[:3].copy()
-    return AgentForecast(agent, pose, fc, d, source)
+
+    inside: np.ndarray
+    on_grid: np.ndarray
+    flat: np.ndarray
+    flat_p: np.ndarray
+    all_on_grid: bool
+
+
+def footprint_plan(
+    candidates_ego: np.ndarray,
+    ego_pose_world: np.ndarray,
+    agent_pose_world: np.ndarray,
+    sim: SimConfig,
+    ego_length: float,
+    ego_width: float,
+    num_classes: int = 4,
+) -> FootprintPlan:
+    """Where the ego's candidates fall in agent a's grid (Eq. 5), once per pair of poses."""
+    poses = candidates_in_agent_frame(candidates_ego, ego_pose_world, agent_pose_world)
+    fp = footprint_cells(poses, sim.grid, ego_length, ego_width)
+    h, w = sim.grid.size
+    t = np.arange(poses.shape[1])[None, :, None]
+    r = np.clip(fp.rows, 0, h - 1)
+    c = np.clip(fp.cols, 0, w - 1)
+    flat = (t * h + r) * w + c
+    flat_p = (t * num_classes * h + r) * w + c
+    return FootprintPlan(fp.inside, fp.on_grid, flat, flat_p, bool(fp.on_grid.all()))
+
+
+def _take(values: np.ndarray, idx: np.ndarray, fp: FootprintPlan, fill: float) -> np.ndarray:
+    vals = np.take(values.reshape(-1), idx)
+    return vals if fp.all_on_grid else np.where(fp.on_grid, vals, fill)
+
+
+def footprint_scores(
+    fc: Forecast,
+    sdf_maps: np.ndarray,
+    fp: FootprintPlan,
+    strategy: str = "min",
+    d_max_m: float = D_MAX_M,
+) -> ScoreTable:
+    """Eq. (6)-(10) from a precomputed footprint: the same numbers as
+    ``cobev.planning.score_candidates`` (tests/test_app_pipeline.py checks it), without
+    re-placing the footprint."""
+    reduce = EXTRACTION_STRATEGIES.get_named(strategy)
+    hw = int(np.prod(fc.M.shape[1:]))
+    C = reduce(_take(sdf_maps, fp.flat, fp, d_max_m), fp.inside)
+    m_vals = _take(fc.M, fp.flat, fp, float(BevClass.OUT_OF_RANGE))
+    m_occ = extract_avg((m_vals == BevClass.OCCUPIED).astype(np.float64), fp.inside)
+    m_sh = extract_avg((m_vals == BevClass.SHADOW).astype(np.float64), fp.inside)
+    p_occ = extract_avg(_take(fc.P, fp.flat_p + BevClass.OCCUPIED * hw, fp, 0.0), fp.inside)
+    p_sh = extract_avg(_take(fc.P, fp.flat_p + BevClass.SHADOW * hw, fp, 0.0), fp.inside)
+    f32 = np.float32
+    return ScoreTable(
+        C=C.astype(f32),
+        f_o=footprint_occupied_max(m_occ).astype(f32),
+        p_o=footprint_occupied_confidence(p_occ).astype(f32),
+        f_s=footprint_shadow_sum(m_sh).astype(f32),
+        p_s=footprint_shadow_confidence(p_sh).astype(f32),
+    )
 
 
 def candidates_ego(recording: Recording, scenario: Scenario, cfg: CandidateConfig) -> np.ndarray:
@@ -254,61 +537,36 @@ def run_scenario(
         cache: optional memo shared between calls (outputs are identical with or without).
     """
     del roadmap
-    memo = cache.get if cache is not None else (lambda _key, fn: fn())
-    sc, cfg, f0 = scenario, settings, int(scenario.frame0)
-    ego = sc.ego
+    cache = cache if cache is not None else _NoCache()
+    sc, cfg, ego = scenario, settings, scenario.ego
     agents = (ego, *sc.comm)
-    col = memo(
-        ("collide", recording, ego, f0, cfg.candidates),
+    col = cache.get(
+        ("collide", recording, ego, int(sc.frame0), cfg.candidates),
         lambda: scenario_collisions(recording, sc, cfg.candidates),
     )
     colliding = col.candidate_collides
-    cands = memo(
-        ("cands", recording, ego, f0, cfg.candidates),
-        lambda: candidates_ego(recording, sc, cfg.candidates),
-    )
-
-    def fc_of(a: int, gt: bool = False) -> AgentForecast:
-        return memo(
-            ("forecast", recording, a, f0, gt, cfg.sim, cfg.forecaster, cfg.weights, cfg.d_max_m),
-            lambda: agent_forecast(recording, sc, a, cfg, gt),
-        )
+    ego_st = recording.state_at(ego, sc.frame0)
+    ckey = ("cands", float(np.hypot(ego_st[3], ego_st[4])), cfg.candidates)
+    cands = cache.get(ckey, lambda: candidates_ego(recording, sc, cfg.candidates))
+    size = (float(recording.length[ego]), float(recording.width[ego]))
+    gt_needed = cfg.all_modes or cfg.mode == "ego*"
+    requests = [(a, False) for a in agents] + ([(ego, True)] if gt_needed else [])
+    afs = agent_forecasts(recording, sc, requests, cfg, cache)
+    ego_pose = afs[(ego, False)].pose
 
     def table_of(a: int, gt: bool = False) -> ScoreTable:
-        af = fc_of(a, gt)
+        af = afs[(a, gt)]
+        fkey = ("footprint", ego_pose.tobytes(), af.pose.tobytes(), ckey, size, cfg.sim)
+        fp = cache.get(fkey, lambda: footprint_plan(cands, ego_pose, af.pose, cfg.sim, *size))
+        # Keyed by the forecast object; the entry keeps it, so a recycled id never matches.
+        tkey = ("table", id(af), fkey, cfg.extraction, cfg.d_max_m)
+        hit = cache.peek(tkey)
+        if hit is None or hit[0] is not af:
+            hit = (af, footprint_scores(af.forecast, af.sdf, fp, cfg.extraction, cfg.d_max_m))
+            cache.put(tkey, hit)
+        return hit[1]
 
-        def compute() -> ScoreTable:
-            return score_candidates(
-                af.forecast,
-                af.sdf,
-                cands,
-                fc_of(ego).pose,
-                af.pose,
-                cfg.sim.grid,
-                float(recording.length[ego]),
-                float(recording.width[ego]),
-                cfg.extraction,
-                cfg.d_max_m,
-            )
-
-        return memo(
-            (
-                "table",
-                recording,
-                a,
-                f0,
-                gt,
-                cfg.sim,
-                cfg.forecaster,
-                cfg.weights,
-                cfg.d_max_m,
-                cfg.extraction,
-                cfg.candidates,
-            ),
-            compute,
-        )
-
-    forecasts = {a: fc_of(a) for a in agents}
+    forecasts = {a: afs[(a, False)] for a in agents}
     tables = {a: table_of(a) for a in agents}
     supporters = [tables[a] for a in sc.comm]
 
@@ -324,17 +582,16 @@ def run_scenario(
         outcomes[mode] = ModeOutcome(
             mode, topk_collision(colliding, p.ranking), len(p.links), p.bytes
         )
-    if cfg.all_modes or cfg.mode == "ego*":
-        forecasts[-1] = fc_of(ego, True)
+    if gt_needed:
+        forecasts[-1] = afs[(ego, True)]
         tables[-1] = table_of(ego, True)
     links = () if cfg.mode == "ego*" else tuple(sc.comm[i] for i in chosen.links)
     concerns = {a: concern_of(tables[a]) for a in agents}
     return ScenarioResult(
         scenario=sc,
         mode=cfg.mode,
-        candidates_world=memo(
-            ("cworld", recording, ego, f0, cfg.candidates),
-            lambda: _to_world(cands, forecasts[ego].pose),
+        candidates_world=cache.get(
+            ("cworld", ego_pose.tobytes(), ckey), lambda: _to_world(cands, ego_pose)
         ),
         colliding=colliding,
         scores=chosen.scores,

@@ -41,6 +41,9 @@ def shadow_cells(app) -> int:
 
 def test_scene_has_one_node_per_layer(client_app):
     _, app = client_app
+    assert "/forecast/0" not in app.layers.handles  # hidden by default: not drawn
+    app.on_layer("forecast", True)
+    app.on_layer("sdf", True)
     names = set(app.layers.handles)
     for node in (
         "/map/curbstone",
@@ -53,6 +56,7 @@ def test_scene_has_one_node_per_layer(client_app):
         "/candidates/all",
         "/candidates/topk",
         "/candidates/chosen",
+        "/labels/0",
     ):
         assert node in names
     assert app.errors == []
@@ -152,6 +156,7 @@ def test_time_scrub_moves_boxes_and_keeps_forecast_until_its_step_changes(client
     c, app = client_app
     import time
 
+    app.on_layer("forecast", True)
     t0 = time.perf_counter()
     app.on_time(-5)
     c.node_received("/agents/boxes", t0)  # everything sent before has arrived (FIFO)

@@ -94,10 +94,26 @@ def test_toggle_communicator_and_switch_mode_in_a_real_browser(browser_page, tmp
         dash.stop()
 
 
+def collaboration_case(catalog, settings=None, limit: int = 30):
+    """The most critical augmented scenario where the ego alone picks a colliding candidate and
+    the default mode (uncertainty-aware fusion) a safe one (else the most critical one)."""
+    from app.session import Session
+
+    rows = [e for e in catalog.entries() if e.augmented][:limit] or catalog.entries()[:1]
+    s = Session(catalog, settings)
+    for e in rows:
+        s.load(e)
+        out = s.result().outcomes
+        if out["ego"].topk_collision[1] > 0 and out[s.state.mode].topk_collision[1] == 0:
+            return e
+    return rows[0]
+
+
 def save_screenshot(
     path: str, data_root: str | None = None, width: int = 1600, height: int = 1000
 ) -> None:
-    """Write a real screenshot of the dashboard on the synthetic root (the README's picture).
+    """Write a real screenshot of the dashboard on the synthetic root (the README's picture):
+    a critical augmented scenario where talking changes the ego's choice.
 
     Usage: ``python tests/test_browser.py docs/screenshot.png [DATA_ROOT]``.
     """
@@ -107,21 +123,31 @@ def save_screenshot(
     from app.server import Dashboard
     from cobev.data import default_data_root
 
-    dash = Dashboard(Catalog([data_root or default_data_root()]), port=free_port())
+    catalog = Catalog([data_root or default_data_root()])
+    entry = collaboration_case(catalog)
+    dash = Dashboard(catalog, port=free_port())
     try:
         with sync_playwright() as p:
             browser = p.chromium.launch(executable_path=str(CHROMIUM), args=CHROMIUM_FLAGS)
             page = browser.new_page(viewport={"width": width, "height": height})
             page.goto(f"http://127.0.0.1:{dash.port}/")
             page.wait_for_function(node_js("/candidates/all"), timeout=120_000)
+            app = dash.wait_for_new_app(set(), timeout_s=60)
+            app.on_load(entry)
+            page.wait_for_function(
+                f"() => document.body.innerText.includes('ego {entry.ego_id},')", timeout=60_000
+            )
             page.get_by_role("tab", name="Talk").click()
             for close in page.locator(".mantine-Notification-closeButton").all():
                 close.click()  # the "software WebGL" notice of headless chromium
+            time.sleep(2.0)
+            app.frame_camera(app.session.result(all_modes=False))  # after the client settled
             time.sleep(3.0)
             page.screenshot(path=path)
             browser.close()
     finally:
         dash.stop()
+    print(f"{path}: {entry.label}")
 
 
 if __name__ == "__main__":

@@ -18,7 +18,7 @@ def _line_of_three() -> Recording:
     for f in (1, 2, 3):
         for a, x in enumerate((0.0, 10.0, 20.0)):
             rows.append((f, a, x))
-    frames, agents, xs = map(np.array, zip(*rows))
+    frames, agents, xs = map(np.array, zip(*rows, strict=True))
     state = np.zeros((len(rows), 5))
     state[:, 0] = xs
     return Recording.from_rows(

@@ -1,0 +1,134 @@
+"""cobev.pipeline's caches give the reference numbers: per-frame observations equal
+``observation_sequence`` / ``future_observations``, footprint scores equal ``score_candidates``,
+batched forecasts equal one-at-a-time ones, and a far occluder leaves an agent's frames cached."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+from test_app_scene import FRAME0, road_recording
+
+from cobev import pipeline as pl
+from cobev.forecast import ForecastNet, save_forecaster
+from cobev.planning import score_candidates
+from cobev.scenarios.augment import Augmentation, apply_augmentation
+from cobev.scenarios.windows import WindowConfig, make_scenario
+from cobev.sensing import future_observations, observation_sequence
+
+SIM = pl.PipelineSettings().sim
+
+
+@pytest.fixture(scope="module")
+def scenario():
+    rec = road_recording()
+    sc = make_scenario(rec, FRAME0, rec.index_of("1"), WindowConfig(), 0)
+    sc = sc.__class__(**{**sc.__dict__, "comm": (1, 2, 3), "comm_ids": ("2", "3", "4")})
+    return rec, sc
+
+
+@pytest.fixture(scope="module")
+def cnn_settings(tmp_path_factory):
+    torch.manual_seed(0)
+    path = save_forecaster(tmp_path_factory.mktemp("w") / "net.pt", ForecastNet())
+    return pl.PipelineSettings(forecaster="cnn", weights=str(path))
+
+
+def test_scene_observation_matches_sensing_reference(scenario):
+    rec, sc = scenario
+    cache = pl.StageCache()
+    for agent, ignore in ((0, ()), (2, (0,))):
+        frames = sc.obs_frames[-6:]
+        ref = observation_sequence(rec, agent, frames, SIM, ignore=ignore)
+        grid = rec.state_at(agent, int(frames[-1]))[:3]
+        got = [
+            pl.scene_observation(rec, agent, int(f), SIM, None, grid, False, ignore, cache)[1]
+            for f in frames
+        ]
+        assert np.array_equal(np.stack([o.classes for o in got]), ref)
+        fut = future_observations(rec, agent, sc.frame0, sc.plan_frames, SIM, True, ignore=ignore)
+        pose = rec.state_at(agent, sc.frame0)[:3]
+        got = [
+            pl.scene_observation(rec, agent, int(f), SIM, pose, None, True, ignore, cache)[1]
+            for f in sc.plan_frames
+        ]
+        assert np.array_equal(np.stack([o.classes for o in got]), fut)
+
+
+@pytest.mark.parametrize("strategy", ["min", "max", "avg"])
+def test_footprint_scores_equal_score_candidates(scenario, strategy):
+    rec, sc = scenario
+    st = pl.PipelineSettings(forecaster="oracle")
+    cands = pl.candidates_ego(rec, sc, st.candidates)
+    ego_pose = rec.state_at(sc.ego, sc.frame0)[:3]
+    size = (float(rec.length[sc.ego]), float(rec.width[sc.ego]))
+    for agent in (0, 1, 3):
+        af = pl.agent_forecast(rec, sc, agent, st)
+        fp = pl.footprint_plan(cands, ego_pose, af.pose, SIM, *size)
+        got = pl.footprint_scores(af.forecast, af.sdf, fp, strategy)
+        ref = score_candidates(
+            af.forecast, af.sdf, cands, ego_pose, af.pose, SIM.grid, *size, strategy
+        )
+        for k in ("C", "f_o", "p_o", "f_s", "p_s"):
+            assert np.array_equal(getattr(got, k), getattr(ref, k)), k
+
+
+def test_batched_cnn_forecasts_equal_single_ones(scenario, cnn_settings):
+    rec, sc = scenario
+    req = [(0, False), (1, False), (2, False), (0, True)]
+    batch = pl.agent_forecasts(rec, sc, req, cnn_settings)
+    for a, gt in req:
+        one = pl.agent_forecast(rec, sc, a, cnn_settings, gt)
+        np.testing.assert_allclose(batch[(a, gt)].forecast.P, one.forecast.P, atol=1e-5)
+
+
+def test_far_occluder_keeps_frames_and_result_equals_uncached(scenario, cnn_settings):
+    rec, sc = scenario
+    cache = pl.StageCache()
+    pl.run_scenario(rec, None, sc, cnn_settings, cache)
+    frames = sc.frames
+    far = rec.state_at(0, FRAME0)[:3] + [0.0, 200.0, 0.0]
+    aug = Augmentation.manual("1", FRAME0, frames, np.tile(far, (len(frames), 1)))
+    rec2 = apply_augmentation(rec, aug)
+    n_before = len(cache._data["obsframe"])
+    res = pl.run_scenario(rec2, None, sc, cnn_settings, cache)
+    assert len(cache._data["obsframe"]) == n_before  # nothing re-simulated
+    ref = pl.run_scenario(rec2, None, sc, cnn_settings)
+    assert np.array_equal(res.ranking, ref.ranking)
+    assert res.outcomes == ref.outcomes
+    # A near occluder changes the ego's frames.
+    near = rec.state_at(0, FRAME0)[:3] + [6.0, 3.0, 0.0]
+    aug = Augmentation.manual("1", FRAME0, frames, np.tile(near, (len(frames), 1)))
+    pl.run_scenario(apply_augmentation(rec, aug), None, sc, cnn_settings, cache)
+    assert len(cache._data["obsframe"]) > n_before
+
+
+def test_stage_cache_bounds_each_stage():
+    c = pl.StageCache(limits={"forecast": 2})
+    for i in range(5):
+        c.get(("forecast", i), lambda i=i: i)
+        c.get(("table", i), lambda i=i: i)
+    assert len(c._data["forecast"]) == 2 and len(c._data["table"]) == 5
+    assert c.get(("forecast", 4), lambda: -1) == 4
+
+
+def test_quick_index_is_cached_outside_the_root_and_twins_regenerate(tmp_path, monkeypatch):
+    from app.catalog import Catalog
+    from cobev.data import default_data_root
+
+    root = default_data_root()
+    before = sorted(p.name for p in root.rglob("*"))
+    monkeypatch.setenv("COBEV_CACHE", str(tmp_path))
+    cat = Catalog([root], quick_windows=3)
+    rows = cat.entries()
+    assert (
+        rows and cat.ready and rows == sorted(rows, key=__import__("app.catalog").catalog.rank_key)
+    )
+    assert list(tmp_path.glob("dashboard-index/*/criticality.csv"))  # cached in the cache dir
+    assert sorted(p.name for p in root.rglob("*")) == before  # nothing written into the root
+    twins = [e for e in rows if e.twin]
+    assert twins and twins[0] == rows[0]  # the most critical row is an augmented twin
+    aug = cat.twin(twins[0])
+    assert aug is not None and aug.occluder_id is not None
+    again = Catalog([root], quick_windows=3)
+    assert again.entries() == rows  # read back from the cache
