@@ -156,3 +156,35 @@ def test_write_augmented_root_reloads(make_recording, tmp_path):
     with pytest.raises(FileExistsError):
         write_augmented_root(rec, road, aug, tmp_path / "aug")
 
+
+
+def test_occluder_driving_through_a_car_fails_the_path_check(make_recording):
+    # A car parked in the westbound lane at x = 20; the manual occluder drives west along that
+    # lane from x = 40 at 5 m/s over frames 11..50 and passes through it around frame 23.
+    f = np.arange(1, 81)
+    parked = {"id": "9", "type": "car", "length": 4.5, "width": 1.9, "frames": f,
+              "state": np.tile([20.0, 3.5, np.pi, 0.0, 0.0], (len(f), 1))}
+    rec = _ego_scene(make_recording, extra=[parked])
+    frames = np.arange(11, 51)
+    x = 40.0 - 0.5 * (frames - 11)
+    occ = np.stack([x, np.full_like(x, 3.5), np.full_like(x, np.pi)], axis=1)
+    checks = check_augmentation(rec, Augmentation.manual("7", 40, frames, occ), _road())
+    assert checks["spawn_clear"]  # clear at its first frame ...
+    assert not checks["occluder_clear_all_frames"]  # ... but not on its way
+    clear = check_augmentation(rec, Augmentation.manual("7", 40, frames, occ + [0.0, 60.0, 0.0]))
+    assert clear["occluder_clear_all_frames"]
+
+
+@pytest.mark.parametrize(("ped_x", "avoidable"), [(3.0, False), (14.0, True)])
+def test_avoidable_means_some_candidate_escapes(make_recording, ped_x, avoidable):
+    # Ego at 8 m/s, front bumper at x = 2.25 at t = 0. Braking at the limit (-6 m/s^2) it still
+    # travels 8 - 3 = 5 m in the planning second, so a pedestrian standing at x = 3 (box
+    # [2.5, 3.5]) is hit by every candidate; one at x = 14 (box [13.5, 14.5]) lies beyond the
+    # braking candidates' reach (their front stops by 2.25 + 5 = 7.25 m), so some escape.
+    rec = _ego_scene(make_recording)
+    frames = np.arange(11, 51)
+    ped = np.tile([ped_x, 0.0, 0.0], (40, 1))
+    checks = check_augmentation(rec, Augmentation.manual("7", 40, pedestrian_frames=frames,
+                                                         pedestrian_poses=ped))
+    assert checks["avoidable"] is avoidable
+    assert (checks["n_candidates_free"] == 0) is (not avoidable)

@@ -27,6 +27,8 @@ REQUIRED_CHECKS = (
     "spawn_clear",
     "occluder_clear_of_target",
     "occluder_on_drivable_area",
+    "occluder_clear_all_frames",
+    "avoidable",
 )
 
 

@@ -62,7 +62,10 @@ def check_augmentation(
     ``spawn_clear``: added boxes overlap no existing agent at their first frame;
     ``occluder_clear_of_target``: never overlaps the target; ``occluder_on_drivable_area``: its
     centre stays within 1 m of the map's drivable area (True without a map);
-    ``*_clear_all_frames``: no overlap with existing agents at any frame (informative).
+    ``avoidable``: at least one target candidate collides with nothing (``n_candidates_free``), so
+    the danger can be escaped by ranking, the question Table 1 asks;
+    ``occluder_clear_all_frames``: the occluder overlaps no agent at any frame (a plausible path);
+    ``pedestrian_clear_all_frames``: the same for the pedestrian (informative).
     """
     sc = target_scenario(recording, aug.target_id, aug.frame0, wcfg)
     rec = apply_augmentation(recording, aug)
@@ -79,6 +82,10 @@ def check_augmentation(
         checks["n_candidates_hit_pedestrian"] = float(n_hit)
         v = np.hypot(aug.pedestrian_state[:, 3], aug.pedestrian_state[:, 4])
         checks["pedestrian_max_speed_mps"] = float(v.max()) if len(v) else 0.0
+    # Avoidable: some candidate collides with nothing, so a better ranking could escape.
+    free = ~col.candidate_collides
+    checks["avoidable"] = bool(free.any())
+    checks["n_candidates_free"] = float(free.sum())
     if occ is not None:
         checks["occluder_seen_by_target"] = bool(seen[occ])
     spawn, target_clear, all_clear = True, True, {}
