@@ -70,3 +70,21 @@ def test_aggregate_by_hand():
     assert rows[("ego", 0)].top10 == 50.0
     assert rows[("ego+concern", 1)].links == 0.5 and rows[("ego+concern", 1)].bytes == 12.0
     assert "[5.8]" in markdown(list(rows.values()))
+
+
+def test_truth_forecaster_diagnostic(hidden_pedestrian):
+    import pytest
+
+    from cobev.scenarios.windows import WindowConfig, make_scenario
+
+    rec = hidden_pedestrian()
+    sc = make_scenario(rec, 30, 0, WindowConfig(), seed=0)
+    res = evaluate_scenario(rec, sc, None, ForecastConfig(), EvalConfig(forecaster="truth"))
+    assert 0 < res.collides.sum() < 64  # the pedestrian steps into some candidates' way
+    by = {(o.method, o.n_com): o for o in res.outcomes}
+    # With its true future observation the ego sees the pedestrian once it steps out from
+    # behind the truck, so no top-10 candidate of ego (or of the oracle) collides.
+    for key in (("ego", 0), ("oracle", 0), ("ego+concern", 1)):
+        assert not res.collides[by[key].ranking[:10]].any(), key
+    with pytest.raises(ValueError, match="forecaster"):
+        EvalConfig(forecaster="crystal-ball")

@@ -36,6 +36,9 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--pose-noise-deg", type=float, default=None,
                    help="std of the yaw noise (default: equal to --pose-noise-m in degrees, OpenCOOD 0.2)")
     p.add_argument("--latency-ms", type=float, default=0.0, metavar="T", help="age of supporters' data (OpenCOOD: 100)")
+    p.add_argument("--forecaster", choices=("cnn", "truth"), default="cnn",
+                   help="cnn: the shipped model; truth: every agent's true future observation "
+                        "(a diagnostic separating forecast quality from selection and fusion)")
     p.add_argument("--title", default="", help="title of table.md and the plot")
     p.add_argument("--out", type=Path, required=True, metavar="DIR",
                    help="output directory: table.csv, table.md, table.png, scenarios.json")
@@ -63,7 +66,8 @@ def run(args) -> int:
     model, _ = load_forecaster(args.weights)
     deg = args.pose_noise_m if args.pose_noise_deg is None else args.pose_noise_deg
     ecfg = EvalConfig(strategy=args.strategy, rule=args.rule, pose_noise_m=args.pose_noise_m,
-                      pose_noise_deg=deg, latency_ms=args.latency_ms, seed=args.seed)
+                      pose_noise_deg=deg, latency_ms=args.latency_ms, seed=args.seed,
+                      forecaster=args.forecaster)
     ccfg = CollectConfig(stride_frames=args.stride_frames, max_per_recording=args.max_per_recording,
                          augment_per_recording=args.augment_per_recording,
                          max_scenarios=args.max_scenarios, seed=args.seed)

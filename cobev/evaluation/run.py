@@ -28,7 +28,7 @@ def run_evaluation(root, scenes, model, ecfg: EvalConfig, ccfg: CollectConfig, o
     out.mkdir(parents=True, exist_ok=True)
     write_csv(rows, out / "table.csv")
     n_aug = sum(c.kind == "augmented" for c in crit)
-    settings = (f"strategy {ecfg.strategy}, rule {ecfg.rule}, pose noise {ecfg.pose_noise_m} m / "
+    settings = (f"forecaster {ecfg.forecaster}, strategy {ecfg.strategy}, rule {ecfg.rule}, pose noise {ecfg.pose_noise_m} m / "
                 f"{ecfg.pose_noise_deg} deg, latency {ecfg.latency_ms} ms, seed {ecfg.seed}")
     head = (f"# Table 1{': ' + title if title else ''}\n\n{len(crit)} communication-critical scenarios "
             f"({len(crit) - n_aug} identified, {n_aug} augmented); {settings}.")

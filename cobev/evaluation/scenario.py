@@ -55,6 +55,9 @@ class EvalConfig:
         latency_ms: age of the supporters' data.
         ks: the k of the top-k collision rates.
         seed: seeds randTraj, rand and the pose noise (per scenario, order independent).
+        forecaster: ``cnn`` (the model) or ``truth``: every agent's forecast is its own true
+            future observation (occlusion included, DESIGN.md section 4), a diagnostic that
+            separates forecast quality from selection and fusion.
     """
 
     sim: SimConfig = SimConfig()
@@ -66,6 +69,11 @@ class EvalConfig:
     latency_ms: float = 0.0
     ks: tuple[int, ...] = (1, 10)
     seed: int = 0
+    forecaster: str = "cnn"
+
+    def __post_init__(self) -> None:
+        if self.forecaster not in ("cnn", "truth"):
+            raise ValueError(f"EvalConfig.forecaster must be 'cnn' or 'truth', got {self.forecaster!r}")
 
     @property
     def latency_frames(self) -> int:
@@ -168,7 +176,18 @@ def evaluate_scenario(
         obs.append(observation_sequence(recording, a, fr, cfg.sim, ignore=() if i == 0 else (ego,)))
         poses_own.append(recording.state_at(a, int(fr[-1]))[:3].copy())
     obs.append(observation_sequence(recording, ego, obs_frames, cfg.sim, ground_truth=True))
-    fcs = forecaster(np.stack(obs))
+    if cfg.forecaster == "truth":
+        horizon = fcfg.horizon
+        fcs = []
+        for i, a in enumerate(agents):
+            t0 = int(scenario.frame0) if i == 0 else max(int(scenario.frame0) - lag, f_first)
+            fut = np.arange(t0 + 1, t0 + 1 + horizon)
+            fcs.append(ground_truth_forecast(future_observations(
+                recording, a, t0, fut, cfg.sim, ignore=() if i == 0 else (ego,))))
+        fcs.append(ground_truth_forecast(future_observations(
+            recording, ego, scenario.frame0, scenario.plan_frames[:horizon], cfg.sim, ground_truth=True)))
+    else:
+        fcs = forecaster(np.stack(obs))
     recv = [ego_pose]
     for _ in scenario.comm:
         noise = np.zeros(3)
