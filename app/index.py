@@ -19,6 +19,7 @@ import tempfile
 from collections.abc import Iterator
 from pathlib import Path
 
+from cobev.scenarios.augment import REQUIRED_CHECKS
 from cobev.scenarios.mining import COLUMNS, MiningConfig, finalize, recording_windows, run_task
 from cobev.scenarios.windows import WindowConfig, scenario_rng
 
@@ -42,7 +43,9 @@ def quick_config(window: WindowConfig, seed: int, max_windows: int = QUICK_WINDO
 def quick_index_dir(root_path: str | Path, cfg: MiningConfig) -> Path:
     """The cache folder of a root's quick index (keyed by the root's path and the config)."""
     root = Path(root_path).resolve()
-    tag = f"{_VERSION}|{root}|{cfg.max_windows}|{cfg.seed}|{cfg.window}|{cfg.candidates}"
+    # The required augmentation checks are in the key: changing them changes which twins exist.
+    tag = (f"{_VERSION}|{root}|{cfg.max_windows}|{cfg.seed}|{cfg.window}|{cfg.candidates}|"
+           f"{','.join(REQUIRED_CHECKS)}")
     digest = hashlib.sha1(tag.encode()).hexdigest()[:12]
     return cache_base() / "dashboard-index" / f"{root.name}-{digest}"
 
