@@ -46,6 +46,7 @@ from cobev.planning import (
     footprint_cells,
     plan,
     sdf,
+    seeded_tie_order,
 )
 from cobev.planning import concern as concern_of
 from cobev.planning.extract import (
@@ -570,10 +571,13 @@ def run_scenario(
     tables = {a: table_of(a) for a in agents}
     supporters = [tables[a] for a in sc.comm]
 
+    # The same neutral tie order as ``cobev evaluate`` for this scenario (fusion.prioritize).
+    ties = seeded_tie_order((sc.scene, sc.recording, int(sc.frame0), sc.ego_id), len(cands))
+
     def decide(mode: str):
         if mode == "ego*":
-            return plan(table_of(ego, True), [], "ego", cfg.selection)
-        return plan(tables[ego], supporters, mode, cfg.selection)
+            return plan(table_of(ego, True), [], "ego", cfg.selection, tie_order=ties)
+        return plan(tables[ego], supporters, mode, cfg.selection, tie_order=ties)
 
     chosen = decide(cfg.mode)
     outcomes = {}

@@ -112,3 +112,16 @@ def test_normalised_uncertainty_fusion_by_hand():
     np.testing.assert_allclose(plan(ego, [sup], "uncertainty", selected=[0]).scores, [2.0, 14.0])
     # Alone, the normalised mode is the ego's own min_t C, whatever u is.
     np.testing.assert_allclose(plan(ego, [], "uncertainty_norm").scores, [10.0, 4.0])
+
+
+def test_ties_follow_the_given_order():
+    from cobev.planning import prioritize, seeded_tie_order
+
+    fused = np.array([1.0, 3.0, 1.0, 3.0, 0.0])
+    # Default: ties keep candidate order.
+    assert list(prioritize(fused)) == [1, 3, 0, 2, 4]
+    # With a tie order, equal scores follow their position in it; unequal ones never move.
+    assert list(prioritize(fused, np.array([3, 2, 4, 1, 0]))) == [3, 1, 2, 0, 4]
+    a, b = seeded_tie_order(("s", "000", 40, "7"), 64), seeded_tie_order(("s", "000", 40, "7"), 64)
+    assert np.array_equal(a, b) and sorted(a) == list(range(64))
+    assert not np.array_equal(a, seeded_tie_order(("s", "000", 41, "7"), 64))

@@ -33,10 +33,11 @@ from cobev.planning import (
     FUSION_MODES,
     ScoreTable,
     channel_bytes,
-    plan,
     score_candidates,
     sdf,
+    seeded_tie_order,
 )
+from cobev.planning import plan as _plan
 
 #: (B, F, H, W) uint8 observations -> one Forecast per row.
 Forecaster = Callable[[np.ndarray], list[Forecast]]
@@ -203,6 +204,11 @@ def evaluate_scenario(
     oracle = _tables([ground_truth_forecast(truth)], [ego_pose], [ego_pose], cands, [0], length, width, cfg)[0]
 
     out: list[MethodOutcome] = []
+    # One neutral tie order per scenario, shared by every method (fusion.prioritize).
+    ties = seeded_tie_order(tuple(key), n, cfg.seed)
+
+    def plan(*args, **kwargs):
+        return _plan(*args, tie_order=ties, **kwargs)
 
     def add(method, n_com, p):
         out.append(MethodOutcome(method, n_com, p.ranking, len(p.links), p.bytes))

@@ -25,12 +25,13 @@ from cobev.planning.fusion import (
     plan,
     prioritize,
     raster_bytes,
+    seeded_tie_order,
     uncertainty_weight,
 )
 
 __all__ = [
     "D_MAX_M", "EXTRACTION_STRATEGIES", "FUSION_MODES", "SELECTION_RULES", "ChannelConfig",
     "FusionMode", "Plan", "ScoreTable", "candidates_in_agent_frame", "channel_bytes", "concern",
-    "extract_scores", "footprint_cells", "fuse_sum", "fuse_uncertainty", "plan", "prioritize",
+    "extract_scores", "footprint_cells", "fuse_sum", "fuse_uncertainty", "plan", "prioritize", "seeded_tie_order",
     "raster_bytes", "score_candidates", "sdf", "uncertainty_weight",
 ]

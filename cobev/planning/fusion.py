@@ -16,6 +16,7 @@ sharing the forecast rasters instead (the collaborative-perception baseline).
 from __future__ import annotations
 
 import math
+import zlib
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
@@ -86,12 +87,29 @@ def fuse_uncertainty_normalized(tables: Sequence[ScoreTable]) -> np.ndarray:
     return np.sum(u * c, axis=0) / np.sum(u, axis=0)
 
 
-def prioritize(fused: np.ndarray) -> np.ndarray:
+def prioritize(fused: np.ndarray, tie_order: np.ndarray | None = None) -> np.ndarray:
     """Eq. (17): candidate indices sorted by fused score, highest (safest) first.
 
-    Stable: equal scores keep candidate order (lower index first).
+    Equal scores are frequent (SDF values are quantised to the grid, and min over the footprint
+    and over time saturates next to a close obstacle), so the tie rule matters: by default ties
+    keep candidate order (lower index first, which in our candidate set means harder braking,
+    a bias toward the safest maneuver); ``tie_order`` (a permutation of the candidates, e.g.
+    ``seeded_tie_order``) breaks them by position in it instead, the neutral choice that
+    ``cobev evaluate`` and the dashboard use.
     """
-    return np.argsort(-np.asarray(fused, dtype=np.float64), kind="stable")
+    fused = np.asarray(fused, dtype=np.float64)
+    if tie_order is None:
+        return np.argsort(-fused, kind="stable")
+    position = np.empty(len(fused), dtype=np.int64)
+    position[np.asarray(tie_order)] = np.arange(len(fused))
+    return np.lexsort((position, -fused))
+
+
+def seeded_tie_order(key: tuple, num_candidates: int, seed: int = 0) -> np.ndarray:
+    """A random permutation of the candidates fixed by ``seed`` and a scenario ``key`` (e.g.
+    (scene, recording, frame0, ego_id)): the same in every run and for every method."""
+    words = [int(seed) & 0xFFFFFFFF, 0x7E5] + [zlib.crc32(str(k).encode()) for k in key]
+    return np.random.default_rng(np.random.SeedSequence(words)).permutation(num_candidates)
 
 
 @dataclass(frozen=True)
@@ -191,7 +209,7 @@ def raster_bytes(horizon: int, rows: int, cols: int, encoding: str = "float16") 
 def plan(
     ego: ScoreTable, supporters: Sequence[ScoreTable], mode: str = "uncertainty",
     rule: str = "more_concerned", selected: Sequence[int] | None = None,
-    channel: ChannelConfig = ChannelConfig(),
+    channel: ChannelConfig = ChannelConfig(), tie_order: np.ndarray | None = None,
 ) -> Plan:
     """Eq. (11)-(17): select communicators, fuse their scores with the ego's, rank.
 
@@ -202,6 +220,7 @@ def plan(
         rule: name in SELECTION_RULES (used by the ``selected`` modes).
         selected: override the rule with these supporter indices (e.g. a random communicator).
         channel: byte sizes.
+        tie_order: how equal fused scores are ordered (``prioritize``).
     """
     fm: FusionMode = FUSION_MODES.get_named(mode)
     concerns = np.array([concern(ego)] + [concern(s) for s in supporters], dtype=np.float64)
@@ -216,6 +235,6 @@ def plan(
     scores = fm.combine([ego] + [supporters[i] for i in links])
     n = ego.num_candidates
     return Plan(
-        scores=scores, ranking=prioritize(scores), links=links, concerns=concerns,
+        scores=scores, ranking=prioritize(scores, tie_order), links=links, concerns=concerns,
         bytes=channel_bytes(fm, len(supporters), len(links), n, channel),
     )
