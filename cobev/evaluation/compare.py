@@ -55,7 +55,10 @@ def main(argv: list[str] | None = None) -> int:
         name, sep, path = spec.partition("=")
         if not sep:
             parser.error(f"{spec!r}: want NAME=DIR")
-        runs.append((name, read_table(Path(path))))
+        try:
+            runs.append((name, read_table(Path(path))))
+        except FileNotFoundError as exc:
+            parser.error(str(exc))
     sys.stdout.write(compare_markdown(runs))
     return 0
 
