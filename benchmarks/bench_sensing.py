@@ -43,56 +43,19 @@ BARS = {"raster_scan_ms": 0.5, "visibility_us": 50.0}
 
 
 # ---------------------------------------------------------------- scenes
-def _single_frame_recording(xy, yaw, length, width, name) -> Recording:
-    k = len(xy)
-    state = np.column_stack([xy, yaw, np.zeros((k, 2))])
-    return Recording.from_rows(
-        "BENCH",
-        name,
-        [str(i) for i in range(k)],
-        ["car"] * k,
-        length,
-        width,
-        np.zeros(k, bool),
-        np.ones(k, dtype=np.int64),
-        np.arange(k),
-        state,
-    )
+def busy_scene(seed: int = 0) -> tuple[Recording, int, str]:
+    """The busiest frame (most agents present) over the synthetic presets, 120 s each."""
+    from cobev.data.synthetic import SCENES, generate_scene
 
-
-def busy_scene(num: int = 45, seed: int = 0) -> tuple[Recording, int, str]:
-    """The busiest frame of a synthetic scene if the generator exists, else random boxes."""
-    try:
-        from cobev.data.synthetic import generate_scene  # type: ignore[attr-defined]
-
-        best = None
-        for name in ("intersection", "roundabout", "merge"):
-            rec, _ = generate_scene(name, seed, 60.0)
-            counts = np.bincount(rec.frame_ids)
-            f = int(np.argmax(counts))
-            if best is None or counts[f] > best[2]:
-                best = (rec, f, int(counts[f]), name)
-        if best is not None and best[2] >= 40:
-            return best[0], best[1], f"synthetic {best[3]} (seed {seed}), busiest frame"
-    except ImportError:
-        pass
-    rng = np.random.default_rng(seed)
-    xy, yaw, length, width = [], [], [], []
-    while len(xy) < num:  # rejection-sample non-overlapping boxes (bounding circles apart)
-        p = rng.uniform(-35, 35, 2)
-        ln, wd = rng.uniform(3.5, 6.0), rng.uniform(1.6, 2.3)
-        if all(
-            np.hypot(*(p - q)) > 0.5 * (np.hypot(ln, wd) + np.hypot(a, b))
-            for q, a, b in zip(xy, length, width, strict=True)
-        ):
-            xy.append(p)
-            yaw.append(rng.uniform(-np.pi, np.pi))
-            length.append(ln)
-            width.append(wd)
-    rec = _single_frame_recording(
-        np.array(xy), np.array(yaw), np.array(length), np.array(width), "random"
-    )
-    return rec, 1, f"{num} random non-overlapping boxes in a 70 m square (seed {seed})"
+    best = None
+    for name in SCENES:
+        rec, _ = generate_scene(name, seed, 120.0)
+        counts = np.bincount(rec.frame_ids)
+        f = int(np.argmax(counts))
+        if best is None or counts[f] > best[2]:
+            best = (rec, f, int(counts[f]), name)
+    rec, frame, count, name = best
+    return rec, frame, f"{name}/000 (synthetic, seed {seed}), busiest frame {frame}"
 
 
 def roundabout() -> tuple[Recording, int, str]:
