@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 
 from cobev.classes import BevClass
-from cobev.geometry import box_corners, se2_inverse, transform_points
+from cobev.geometry import box_corners
 
 #: RGB per BEV class, used by every raster picture.
 CLASS_COLORS = {
@@ -56,6 +56,7 @@ def draw_frame_png(
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     from matplotlib.patches import Patch, Polygon
+    from matplotlib.transforms import Affine2D
 
     fig, (ax, ax_bev) = plt.subplots(1, 2, figsize=(15, 7.5), gridspec_kw={"width_ratios": [1.15, 1]})
     # Lanes by type.
@@ -64,13 +65,15 @@ def draw_frame_png(
         (line,) = ax.plot(b.points[:, 0], b.points[:, 1], color=color, lw=width, zorder=1)
         if dashes:
             line.set_dashes(dashes)
-    # Shadow cells of the focus agent, drawn in world coordinates.
-    world_from_cell = se2_inverse(observation.cell_from_world)
-    rows, cols = np.nonzero(observation.classes == BevClass.SHADOW)
-    if rows.size:
-        pts = transform_points(world_from_cell, np.stack([rows + 0.5, cols + 0.5], axis=1))
-        ax.scatter(pts[:, 0], pts[:, 1], s=3.0, c=[CLASS_COLORS[BevClass.SHADOW]], alpha=0.3,
-                   marker="s", linewidths=0, zorder=2)
+    # The focus agent's shadow mask, drawn in world coordinates: the raster's (col, row) pixel
+    # coordinates mapped to world by world_from_cell (which takes (row, col)).
+    world_from_cell = np.linalg.inv(observation.cell_from_world)  # not rigid: scale + flip
+    swap = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
+    rows, cols = observation.classes.shape
+    overlay = np.zeros((rows, cols, 4))
+    overlay[observation.classes == BevClass.SHADOW] = (*CLASS_COLORS[BevClass.SHADOW], 0.45)
+    ax.imshow(overlay, extent=(0, cols, rows, 0), interpolation="nearest", zorder=2,
+              transform=Affine2D(world_from_cell @ swap) + ax.transData)
     # Rays: hits red up to the hit, misses faint up to the range.
     sx, sy = scan.sensor_pose[:2]
     hit = scan.hit_index >= 0
