@@ -9,24 +9,13 @@ import argparse
 import json
 import os
 import platform
-import time
 from pathlib import Path
 
 import numpy as np
 import torch
+from _timing import median_ms  # benchmarks/ is on sys.path when run as a script
 
 from cobev.forecast import ForecastNet, forecast, load_forecaster, num_parameters
-
-
-def timeit(fn, n: int) -> float:
-    fn()
-    fn()
-    times = []
-    for _ in range(n):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return float(np.median(times)) * 1e3
 
 
 def main() -> None:
@@ -44,9 +33,9 @@ def main() -> None:
     model.eval()
     xt = torch.from_numpy(obs[None])
     with torch.inference_mode():
-        net_ms = timeit(lambda: model(xt), args.n)
-    one_ms = timeit(lambda: forecast(model, obs), args.n)
-    four_ms = timeit(lambda: forecast(model, batch), max(5, args.n // 4))
+        net_ms = median_ms(lambda: model(xt), args.n)
+    one_ms = median_ms(lambda: forecast(model, obs), args.n)
+    four_ms = median_ms(lambda: forecast(model, batch), max(5, args.n // 4))
     mach = (f"{platform.machine()}, {os.cpu_count()} cores, torch {torch.__version__}, "
             f"{torch.get_num_threads()} threads; load average before the run {os.getloadavg()[0]:.2f} "
             "(the machine is shared, so a load above 0 slows these numbers)")

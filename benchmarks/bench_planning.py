@@ -8,26 +8,16 @@ from __future__ import annotations
 import json
 import platform
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
+from _timing import median_ms  # benchmarks/ is on sys.path when run as a script
 
 from cobev.config import GridConfig
 from cobev.forecast import ground_truth_forecast
 from cobev.planning import plan, score_candidates, sdf
 
 RESULTS = Path(__file__).resolve().parent / "results"
-
-
-def median_ms(fn, n: int = 30) -> float:
-    fn()
-    times = []
-    for _ in range(n):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return float(np.median(times)) * 1e3
 
 
 def scene_masks(rng: np.random.Generator, t: int = 10, size: int = 160) -> np.ndarray:

@@ -49,13 +49,7 @@ from cobev.planning import (
     seeded_tie_order,
 )
 from cobev.planning import concern as concern_of
-from cobev.planning.extract import (
-    extract_avg,
-    footprint_occupied_confidence,
-    footprint_occupied_max,
-    footprint_shadow_confidence,
-    footprint_shadow_sum,
-)
+from cobev.planning.extract import score_table
 from cobev.scenarios.candidates import CandidateConfig, make_candidates
 from cobev.scenarios.identify import scenario_collisions
 from cobev.scenarios.windows import Scenario
@@ -493,18 +487,9 @@ def footprint_scores(
     hw = int(np.prod(fc.M.shape[1:]))
     C = reduce(_take(sdf_maps, fp.flat, fp, d_max_m), fp.inside)
     m_vals = _take(fc.M, fp.flat, fp, float(BevClass.OUT_OF_RANGE))
-    m_occ = extract_avg((m_vals == BevClass.OCCUPIED).astype(np.float64), fp.inside)
-    m_sh = extract_avg((m_vals == BevClass.SHADOW).astype(np.float64), fp.inside)
-    p_occ = extract_avg(_take(fc.P, fp.flat_p + BevClass.OCCUPIED * hw, fp, 0.0), fp.inside)
-    p_sh = extract_avg(_take(fc.P, fp.flat_p + BevClass.SHADOW * hw, fp, 0.0), fp.inside)
-    f32 = np.float32
-    return ScoreTable(
-        C=C.astype(f32),
-        f_o=footprint_occupied_max(m_occ).astype(f32),
-        p_o=footprint_occupied_confidence(p_occ).astype(f32),
-        f_s=footprint_shadow_sum(m_sh).astype(f32),
-        p_s=footprint_shadow_confidence(p_sh).astype(f32),
-    )
+    p_occ = _take(fc.P, fp.flat_p + BevClass.OCCUPIED * hw, fp, 0.0)
+    p_sh = _take(fc.P, fp.flat_p + BevClass.SHADOW * hw, fp, 0.0)
+    return score_table(C, m_vals, p_occ, p_sh, fp.inside)
 
 
 def candidates_ego(recording: Recording, scenario: Scenario, cfg: CandidateConfig) -> np.ndarray:

@@ -191,17 +191,30 @@ def extract_scores(
     m = fc.M
     oor = float(BevClass.OUT_OF_RANGE)
     m_vals = _gather(m, fp, oor)
-    m_occ = extract_avg((m_vals == BevClass.OCCUPIED).astype(np.float64), fp.inside)
-    m_sh = extract_avg((m_vals == BevClass.SHADOW).astype(np.float64), fp.inside)
-    p_occ = extract_avg(_gather(fc.P[:, BevClass.OCCUPIED], fp, 0.0), fp.inside)
-    p_sh = extract_avg(_gather(fc.P[:, BevClass.SHADOW], fp, 0.0), fp.inside)
+    p_occ = _gather(fc.P[:, BevClass.OCCUPIED], fp, 0.0)
+    p_sh = _gather(fc.P[:, BevClass.SHADOW], fp, 0.0)
+    return score_table(C, m_vals, p_occ, p_sh, fp.inside)
+
+
+def score_table(
+    C: np.ndarray, m_vals: np.ndarray, p_occ: np.ndarray, p_sh: np.ndarray, inside: np.ndarray
+) -> ScoreTable:
+    """Eq. (7)-(10) from the values under each footprint, plus the extracted C (Eq. 6).
+
+    Args:
+        C: (N, T) extracted costmap values.
+        m_vals: (N, T, K) argmax classes under the footprint samples; p_occ, p_sh: the same
+            positions' OCCUPIED and SHADOW confidences; inside: (N, T, K) which samples count.
+    """
+    m_occ = extract_avg((m_vals == BevClass.OCCUPIED).astype(np.float64), inside)
+    m_sh = extract_avg((m_vals == BevClass.SHADOW).astype(np.float64), inside)
     f32 = np.float32
     return ScoreTable(
         C=C.astype(f32),
         f_o=footprint_occupied_max(m_occ).astype(f32),
-        p_o=footprint_occupied_confidence(p_occ).astype(f32),
+        p_o=footprint_occupied_confidence(extract_avg(p_occ, inside)).astype(f32),
         f_s=footprint_shadow_sum(m_sh).astype(f32),
-        p_s=footprint_shadow_confidence(p_sh).astype(f32),
+        p_s=footprint_shadow_confidence(extract_avg(p_sh, inside)).astype(f32),
     )
 
 
