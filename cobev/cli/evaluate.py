@@ -24,8 +24,10 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                    help="stop after N critical scenarios in total (default: all found)")
     p.add_argument("--max-per-recording", type=int, default=200, metavar="N",
                    help="at most N identified critical scenarios per recording, seeded sample (default 200)")
-    p.add_argument("--augment-per-recording", type=int, default=10, metavar="N",
-                   help="augmentation attempts per recording (0: identified scenarios only)")
+    p.add_argument("--augment-per-recording", type=int, default=400, metavar="N",
+                   help="non-critical windows per recording given an augmentation attempt; about "
+                        "1 in 8 passes every check (default 400: the committed synthetic table, "
+                        "about 90 s; 0: identified scenarios only)")
     p.add_argument("--stride-frames", type=int, default=10, help="frames between scenario windows (default 10 = 1 s)")
     p.add_argument("--seed", type=int, default=0,
                    help="seeds scenario sampling, augmentation, random baselines and noise (default 0)")
