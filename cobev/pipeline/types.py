@@ -1,0 +1,133 @@
+"""Value types of the pipeline: modes, settings, per-agent forecasts and the scenario result.
+
+Part of ``cobev.pipeline`` (see its docstring).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from cobev.config import SimConfig
+from cobev.forecast import Forecast
+from cobev.planning import (
+    D_MAX_M,
+    ScoreTable,
+)
+from cobev.scenarios.candidates import CandidateConfig
+from cobev.scenarios.windows import Scenario
+
+#: The dashboard's modes: the fusion registry's plus ground-truth vision (ego*, Table 1).
+MODES = ("ego", "naive", "selective", "uncertainty", "ego*")
+MODE_LABELS = {
+    "ego": "ego only",
+    "naive": "naive (ego + all)",
+    "selective": "selective (ego + concern)",
+    "uncertainty": "uncertainty-aware",
+    "ego*": "ground-truth vision (ego*)",
+}
+TOP_K = (1, 10)
+
+
+@dataclass(frozen=True)
+class PipelineSettings:
+    """Everything ``run_scenario`` needs besides the data.
+
+    Attributes:
+        sim: lidar and grid.
+        candidates: the ego's candidate set.
+        mode: one of ``MODES``; the ranking the result reports as chosen.
+        selection: name in ``cobev.planning.SELECTION_RULES``.
+        extraction: name in ``cobev.planning.EXTRACTION_STRATEGIES``.
+        forecaster: ``"cnn"`` (the trained weights), ``"oracle"`` (the true future observations,
+            one-hot) or ``"auto"`` (the CNN when its weights load, else the oracle).
+        weights: path of the forecaster weights ("" = the shipped default).
+        d_max_m: SDF clip.
+        all_modes: also compute every mode's outcome (``ScenarioResult.outcomes``).
+    """
+
+    sim: SimConfig = SimConfig()
+    candidates: CandidateConfig = CandidateConfig()
+    mode: str = "uncertainty"
+    selection: str = "more_concerned"
+    extraction: str = "min"
+    forecaster: str = "auto"
+    weights: str = ""
+    d_max_m: float = D_MAX_M
+    all_modes: bool = True
+
+    def __post_init__(self) -> None:
+        if self.mode not in MODES:
+            raise ValueError(f"unknown mode {self.mode!r}; modes: {', '.join(MODES)}")
+        if self.forecaster not in ("auto", "cnn", "oracle"):
+            raise ValueError(f"forecaster must be auto, cnn or oracle, got {self.forecaster!r}")
+
+
+@dataclass(frozen=True, eq=False)
+class AgentForecast:
+    """One agent's forecast and costmaps, in its grid at t = 0.
+
+    Attributes:
+        agent: agent index in the recording.
+        pose: (3,) world pose of the agent (its grid) at ``frame0``.
+        forecast: P (T, 4, H, W) and M (T, H, W).
+        sdf: (T, H, W) float32 metres (Eq. 4).
+        source: ``"cnn"`` or ``"oracle"``.
+    """
+
+    agent: int
+    pose: np.ndarray
+    forecast: Forecast
+    sdf: np.ndarray
+    source: str
+
+
+@dataclass(frozen=True)
+class ModeOutcome:
+    """One mode's decision on one scenario.
+
+    Attributes:
+        mode: the mode name.
+        topk_collision: k -> share of the k best-ranked candidates that collide (ground truth).
+        links: number of communication links used.
+        bytes: bytes on the channel.
+    """
+
+    mode: str
+    topk_collision: dict[int, float]
+    links: int
+    bytes: int
+
+
+@dataclass(frozen=True, eq=False)
+class ScenarioResult:
+    """What the ego decides in one scenario, and how each mode would have fared.
+
+    Attributes:
+        scenario: the scenario (its ``comm`` are the available supporters).
+        mode: the chosen mode.
+        candidates_world: (N, T, 3) world-frame candidate poses.
+        colliding: (N,) bool, the candidate overlaps some agent's true box (planning window).
+        scores: (N,) float64 fused scores of the chosen mode, higher = safer.
+        ranking: (N,) int candidate indices, best first.
+        links: agent indices the ego exchanged scores with (chosen mode).
+        concern: agent index -> concern w (Eq. 11), ego and every supporter.
+        bytes: bytes on the channel (chosen mode).
+        forecasts: agent index -> AgentForecast (ego and supporters; key -1: ego*'s, if run).
+        tables: agent index -> ScoreTable.
+        outcomes: mode -> ModeOutcome (every mode when ``settings.all_modes``).
+    """
+
+    scenario: Scenario
+    mode: str
+    candidates_world: np.ndarray
+    colliding: np.ndarray
+    scores: np.ndarray
+    ranking: np.ndarray
+    links: tuple[int, ...]
+    concern: dict[int, float]
+    bytes: int
+    forecasts: dict[int, AgentForecast] = field(default_factory=dict)
+    tables: dict[int, ScoreTable] = field(default_factory=dict)
+    outcomes: dict[str, ModeOutcome] = field(default_factory=dict)
