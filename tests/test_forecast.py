@@ -155,3 +155,22 @@ def test_persistence_baselines():
     assert r["persist_static"]["all_steps"]["pixel_accuracy"] == 0.75
     with pytest.raises(KeyError):
         baseline_prediction("nope", x, 1)
+
+
+def test_gt_vision_share_draws_shadow_free_samples(hidden_pedestrian):
+    from cobev.config import SimConfig
+    from cobev.forecast.dataset import scenario_samples
+    from cobev.scenarios.windows import WindowConfig, make_scenario
+
+    rec = hidden_pedestrian()
+    sc = make_scenario(rec, 30, 0, WindowConfig(), seed=0)
+    cfg = ForecastConfig()
+    occluded = scenario_samples(rec, [sc], cfg, SimConfig(), 0)
+    clear = scenario_samples(rec, [sc], cfg, SimConfig(), 0, gt_vision_share=1.0)
+    n = 1 + len(sc.comm)
+    assert len(occluded) == len(clear) == n
+    # The truck casts shadow in every occluded sample; with ground-truth vision there is none.
+    assert all((x == BevClass.SHADOW).any() for x in occluded.x)
+    assert not (clear.x == BevClass.SHADOW).any() and not (clear.y == BevClass.SHADOW).any()
+    # The hidden pedestrian is OCCUPIED in the ego's clear input but not in its occluded one.
+    assert (clear.x[0] == BevClass.OCCUPIED).sum() > (occluded.x[0] == BevClass.OCCUPIED).sum()

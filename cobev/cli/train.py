@@ -27,6 +27,9 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--duration-s", type=float, default=120.0, help="length of each synthetic recording")
     p.add_argument("--scenarios-per-recording", type=int, default=60, metavar="N",
                    help="seeded sample of scenario windows per recording (default 60)")
+    p.add_argument("--gt-vision-share", type=float, default=0.25, metavar="X",
+                   help="share of samples observed with ground-truth vision (no occlusion), inputs and "
+                        "targets alike, so one model also serves ego* (default 0.25)")
     p.add_argument("--epochs", type=int, default=6, help="passes over the training split (default 6)")
     p.add_argument("--batch-size", type=int, default=8, help="samples per step (default 8)")
     p.add_argument("--lr", type=float, default=3e-3, help="Adam learning rate, cosine-decayed (default 3e-3)")
@@ -57,6 +60,8 @@ def run(args) -> int:
 
     if args.epochs < 1 or not 0 < args.val_fraction < 1:
         raise ValueError("--epochs must be >= 1 and --val-fraction in (0, 1)")
+    if not 0.0 <= args.gt_vision_share <= 1.0:
+        raise ValueError("--gt-vision-share must be in [0, 1]")
     out = prepare_out_dir(args.out, args.force)
     cfg = ForecastConfig()
     cache = out / "samples.npz"
@@ -65,7 +70,8 @@ def run(args) -> int:
         samples = ForecastSamples.load(cache)
         source = f"cached {cache}"
     else:
-        bcfg = BuildConfig(scenarios_per_recording=args.scenarios_per_recording, seed=args.seed)
+        bcfg = BuildConfig(scenarios_per_recording=args.scenarios_per_recording,
+                           gt_vision_share=args.gt_vision_share, seed=args.seed)
         if args.data is None:
             recs = synthetic_recordings(range(1000, 1000 + args.synthetic_seeds), args.duration_s)
             source = f"synthetic presets, seeds 1000..{999 + args.synthetic_seeds}, {args.duration_s} s each"

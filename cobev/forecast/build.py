@@ -30,12 +30,14 @@ class BuildConfig:
         scenarios_per_recording: seeded sample of scenarios per recording.
         stride_frames: frames between scenario windows.
         include_supporters: also learn from the supporters' views (not only the ego's).
+        gt_vision_share: share of samples observed with ground-truth vision (``scenario_samples``).
         seed: sampling seed.
     """
 
     scenarios_per_recording: int = 150
     stride_frames: int = 10
     include_supporters: bool = True
+    gt_vision_share: float = 0.0
     seed: int = 0
 
 
@@ -57,7 +59,7 @@ def samples_from_recordings(
             import dataclasses
 
             chosen = [dataclasses.replace(s, comm=(), comm_ids=()) for s in chosen]
-        part = scenario_samples(rec, chosen, cfg, sim, source)
+        part = scenario_samples(rec, chosen, cfg, sim, source, bcfg.gt_vision_share, bcfg.seed)
         parts.append(part)
         if progress:
             print(f"  {rec.scene}/{rec.name}: {len(part)} samples from {len(chosen)} scenarios", flush=True)

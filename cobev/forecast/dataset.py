@@ -145,7 +145,8 @@ def toy_samples(
     )
 
 
-def scenario_samples(recording, scenarios, cfg: ForecastConfig, sim_cfg, source: int) -> ForecastSamples:
+def scenario_samples(recording, scenarios, cfg: ForecastConfig, sim_cfg, source: int,
+                     gt_vision_share: float = 0.0, seed: int = 0) -> ForecastSamples:
     """Samples for the ego and every communicator of each scenario of one recording.
 
     Args:
@@ -154,7 +155,12 @@ def scenario_samples(recording, scenarios, cfg: ForecastConfig, sim_cfg, source:
         cfg: which observation frames feed the net and the horizon.
         sim_cfg: ``cobev.config.SimConfig`` of the sensor simulation.
         source: id stored in ``ForecastSamples.source``.
+        gt_vision_share: share of samples (seeded draw per sample) observed with ground-truth
+            vision, inputs and target alike (no occlusion, no SHADOW), so that the same model
+            also serves the ``ego*`` row instead of meeting shadow-free input only at test time.
+        seed: seeds that draw (with ``source``).
     """
+    rng = np.random.default_rng(np.random.SeedSequence([int(seed), int(source), 0x67F]))
     from cobev.sensing import future_observations, observation_sequence
 
     xs, ys, f0 = [], [], []
@@ -162,8 +168,10 @@ def scenario_samples(recording, scenarios, cfg: ForecastConfig, sim_cfg, source:
         obs_frames = np.asarray(sc.obs_frames)[cfg.obs_indices(len(sc.obs_frames))]
         plan_frames = np.asarray(sc.plan_frames)[: cfg.horizon]
         for agent in (sc.ego, *sc.comm):
-            xs.append(observation_sequence(recording, agent, obs_frames, sim_cfg))
-            ys.append(future_observations(recording, agent, sc.frame0, plan_frames, sim_cfg))
+            gt = bool(gt_vision_share > 0 and rng.random() < gt_vision_share)
+            xs.append(observation_sequence(recording, agent, obs_frames, sim_cfg, ground_truth=gt))
+            ys.append(future_observations(recording, agent, sc.frame0, plan_frames, sim_cfg,
+                                          ground_truth=gt))
             f0.append(sc.frame0)
     h, w = sim_cfg.grid.size
     if not xs:
