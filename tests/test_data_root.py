@@ -24,8 +24,13 @@ from cobev.data import (
 def test_v10_root(interaction_root):
     root = DataRoot(interaction_root / "DR-v1_0")
     assert root.layout == "v1.0"
-    assert root.scenes() == ["DR_DEU_Roundabout_OF"]
+    # The six shared locations (../shared/interaction/README.md), sorted.
+    assert root.scenes() == [
+        "DR_CHN_Roundabout_LN", "DR_DEU_Roundabout_OF", "DR_USA_Intersection_EP0",
+        "DR_USA_Intersection_MA", "DR_USA_Roundabout_EP", "DR_USA_Roundabout_SR",
+    ]
     assert root.recordings("DR_DEU_Roundabout_OF") == ["000"]
+    assert root.recordings("DR_CHN_Roundabout_LN") == ["000", "001", "002", "003", "004"]
     rec = root.load("DR_DEU_Roundabout_OF", "000")
     assert rec.num_agents == 107 and rec.name == "000"
     assert root.map_path("DR_DEU_Roundabout_OF").suffix == ".osm_xy"
