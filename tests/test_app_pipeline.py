@@ -37,19 +37,19 @@ def cnn_settings(tmp_path_factory):
 def test_scene_observation_matches_sensing_reference(scenario):
     rec, sc = scenario
     cache = pl.StageCache()
-    for agent, ignore in ((0, ()), (2, (0,))):
+    for agent, body in ((0, ()), (2, (0,))):
         frames = sc.obs_frames[-6:]
-        ref = observation_sequence(rec, agent, frames, SIM, ignore=ignore)
+        ref = observation_sequence(rec, agent, frames, SIM, body=body)
         grid = rec.state_at(agent, int(frames[-1]))[:3]
         got = [
-            pl.scene_observation(rec, agent, int(f), SIM, None, grid, False, ignore, cache)[1]
+            pl.scene_observation(rec, agent, int(f), SIM, None, grid, False, body, cache)[1]
             for f in frames
         ]
         assert np.array_equal(np.stack([o.classes for o in got]), ref)
-        fut = future_observations(rec, agent, sc.frame0, sc.plan_frames, SIM, True, ignore=ignore)
+        fut = future_observations(rec, agent, sc.frame0, sc.plan_frames, SIM, True, body=body)
         pose = rec.state_at(agent, sc.frame0)[:3]
         got = [
-            pl.scene_observation(rec, agent, int(f), SIM, pose, None, True, ignore, cache)[1]
+            pl.scene_observation(rec, agent, int(f), SIM, pose, None, True, body, cache)[1]
             for f in sc.plan_frames
         ]
         assert np.array_equal(np.stack([o.classes for o in got]), fut)

@@ -174,7 +174,7 @@ def evaluate_scenario(
     for i, a in enumerate(agents):
         fr = obs_frames if i == 0 else np.maximum(obs_frames - lag, f_first)
         # A supporter removes the ego (whose pose it received) from what it scores for it.
-        obs.append(observation_sequence(recording, a, fr, cfg.sim, ignore=() if i == 0 else (ego,)))
+        obs.append(observation_sequence(recording, a, fr, cfg.sim, body=() if i == 0 else (ego,)))
         poses_own.append(recording.state_at(a, int(fr[-1]))[:3].copy())
     obs.append(observation_sequence(recording, ego, obs_frames, cfg.sim, ground_truth=True))
     if cfg.forecaster == "truth":
@@ -184,7 +184,7 @@ def evaluate_scenario(
             t0 = int(scenario.frame0) if i == 0 else max(int(scenario.frame0) - lag, f_first)
             fut = np.arange(t0 + 1, t0 + 1 + horizon)
             fcs.append(ground_truth_forecast(future_observations(
-                recording, a, t0, fut, cfg.sim, ignore=() if i == 0 else (ego,))))
+                recording, a, t0, fut, cfg.sim, body=() if i == 0 else (ego,))))
         fcs.append(ground_truth_forecast(future_observations(
             recording, ego, scenario.frame0, scenario.plan_frames[:horizon], cfg.sim, ground_truth=True)))
     else:

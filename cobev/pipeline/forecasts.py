@@ -48,7 +48,6 @@ def scene_key(
     frame: int,
     sensor_xy: np.ndarray,
     range_m: float,
-    ignore: tuple[int, ...] = (),
 ) -> bytes:
     """The boxes at ``frame`` that can change what a lidar at ``sensor_xy`` senses, as bytes.
 
@@ -59,8 +58,6 @@ def scene_key(
     b = recording.boxes_at(int(frame))
     d = np.hypot(b.xy[:, 0] - sensor_xy[0], b.xy[:, 1] - sensor_xy[1])
     near = d <= range_m + 0.5 * np.hypot(b.length, b.width) + 1e-6
-    if ignore:
-        near &= ~np.isin(b.agent_index, np.asarray(ignore, dtype=np.int64))
     cols = (b.agent_index[near].astype(np.float64), b.xy[near, 0], b.xy[near, 1], b.yaw[near])
     return np.stack([*cols, b.length[near], b.width[near]], axis=1).tobytes()
 
@@ -73,7 +70,7 @@ def scene_observation(
     sensor_pose: np.ndarray | None = None,
     grid_pose: np.ndarray | None = None,
     ground_truth: bool = False,
-    ignore: tuple[int, ...] = (),
+    body: tuple[int, ...] = (),
     cache: StageCache | None = None,
 ) -> tuple[LidarScan, BevObservation]:
     """``agent``'s scan and raster of the scene at ``frame`` (``cobev.sensing.observe_boxes``),
@@ -102,17 +99,15 @@ def scene_observation(
         sensor_pose.tobytes(),
         None if gp is None else gp.tobytes(),
         bool(ground_truth),
-        tuple(ignore),
+        tuple(body),
         sim,
-        scene_key(recording, frame, sensor_pose, sim.lidar.range_m, tuple(ignore)),
+        scene_key(recording, frame, sensor_pose, sim.lidar.range_m),
     )
 
     def compute():
-        boxes = recording.boxes_at(int(frame))
-        if ignore:
-            boxes = boxes.select(~np.isin(boxes.agent_index, np.asarray(ignore, np.int64)))
         return observe_boxes(
-            boxes, sensor_pose, sim, agent, grid_pose=gp, ground_truth=ground_truth
+            recording.boxes_at(int(frame)), sensor_pose, sim, agent, grid_pose=gp,
+            ground_truth=ground_truth, body=tuple(body),
         )
 
     return (cache if cache is not None else _NoCache()).get(key, compute)
@@ -121,7 +116,7 @@ def scene_observation(
 def _forecast_inputs(recording, sc: Scenario, agent: int, gt: bool, source: str, settings, cache):
     """(frame keys, lazy raster list) of one agent's forecaster input (CNN) or target (oracle)."""
     sim = settings.sim
-    ignore = () if agent == sc.ego else (sc.ego,)
+    body = () if agent == sc.ego else (sc.ego,)
     if source == "cnn":
         _, fcfg = _load_model(settings.weights)
         frames = np.asarray(sc.obs_frames)[fcfg.obs_indices(len(sc.obs_frames))]
@@ -139,7 +134,7 @@ def _forecast_inputs(recording, sc: Scenario, agent: int, gt: bool, source: str,
             raise ValueError(f"agent {agent} is not present at frame {int(sc.frame0)}")
         jobs = [(int(f), st[:3], None) for f in np.asarray(sc.plan_frames)]
     return [
-        scene_observation(recording, agent, f, sim, p, g, gt, ignore, cache)[1].classes
+        scene_observation(recording, agent, f, sim, p, g, gt, body, cache)[1].classes
         for f, p, g in jobs
     ]
 
@@ -156,7 +151,8 @@ def agent_forecasts(
 
     ``ground_truth`` observes with no occlusion (ego*). The oracle forecaster returns the true
     future observations from the agent's t = 0 pose (DESIGN.md section 4, forecast target).
-    A supporter removes the ego (whose pose it received) from the scene it scores for it.
+    A supporter observes with the ego as a planner body (``cobev.sensing.observe``): the ego
+    blocks its rays, but the ego's own cells are not an obstacle to the ego's candidates.
     """
     cache = cache if cache is not None else _NoCache()
     source = resolve_forecaster(settings)

@@ -1,9 +1,10 @@
 """Observations of recorded agents: one frame, an aligned observation window, forecast targets.
 
 All three call ``cobev.sensing.raster.observe_boxes``; the agent's own box is never an
-occluder and never drawn. ``ignore`` removes further agents from the scene an agent observes:
-a supporter scoring the ego's candidates ignores the ego (whose pose it received), because the
-ego's box is the planner's own body, not an obstacle on its candidates.
+occluder and never drawn. ``body`` names planner bodies: a supporter scoring the ego's
+candidates observes with ``body=(ego,)``. The ego blocks the supporter's rays like any box
+(what lies behind it is SHADOW), but its own cells are EMPTY, since the ego's box is the
+planner's own body, not an obstacle on its own candidates (DESIGN.md section 4).
 """
 
 from __future__ import annotations
@@ -32,13 +33,6 @@ def agent_pose(recording: Recording, agent: int, frame: int) -> np.ndarray:
     return state[:3].copy()
 
 
-def _scene_boxes(recording: Recording, frame: int, ignore: tuple[int, ...]):
-    boxes = recording.boxes_at(int(frame))
-    if ignore:
-        boxes = boxes.select(~np.isin(boxes.agent_index, np.asarray(ignore, dtype=np.int64)))
-    return boxes
-
-
 def observe(
     recording: Recording,
     agent: int,
@@ -46,7 +40,7 @@ def observe(
     cfg: SimConfig,
     ground_truth: bool = False,
     grid_pose: np.ndarray | None = None,
-    ignore: tuple[int, ...] = (),
+    body: tuple[int, ...] = (),
 ) -> tuple[LidarScan, BevObservation]:
     """What ``agent`` senses at ``frame``: its scan and BEV raster (grid at its pose by default).
 
@@ -55,12 +49,13 @@ def observe(
     """
     pose = agent_pose(recording, agent, frame)
     return observe_boxes(
-        _scene_boxes(recording, frame, ignore),
+        recording.boxes_at(int(frame)),
         pose,
         cfg,
         agent,
         grid_pose=grid_pose,
         ground_truth=ground_truth,
+        body=body,
     )
 
 
@@ -70,7 +65,7 @@ def observation_sequence(
     frames: np.ndarray,
     cfg: SimConfig,
     ground_truth: bool = False,
-    ignore: tuple[int, ...] = (),
+    body: tuple[int, ...] = (),
 ) -> np.ndarray:
     """The forecaster's input: frame j observed from the agent's pose at ``frames[j]``,
     rasterised directly in the grid of its pose at ``frames[-1]`` (aligned, no warping).
@@ -86,12 +81,13 @@ def observation_sequence(
     out = np.empty((len(frames), *cfg.grid.size), dtype=np.uint8)
     for j, f in enumerate(frames):
         _, obs = observe_boxes(
-            _scene_boxes(recording, int(f), ignore),
+            recording.boxes_at(int(f)),
             poses[j],
             cfg,
             agent,
             grid_pose=poses[-1],
             ground_truth=ground_truth,
+            body=body,
         )
         out[j] = obs.classes
     return out
@@ -104,7 +100,7 @@ def future_observations(
     frames: np.ndarray,
     cfg: SimConfig,
     ground_truth: bool = False,
-    ignore: tuple[int, ...] = (),
+    body: tuple[int, ...] = (),
 ) -> np.ndarray:
     """The forecast target (DESIGN.md section 4): sensor and grid held at the agent's ``frame0``
     pose, every other agent at its pose at each of ``frames``, the agent's own box excluded.
@@ -121,7 +117,7 @@ def future_observations(
     for j, f in enumerate(frames):
         recording.check_frame(int(f))
         _, obs = observe_boxes(
-            _scene_boxes(recording, int(f), ignore), pose, cfg, agent, ground_truth=ground_truth
+            recording.boxes_at(int(f)), pose, cfg, agent, ground_truth=ground_truth, body=body
         )
         out[j] = obs.classes
     return out

@@ -13,6 +13,10 @@ Rules (docs/conventions.md), all on cell centres:
   Cells within half a bin of a silhouette edge may differ from the exact per-cell answer.
 - EMPTY: the rest in range. The sensor's own box and a box containing the sensor are not
   occluders and are not drawn: their cells fall as they fall (EMPTY).
+- Planner bodies (``body``): boxes that block rays and cast shadow like any other, but whose own
+  in-range cells are EMPTY, not OCCUPIED. A supporter scoring the ego's candidates observes
+  with ``body=(ego,)``: the ego is a physical object that hides what lies behind it, but its own
+  cells are no obstacle to its own candidates (DESIGN.md section 4).
 - Ground truth (``ego*``): every box within range is OCCUPIED (centre inside, cell in range);
   no SHADOW.
 
@@ -91,8 +95,9 @@ def rasterise_boxes(
     length: np.ndarray,
     width: np.ndarray,
     grid_pose: np.ndarray,
+    value: int = BevClass.OCCUPIED,
 ) -> None:
-    """Set OCCUPIED, in place, on in-range cells whose centre lies inside one of the boxes.
+    """Set ``value`` (OCCUPIED), in place, on in-range cells whose centre lies inside a box.
 
     Exact centre-in-box test (boundary counts as inside) on the cells of each box's bounding
     rectangle, expanded box -> rows -> cells with ``np.repeat`` (no loop over boxes).
@@ -137,7 +142,7 @@ def rasterise_boxes(
     inside = (np.abs(u) <= np.repeat(hl[br], ncr)) & (np.abs(v) <= np.repeat(hw[br], ncr))
     flat = (np.repeat(flat0, ncr) + j)[inside]
     out = classes.reshape(-1)
-    out[flat[out[flat] != BevClass.OUT_OF_RANGE]] = BevClass.OCCUPIED
+    out[flat[out[flat] != BevClass.OUT_OF_RANGE]] = value
 
 
 def _in_range_agents(pairs: Pairs, range_m: float) -> np.ndarray:
@@ -154,6 +159,7 @@ def observe_boxes(
     exclude: int | None,
     grid_pose: np.ndarray | None = None,
     ground_truth: bool = False,
+    body: tuple[int, ...] = (),
 ) -> tuple[LidarScan, BevObservation]:
     """Scan and rasterise one observation.
 
@@ -164,6 +170,8 @@ def observe_boxes(
         exclude: agent index of the sensor's own box (never an occluder, never drawn), or None.
         grid_pose: (3,) world pose the grid is centred on; default ``sensor_pose``.
         ground_truth: every box within range OCCUPIED, no SHADOW (the scan is still cast).
+        body: agent indices of planner bodies (module docstring): occluders whose own cells
+            are EMPTY.
 
     Returns:
         (LidarScan, BevObservation) with classes of shape ``cfg.grid.size``.
@@ -190,9 +198,15 @@ def observe_boxes(
         shadow = geom.range_m > depth[geom.bin]  # Shape: (H, W)
         classes = np.where(shadow, np.uint8(BevClass.SHADOW), geom.base)
     drawn = np.isin(boxes.agent_index, visible)
+    blank = np.isin(boxes.agent_index, np.asarray(body, dtype=np.int64)) if len(body) else None
+    if blank is not None:
+        drawn &= ~blank
     rasterise_boxes(
         classes, grid, boxes.poses()[drawn], boxes.length[drawn], boxes.width[drawn], grid_pose
     )
+    if blank is not None and blank.any():
+        rasterise_boxes(classes, grid, boxes.poses()[blank], boxes.length[blank],
+                        boxes.width[blank], grid_pose, value=BevClass.EMPTY)
     obs = BevObservation(
         classes, sensor_pose, grid_pose, grid.cell_from_agent() @ grid_from_world, visible
     )
