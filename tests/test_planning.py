@@ -48,7 +48,7 @@ EGO_FC = _forecast({(0, 1, 2): [0.4, 0.6, 0, 0], (1, 1, 2): [0.45, 0.55, 0, 0], 
 B_FC = _forecast({(0, 2, 2): [0.2, 0.2, 0.6, 0], (1, 2, 2): [0.02, 0.98, 0, 0]})
 
 
-def _tables(strategy="min"):
+def _tables(strategy="min_cells"):
     out = []
     for fc, pose in ((EGO_FC, EGO_POSE), (B_FC, B_POSE)):
         d = sdf(fc.M == 1, 1.0, 10.0)
@@ -66,9 +66,18 @@ def test_eq5_candidates_into_supporter_frame():
 def test_eq6_strategies():
     # Ego SDF (same mask both steps): (1,1) 0.5, (1,2) -0.5, (0,0) sqrt5-.5, (0,1) sqrt2-.5.
     # B SDF: t=1 no occupied -> +10; t=2 (2,2) -0.5, (1,1) sqrt2-.5, (1,2) 0.5, off-grid +10.
-    ego, b = _tables("min")
+    ego, b = _tables("min_cells")
     np.testing.assert_allclose(ego.C, [[-0.5, -0.5], [S2, S2]], atol=1e-5)
     np.testing.assert_allclose(b.C, [[10, 0.5], [10, -0.5]], atol=1e-5)
+    # "min" on the continuous footprint: signed distance from the 2 x 1 box to the nearest
+    # occupied cell centre, minus half a cell (0.5 m here). Ego cand 0 (box x in [-0.5, 1.5],
+    # y in [-0.5, 0.5]) holds the occupied centre (1, 0) 0.5 m inside: -0.5 - 0.5. Ego cand 1
+    # (x in [-1.5, 0.5], y in [0.5, 1.5]) misses it by (0.5, 0.5): sqrt(0.5) - 0.5.
+    # B at t = 2 (occupied centre (1, -1) in B's frame): cand 0 clears it by 0.5 across
+    # (0.5 - 0.5), cand 1 holds it 0.5 inside (-1); t = 1 has no occupied cell: +10.
+    ego, b = _tables("min")
+    np.testing.assert_allclose(ego.C, [[-1.0, -1.0], [np.sqrt(0.5) - 0.5] * 2], atol=1e-5)
+    np.testing.assert_allclose(b.C, [[10, 0.0], [10, -1.0]], atol=1e-5)
     ego, b = _tables("max")
     np.testing.assert_allclose(ego.C, [[0.5, 0.5], [S5, S5]], atol=1e-5)
     np.testing.assert_allclose(b.C, [[10, S2], [10, 10]], atol=1e-5)

@@ -5,11 +5,16 @@ See README.md.
 
 from cobev.planning.costmap import D_MAX_M, sdf
 from cobev.planning.extract import (
+    CONTACT_MARGIN_M,
     EXTRACTION_STRATEGIES,
+    FootprintPlan,
+    FootprintValues,
     ScoreTable,
     candidates_in_agent_frame,
     extract_scores,
     footprint_cells,
+    footprint_scores,
+    plan_footprint,
     score_candidates,
 )
 from cobev.planning.fusion import (
@@ -30,7 +35,8 @@ from cobev.planning.fusion import (
 )
 
 __all__ = [
-    "D_MAX_M", "EXTRACTION_STRATEGIES", "FUSION_MODES", "SELECTION_RULES", "ChannelConfig",
+    "CONTACT_MARGIN_M", "D_MAX_M", "EXTRACTION_STRATEGIES", "FootprintPlan", "FootprintValues",
+    "footprint_scores", "plan_footprint", "FUSION_MODES", "SELECTION_RULES", "ChannelConfig",
     "FusionMode", "Plan", "ScoreTable", "candidates_in_agent_frame", "channel_bytes", "concern",
     "extract_scores", "footprint_cells", "fuse_sum", "fuse_uncertainty", "plan", "prioritize", "seeded_tie_order",
     "raster_bytes", "score_candidates", "sdf", "uncertainty_weight",
