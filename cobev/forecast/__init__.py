@@ -1,5 +1,6 @@
 """Overcome, part 1: the occupancy forecaster Phi (paper Eq. 1-3). See README.md."""
 
+from cobev.forecast.cv import CV_VARIANTS, CvConfig, cv_forecast
 from cobev.forecast.io import DEFAULT_WEIGHTS, load_forecaster, load_metadata, save_forecaster
 from cobev.forecast.model import (
     Forecast,
@@ -13,7 +14,7 @@ from cobev.forecast.model import (
 )
 
 __all__ = [
-    "DEFAULT_WEIGHTS", "Forecast", "ForecastConfig", "ForecastNet", "forecast",
-    "ground_truth_forecast", "load_forecaster", "load_metadata", "num_parameters",
+    "CV_VARIANTS", "CvConfig", "DEFAULT_WEIGHTS", "Forecast", "ForecastConfig", "ForecastNet",
+    "cv_forecast", "forecast", "ground_truth_forecast", "load_forecaster", "load_metadata", "num_parameters",
     "one_hot_inputs", "save_forecaster", "semantic_masks",
 ]
