@@ -54,3 +54,11 @@ class SegMetrics:
         out["pixel_accuracy"] = self.pixel_accuracy
         out["mean_class_accuracy"] = self.mean_class_accuracy
         return out
+
+
+def occupied_iou(cm: np.ndarray) -> float:
+    """OCCUPIED intersection over union of a (C, C) confusion matrix (NaN if absent from both)."""
+    cm = np.asarray(cm, dtype=np.int64)
+    o = int(BevClass.OCCUPIED)
+    union = cm[o, :].sum() + cm[:, o].sum() - cm[o, o]
+    return float(cm[o, o] / union) if union else float("nan")
