@@ -53,7 +53,7 @@ def target_scenario(
 def check_augmentation(
     recording: Recording, aug: Augmentation, roadmap: RoadMap | None = None,
     sim_cfg: SimConfig = _SIM, cand_cfg: CandidateConfig = _CAND,
-    wcfg: WindowConfig = _WIN, margin_m: float = 0.0,
+    wcfg: WindowConfig = _WIN, margin_m: float = 0.0, applied: Recording | None = None,
 ) -> dict:
     """Re-simulate ``recording`` + ``aug`` and report the checks (bool or float values).
 
@@ -66,9 +66,10 @@ def check_augmentation(
     the danger can be escaped by ranking, the question Table 1 asks;
     ``occluder_clear_all_frames``: the occluder overlaps no agent at any frame (a plausible path);
     ``pedestrian_clear_all_frames``: the same for the pedestrian (informative).
+    ``applied``: ``apply_augmentation(recording, aug)`` when the caller has it already.
     """
     sc = target_scenario(recording, aug.target_id, aug.frame0, wcfg)
-    rec = apply_augmentation(recording, aug)
+    rec = apply_augmentation(recording, aug) if applied is None else applied
     checks: dict = {}
     ped = rec.index_of(aug.pedestrian_id) if aug.pedestrian_id else None
     occ = rec.index_of(aug.occluder_id) if aug.occluder_id else None

@@ -1,0 +1,367 @@
+"""Adversarial augmentations built by geometry (paper section "Augment"), not by rejection sampling.
+
+The pedestrian meets the path the ego would drive, its recorded future: at a planning step k it
+stands just ahead of the ego's recorded front bumper, overlapping the recorded box by
+``overlap_m`` across, having walked in from side sigma at a constant speed since t = 0. Every
+candidate that is at or near the recorded position at step k or later hits it (the keep-going
+plans the blind ego prefers on an empty road); the ones that brake before it do not, so the
+danger is avoidable by ranking (the ``avoidable`` check).
+
+The occluder is a truck beside the ego's recorded path at step k, parallel to it, its inner edge
+``lateral_gap_m`` beyond the ego's box, its front just short of the pedestrian's crossing line
+(the classic pedestrian stepping out in front of a stopped or slow truck). During the
+observation window the truck moves at a constant speed along its heading and the pedestrian
+walks with it, hidden behind its front; in the planning window the truck keeps going and the
+pedestrian steps out. So the occluder "crosses in front of" the ego, blocking its sensor.
+
+Variants (``blocks``): ``"ego"`` (the paper's reading: the truck blocks the ego) or
+``"supporter"`` (it also blocks one communication-enabled agent, so only the *right* supporter
+can warn the ego: selection matters).
+
+Construction: every combination of the discrete parameters in :class:`ConstructiveConfig` is
+placed in closed form (a few hundred placements), and each is tested analytically and
+vectorised: every sight line from each blocked sensor to the pedestrian's four corners at every
+observation frame must cross the truck's box (a convex occluder that cuts the lines to the
+corners hides the whole convex pedestrian); neither added box may touch any agent (the ego
+during observation) at any frame; the truck stays on the drivable area (1 m tolerance). The
+placements that pass are tried in a seeded order with one re-simulation each
+(``check_augmentation`` plus "a supporter that is not blocked sees the pedestrian at t = 0"),
+at most ``max_checks`` times. When nothing passes, the error says which constraint removed the
+last placements.
+"""
+
+from __future__ import annotations
+
+import itertools
+from dataclasses import dataclass
+
+import numpy as np
+import shapely
+
+from cobev.config import SimConfig
+from cobev.data.recording import Recording
+from cobev.data.roadmap import RoadMap
+from cobev.geometry import box_corners
+from cobev.scenarios.augment import REQUIRED_CHECKS, Augmentation, AugmentationError, free_ids
+from cobev.scenarios.candidates import CandidateConfig
+from cobev.scenarios.collisions import obb_overlap
+from cobev.scenarios.windows import Scenario, WindowConfig
+
+DT_S = 0.1
+
+
+@dataclass(frozen=True)
+class ConstructiveConfig:
+    """The discrete placements tried.
+
+    Attributes:
+        occluder_size_m: (length, width) of the truck.
+        conflict_steps: planning steps (1-based) at which the pedestrian meets the recorded box.
+        lateral_gaps_m: gap between the ego's recorded box and the truck's inner edge.
+        front_gaps_m: gap between the truck's front and the pedestrian, along the path.
+        hide_depths_m: how far beyond the truck's inner edge the pedestrian waits (centre).
+        occluder_speeds_mps: truck speeds along its heading (0: stopped), tried in this order.
+        pedestrian_speed_mps: (min, max) walking speed into the path.
+        overlap_m: how far the pedestrian reaches into the recorded box at step k, across.
+        min_ego_speed_mps: slower egos are not eligible (no path to threaten).
+        margin_m: clearance between added boxes and every agent at every frame.
+        max_checks: re-simulations tried before giving up.
+    """
+
+    occluder_size_m: tuple[float, float] = (10.0, 2.5)
+    conflict_steps: tuple[int, ...] = (5, 6, 7, 8, 9, 10, 4, 3)
+    lateral_gaps_m: tuple[float, ...] = (0.5, 1.0, 1.8, 2.8, 4.0)
+    front_gaps_m: tuple[float, ...] = (0.2, 0.8)
+    hide_depths_m: tuple[float, ...] = (0.8, 1.4)
+    occluder_speeds_mps: tuple[float, ...] = (3.0, 1.5, 0.0)
+    pedestrian_speed_mps: tuple[float, float] = (0.8, 4.0)
+    overlap_m: float = 0.3
+    min_ego_speed_mps: float = 2.0
+    margin_m: float = 0.2
+    max_checks: int = 4
+
+
+_SIM = SimConfig()
+_CAND = CandidateConfig()
+_WIN = WindowConfig()
+_CON = ConstructiveConfig()
+
+
+def segments_hit_box(p0, p1, centre, yaw, hl, hw) -> np.ndarray:
+    """(...) bool: does segment p0 -> p1 (..., 2) meet the box (centre (..., 2), yaw (...))?
+    Slab test in the box frame; every argument broadcasts."""
+    c, s = np.cos(yaw), np.sin(yaw)
+
+    def local(p):
+        d = p - centre
+        return d[..., 0] * c + d[..., 1] * s, -d[..., 0] * s + d[..., 1] * c
+
+    (ax, ay), (bx, by) = local(p0), local(p1)
+    tmin, tmax = np.zeros(np.broadcast(ax, bx).shape), np.ones(np.broadcast(ax, bx).shape)
+    for a, b, h in ((ax, bx, hl), (ay, by, hw)):
+        d = b - a
+        flat = np.abs(d) < 1e-12
+        safe = np.where(flat, 1.0, d)
+        t1, t2 = (-h - a) / safe, (h - a) / safe
+        inside = np.abs(a) <= h
+        lo = np.where(flat, np.where(inside, -np.inf, np.inf), np.minimum(t1, t2))
+        hi = np.where(flat, np.where(inside, np.inf, -np.inf), np.maximum(t1, t2))
+        tmin, tmax = np.maximum(tmin, lo), np.minimum(tmax, hi)
+    return tmin <= tmax
+
+
+def _placements(ego_states, k_steps, n_obs, ego_size, ped_size, ccfg):
+    """Every parameter combination placed in closed form.
+
+    Returns a dict of arrays over placements P: ``occ`` (P, F, 5) and ``ped`` (P, F, 5) world
+    states over the window's F frames, and the parameters.
+    """
+    L, W = ego_size
+    occ_l, occ_w = ccfg.occluder_size_m
+    combos = np.array(list(itertools.product(
+        k_steps, (1.0, -1.0), ccfg.lateral_gaps_m, ccfg.front_gaps_m, ccfg.hide_depths_m,
+        ccfg.occluder_speeds_mps)), dtype=np.float64)
+    k, side, gap, front, depth, u = combos.T
+    ki = k.astype(np.int64)
+    pose_k = ego_states[n_obs - 1 + ki]  # Shape: (P, 5) the recorded ego at step k
+    e = np.stack([np.cos(pose_k[:, 2]), np.sin(pose_k[:, 2])], axis=1)
+    n = np.stack([-e[:, 1], e[:, 0]], axis=1) * side[:, None]
+    x_ped = 0.5 * L  # crossing line: the recorded front bumper at step k
+    lat_k = 0.5 * W + 0.5 * ped_size - ccfg.overlap_m  # reaches overlap_m into the box
+    inner = 0.5 * W + gap
+    lat0 = inner + depth  # where it waits at t = 0, behind the truck's front
+    v_ped = (lat0 - lat_k) / (ki * DT_S)
+    occ_c0 = (pose_k[:, :2] + e * (x_ped - 0.5 * ped_size - front - 0.5 * occ_l)[:, None]
+              + n * (inner + 0.5 * occ_w)[:, None])  # truck centre at t = 0
+    ped_0 = pose_k[:, :2] + e * x_ped + n * lat0[:, None]
+    t = np.arange(-(n_obs - 1), ego_states.shape[0] - n_obs + 1) * DT_S  # Shape: (F,)
+    move = e[:, None, :] * (u[:, None] * t)[..., None]  # Shape: (P, F, 2)
+    occ_xy = occ_c0[:, None] + move
+    # The pedestrian walks with the truck until t = 0, then straight across the path.
+    walk = np.where(t[None, :, None] <= 0, move,
+                    -n[:, None, :] * (v_ped[:, None] * t)[..., None])
+    ped_xy = ped_0[:, None] + walk
+    ped_vel = np.where(t[None, :, None] <= 0, (e * u[:, None])[:, None],
+                       (-n * v_ped[:, None])[:, None])
+    f = len(t)
+    occ = np.concatenate([occ_xy, np.repeat(pose_k[:, None, 2:3], f, 1),
+                          np.repeat((e * u[:, None])[:, None], f, 1)], axis=2)
+    ped_yaw = np.arctan2(ped_vel[..., 1], ped_vel[..., 0])
+    ped_yaw = np.where(np.hypot(ped_vel[..., 0], ped_vel[..., 1]) > 0.05, ped_yaw,
+                       np.arctan2(-n[:, 1], -n[:, 0])[:, None])
+    ped = np.concatenate([ped_xy, ped_yaw[..., None], ped_vel], axis=2)
+    params = dict(conflict_step=ki, side=side, lateral_gap_m=gap, front_gap_m=front,
+                  hide_depth_m=depth, occluder_speed_mps=u, pedestrian_speed_mps=v_ped)
+    return occ, ped, params
+
+
+def _hidden_from(sensors, occ, ped, n_obs, ped_size, occ_size) -> np.ndarray:
+    """(P,) bool: every sight line from every sensor (S, n_obs, 2) to the pedestrian's corners
+    crosses the truck at every observation frame."""
+    occ_l, occ_w = occ_size
+    c = box_corners(ped[:, :n_obs, :2], ped[:, :n_obs, 2], ped_size, ped_size)  # (P, O, 4, 2)
+    ok = np.ones(occ.shape[0], bool)
+    for s in sensors:  # Shape: (n_obs, 2)
+        hit = segments_hit_box(
+            s[None, :, None, :], c, occ[:, :n_obs, None, :2], occ[:, :n_obs, None, 2],
+            0.5 * occ_l, 0.5 * occ_w)
+        ok &= hit.all(axis=(1, 2))
+    return ok
+
+
+def _clear_of_agents(recording, frames, occ, ped, ego, n_obs, ped_size, ccfg) -> np.ndarray:
+    """(P,) bool: the added boxes touch no agent at any frame (nor the ego while observing;
+    the pedestrian may touch the ego's recorded box in the planning window, that is the threat)."""
+    m = ccfg.margin_m
+    occ_l, occ_w = ccfg.occluder_size_m
+    ok = np.ones(occ.shape[0], bool)
+    r_occ = 0.5 * np.hypot(occ_l, occ_w) + m
+    r_ped = 0.5 * np.sqrt(2.0) * ped_size + m
+
+    def hits(xy, yaw, size, radius, b, keep):
+        # Only pairs whose bounding circles meet go through the exact test.
+        d = np.linalg.norm(xy[:, None] - b.xy[None, keep], axis=2)
+        near = d <= radius + 0.5 * np.hypot(b.length[keep], b.width[keep])[None]
+        pi, ai = np.nonzero(near)
+        out = np.zeros(len(xy), bool)
+        if len(pi):
+            a = np.flatnonzero(keep)[ai]
+            ov = obb_overlap(xy[pi], yaw[pi], size[0] + 2 * m, size[1] + 2 * m, b.xy[a],
+                             b.yaw[a], b.length[a], b.width[a])
+            out[pi[ov]] = True
+        return out
+
+    for j, f in enumerate(frames):
+        b = recording.boxes_at(int(f))
+        if len(b.agent_index) == 0:
+            continue
+        every = np.ones(len(b.agent_index), bool)
+        others = b.agent_index != ego if j >= n_obs else every
+        ok &= ~hits(occ[:, j, :2], occ[:, j, 2], (occ_l, occ_w), r_occ, b, every)
+        ok &= ~hits(ped[:, j, :2], ped[:, j, 2], (ped_size, ped_size), r_ped, b, others)
+        # The two added boxes must not touch each other either.
+        ok &= ~obb_overlap(occ[:, j, :2], occ[:, j, 2], occ_l, occ_w, ped[:, j, :2],
+                           ped[:, j, 2], ped_size, ped_size)
+    return ok
+
+
+def window_recording(recording: Recording, first: int, last: int) -> Recording:
+    """The rows of frames ``first..last`` and only the agents present there (a small recording
+    to re-simulate one window on; agent indices change, track ids do not)."""
+    rows = slice(recording.rows_at(int(first)).start, recording.rows_at(int(last)).stop)
+    ai = recording.agent_index[rows]
+    keep, new = np.unique(ai, return_inverse=True)  # monotone: (frame, agent) order is kept
+    return Recording(
+        recording.scene, recording.name, recording.track_ids[keep],
+        recording.agent_types[keep], recording.length[keep], recording.width[keep],
+        recording.is_pedestrian[keep], recording.frame_ids[rows].copy(),
+        new.astype(np.int64), recording.state[rows].copy(),
+    )
+
+
+def _drivable(roadmap: RoadMap):
+    """The map's drivable area grown by 1 m (a truck may use the shoulder), prepared once."""
+    area = getattr(roadmap, "_cobev_drivable_1m", None)
+    if area is None:
+        area = roadmap.drivable_area.buffer(1.0)
+        shapely.prepare(area)
+        try:
+            object.__setattr__(roadmap, "_cobev_drivable_1m", area)
+        except (AttributeError, TypeError):
+            pass
+    return area
+
+
+def construct_augmentation(
+    recording: Recording,
+    roadmap: RoadMap | None,
+    scenario: Scenario,
+    blocks: str = "ego",
+    seed: int = 0,
+    sim_cfg: SimConfig = _SIM,
+    cand_cfg: CandidateConfig = _CAND,
+    wcfg: WindowConfig = _WIN,
+    ccfg: ConstructiveConfig = _CON,
+) -> Augmentation:
+    """An occluder + pedestrian that hide a danger on ``scenario``'s ego's recorded path.
+
+    Args:
+        recording, roadmap: the data (the map keeps the truck on the drivable area).
+        scenario: the ego, its window and its available supporters (``scenario.comm``).
+        blocks: ``"ego"`` or ``"supporter"`` (module docstring).
+        seed: orders the placements that pass the geometric tests.
+
+    Raises:
+        AugmentationError: the window is not eligible (ego too slow or absent, no supporter for
+            the ``"supporter"`` variant) or no placement passes; the message says why.
+    """
+    from cobev.scenarios.augment import apply_augmentation
+    from cobev.scenarios.checks import check_augmentation
+    from cobev.sensing import visibility
+
+    if blocks not in ("ego", "supporter"):
+        raise AugmentationError(f"blocks must be 'ego' or 'supporter', got {blocks!r}")
+    sc = scenario
+    where = f"target {sc.ego_id} at frame0 {sc.frame0} of {recording.scene}/{recording.name}"
+    frames = np.asarray(sc.frames)
+    n_obs = len(sc.obs_frames)
+    fr_t, st_t = recording.track(sc.ego)
+    pos = np.searchsorted(fr_t, frames)
+    if np.any(pos >= len(fr_t)) or not np.array_equal(fr_t[np.minimum(pos, len(fr_t) - 1)], frames):
+        raise AugmentationError(f"no augmentation for {where}: the ego leaves the window")
+    ego_states = st_t[pos]  # Shape: (F, 5)
+    local = window_recording(recording, int(frames[0]), int(frames[-1]))  # re-simulated window
+    speed0 = float(np.hypot(*ego_states[n_obs - 1, 3:5]))
+    if speed0 < ccfg.min_ego_speed_mps:
+        raise AugmentationError(
+            f"no augmentation for {where}: the ego drives {speed0:.1f} m/s, below "
+            f"{ccfg.min_ego_speed_mps:.1f} m/s, so there is no path ahead to put a pedestrian on")
+    if blocks == "supporter" and len(sc.comm) < 2:
+        raise AugmentationError(
+            f"no augmentation for {where}: the 'supporter' variant needs two supporters (one "
+            f"blocked, one that sees the danger); this window has {len(sc.comm)}")
+    ego_size = (float(recording.length[sc.ego]), float(recording.width[sc.ego]))
+    ped_size = float(sim_cfg.pedestrian_size_m)
+    k_steps = [k for k in ccfg.conflict_steps if 1 <= k <= len(sc.plan_frames)]
+    occ, ped, params = _placements(ego_states, k_steps, n_obs, ego_size, ped_size, ccfg)
+    reason = {}
+    v = params["pedestrian_speed_mps"]
+    ok = (v >= ccfg.pedestrian_speed_mps[0]) & (v <= ccfg.pedestrian_speed_mps[1])
+    reason["a walking speed within bounds"] = int(ok.sum())
+    idx = np.flatnonzero(ok)
+    sensors = [ego_states[:n_obs, :2]]
+    blocked_sup = None
+    if blocks == "supporter":
+        rng_s = np.random.default_rng(np.random.SeedSequence([int(seed) & 0xFFFFFFFF, 0xB10C]))
+        blocked_sup = int(sc.comm[int(rng_s.integers(len(sc.comm)))])
+        fs, ss = recording.track(blocked_sup)
+        sensors.append(ss[np.searchsorted(fs, frames[:n_obs]), :2])
+    hid = _hidden_from(sensors, occ[idx], ped[idx], n_obs, ped_size, ccfg.occluder_size_m)
+    idx = idx[hid]
+    reason["hidden from the blocked sensors at every observed frame"] = len(idx)
+    if roadmap is not None and len(roadmap.lanelets) and len(idx):
+        area = _drivable(roadmap)
+        inside = shapely.contains_xy(area, occ[idx, :, 0].ravel(), occ[idx, :, 1].ravel())
+        idx = idx[inside.reshape(len(idx), -1).all(axis=1)]
+        reason["the truck on the drivable area"] = len(idx)
+    rng = np.random.default_rng(np.random.SeedSequence([int(seed) & 0xFFFFFFFF, int(sc.frame0),
+                                                        sc.ego]))
+    order = idx[rng.permutation(len(idx))]  # the seed orders every geometric pass
+    helpers = [int(a) for a in sc.comm if int(a) != blocked_sup]
+    if helpers and len(order):
+        # Placements where some helping supporter's sight lines at t = 0 miss the truck first.
+        blocked_all = np.ones(len(order), bool)
+        for a in helpers:
+            h = np.repeat(recording.state_at(a, int(sc.frame0))[None, :2], n_obs, 0)
+            blocked_all &= _hidden_from([h], occ[order], ped[order], n_obs, ped_size,
+                                        ccfg.occluder_size_m)
+        order = np.concatenate([order[~blocked_all], order[blocked_all]])
+    # Clearance is the dearest test: run it in the seeded order until enough placements pass.
+    passing = []
+    for start in range(0, len(order), 32):
+        chunk = order[start:start + 32]
+        clear = _clear_of_agents(local, frames, occ[chunk], ped[chunk], local.index_of(sc.ego_id),
+                                 n_obs, ped_size, ccfg)
+        passing.extend(chunk[clear].tolist())
+        if len(passing) >= ccfg.max_checks:
+            break
+    reason["clear of every agent at every frame"] = len(passing)
+    if not passing:
+        last = next((k for k, n in reason.items() if n == 0), "a placement")
+        raise AugmentationError(
+            f"no augmentation for {where}: of {len(ok)} placements none keeps {last}")
+    idx = np.asarray(passing)
+    order = idx
+    occ_id, ped_id = free_ids(recording)
+    failed: dict[str, int] = {}
+    for tries, p in enumerate(order[: ccfg.max_checks], start=1):
+        prm = {k: (float(v[p]) if k != "conflict_step" else int(v[p])) for k, v in params.items()}
+        prm.update(method="constructive", blocks=blocks,
+                   blocked_supporter=None if blocked_sup is None
+                   else str(recording.track_ids[blocked_sup]))
+        aug = Augmentation(
+            target_id=sc.ego_id, frame0=int(sc.frame0), occluder_id=occ_id, pedestrian_id=ped_id,
+            occluder_frames=frames, occluder_state=occ[p], occluder_size=ccfg.occluder_size_m,
+            pedestrian_frames=frames, pedestrian_state=ped[p], pedestrian_size_m=ped_size,
+            kind="adversarial", parameters=prm, seed=int(seed), attempts=tries,
+        )
+        rec2 = apply_augmentation(local, aug)
+        checks = check_augmentation(local, aug, roadmap, sim_cfg, cand_cfg, wcfg, applied=rec2)
+        ped_i = rec2.index_of(ped_id)
+        local_helpers = np.array([rec2.index_of(recording.track_ids[a]) for a in helpers],
+                                 np.int64)
+        seen = bool(helpers) and any(
+            visibility(rec2, local_helpers, int(f), sim_cfg.lidar)[:, ped_i].any()
+            for f in frames[n_obs - 10:])
+        checks["pedestrian_seen_by_supporter"] = bool(seen)
+        aug = aug.with_checks(checks)
+        need = (*REQUIRED_CHECKS, "pedestrian_seen_by_supporter")
+        bad = [c for c in need if not checks.get(c, False)]
+        if not bad:
+            return aug
+        for c in bad:
+            failed[c] = failed.get(c, 0) + 1
+    top = max(failed, key=failed.get)
+    raise AugmentationError(
+        f"no augmentation for {where}: {len(idx)} placements pass the geometry, but the "
+        f"re-simulated check '{top}' failed on the {min(len(idx), ccfg.max_checks)} tried")
