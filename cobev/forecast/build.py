@@ -43,14 +43,18 @@ class BuildConfig:
 
 def samples_from_recordings(
     recordings: Iterable, cfg: ForecastConfig, bcfg: BuildConfig, sim: SimConfig | None = None,
-    progress: bool = True,
+    progress: bool = True, first_source: int = 0,
 ) -> ForecastSamples:
-    """Samples of a seeded subset of each recording's scenarios (source = recording order)."""
+    """Samples of a seeded subset of each recording's scenarios.
+
+    ``source`` = ``first_source`` + the recording's position in ``recordings``; it also seeds
+    the recording's scenario draw, so give recordings of different sets distinct sources.
+    """
     from cobev.scenarios.windows import WindowConfig, make_scenarios
 
     sim = sim or SimConfig()
     parts = []
-    for source, rec in enumerate(recordings):
+    for source, rec in enumerate(recordings, start=first_source):
         scen = make_scenarios(rec, WindowConfig(stride_frames=bcfg.stride_frames), seed=bcfg.seed)
         rng = np.random.default_rng(np.random.SeedSequence([bcfg.seed, source]))
         pick = rng.permutation(len(scen))[: bcfg.scenarios_per_recording]
@@ -63,6 +67,12 @@ def samples_from_recordings(
         parts.append(part)
         if progress:
             print(f"  {rec.scene}/{rec.name}: {len(part)} samples from {len(chosen)} scenarios", flush=True)
+    if not parts:
+        h, w = sim.grid.size
+        return ForecastSamples(
+            np.zeros((0, cfg.num_inputs, h, w), np.uint8), np.zeros((0, cfg.horizon, h, w), np.uint8),
+            np.zeros(0, np.int64), np.zeros(0, np.int64),
+        )
     return ForecastSamples.concatenate(parts)
 
 
@@ -83,3 +93,35 @@ def root_recordings(root, scenes=None):
     for scene in scenes or root.scenes():
         for name in root.recordings(scene):
             yield root.load(scene, name)
+
+
+def location_recordings(roots, scenes=None) -> dict[str, list]:
+    """{scene: loader of its recordings} over several DataRoots (a scene in two roots, e.g. the
+    v1.0 and v1.2 releases of one place, is one location). ``scenes`` filters (None = all)."""
+    out: dict[str, list] = {}
+    for root in roots:
+        for scene in root.scenes():
+            if scenes is None or scene in scenes:
+                out.setdefault(scene, []).append(root)
+    return out
+
+
+def synthetic_locations(seeds: Iterable[int], duration_s: float) -> dict[str, list]:
+    """{preset scene name: [(seed, duration_s), ...]}: the synthetic presets at training seeds."""
+    seeds = list(seeds)
+    if 0 in seeds:
+        raise ValueError("seed 0 is the evaluation root's; train on other seeds")
+    return {name: [(int(s), float(duration_s)) for s in seeds] for name in SYNTHETIC_PRESETS}
+
+
+def load_location(scene: str, sources: list):
+    """Recordings of one location: DataRoots (every recording of ``scene``) or synthetic
+    (seed, duration_s) pairs."""
+    from cobev.data.synthetic import generate_scene
+
+    for src in sources:
+        if isinstance(src, tuple):
+            yield generate_scene(scene, seed=src[0], duration_s=src[1])[0]
+        else:
+            for name in src.recordings(scene):
+                yield src.load(scene, name)
