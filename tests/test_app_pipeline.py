@@ -75,11 +75,12 @@ def test_footprint_scores_equal_score_candidates(scenario, strategy):
 
 def test_batched_cnn_forecasts_equal_single_ones(scenario, cnn_settings):
     rec, sc = scenario
-    req = [(0, False), (1, False), (2, False), (0, True)]
+    req = [pl.ForecastRequest(a, gt, "cnn") for a, gt in ((0, False), (1, False), (2, False),
+                                                           (0, True))]
     batch = pl.agent_forecasts(rec, sc, req, cnn_settings)
-    for a, gt in req:
-        one = pl.agent_forecast(rec, sc, a, cnn_settings, gt)
-        np.testing.assert_allclose(batch[(a, gt)].forecast.P, one.forecast.P, atol=1e-5)
+    for r in req:
+        one = pl.agent_forecast(rec, sc, r.agent, cnn_settings, r.ground_truth)
+        np.testing.assert_allclose(batch[r].forecast.P, one.forecast.P, atol=1e-5)
 
 
 def test_far_occluder_keeps_frames_and_result_equals_uncached(scenario, cnn_settings):

@@ -4,9 +4,9 @@ import numpy as np
 import torch
 
 from cobev.data.recording import Recording
-from cobev.evaluation.scenario import EvalConfig, MethodOutcome, ScenarioResult, evaluate_scenario
+from cobev.evaluation.scenario import evaluate_scenario
 from cobev.evaluation.table1 import aggregate, markdown
-from cobev.forecast import ForecastConfig, ForecastNet, ground_truth_forecast
+from cobev.pipeline import Decision, PipelineSettings, ScenarioResult
 
 
 def _recording() -> Recording:
@@ -31,38 +31,39 @@ def test_every_method_runs_on_one_scenario():
     rec = _recording()
     sc = make_scenario(rec, 30, 0, WindowConfig(), seed=0)
     assert sc.comm  # the other cars are within 25 m
-    torch.manual_seed(0)
-    fcfg = ForecastConfig()
-    model = ForecastNet(fcfg).eval()
-
-    def truth_forecaster(obs):  # a "model" that repeats the last observation
-        return [ground_truth_forecast(np.repeat(o[-1:], fcfg.horizon, 0)) for o in obs]
-
-    res = evaluate_scenario(rec, sc, truth_forecaster, model.cfg, EvalConfig())
-    names = {(o.method, o.n_com) for o in res.outcomes}
+    res = evaluate_scenario(rec, sc, PipelineSettings(forecaster="truth"))
     for key in [("ego", 0), ("randTraj", 0), ("rand", 1), ("ego+all", 3), ("ego*", 0), ("oracle", 0),
                 ("ego+concern", 1), ("ego+concern", 3), ("ego+concern+uncertainty", 2)]:
-        assert key in names
-    assert res.collides.any()  # the stopped car ahead is hit by the fast candidates
-    by = {(o.method, o.n_com): o for o in res.outcomes}
-    assert by[("ego", 0)].bytes == 0 and by[("ego+all", 3)].links == len(sc.comm)
-    # The oracle ranks a non-colliding candidate first.
-    assert not res.collides[by[("oracle", 0)].ranking[0]]
-    noisy = evaluate_scenario(rec, sc, truth_forecaster, model.cfg,
-                              EvalConfig(pose_noise_m=0.2, pose_noise_deg=0.2, latency_ms=100))
-    assert len(noisy.outcomes) == len(res.outcomes)
+        assert key in res.methods
+    assert res.colliding.any()  # the stopped car ahead is hit by the fast candidates
+    by = res.methods
+    assert by[("ego", 0)].bytes == 0 and len(by[("ego+all", 3)].links) == len(sc.comm)
+    # The oracle and the ego (which sees the stopped car) rank a non-colliding candidate first.
+    assert not res.colliding[by[("oracle", 0)].ranking[0]]
+    assert not res.colliding[by[("ego", 0)].ranking[0]]
+    noisy = evaluate_scenario(rec, sc, PipelineSettings(forecaster="truth", pose_noise_m=0.2,
+                                                        pose_noise_deg=0.2, latency_ms=100))
+    assert noisy.methods.keys() == res.methods.keys()
+
+
+def _result(key, collides, decisions):
+    from cobev.scenarios.windows import Scenario
+
+    sc = Scenario(*key[:2], key[2], 0, key[3], (1,), ("x",), np.arange(3), np.arange(3, 5))
+    return ScenarioResult(sc, "ego", np.zeros((4, 2, 3)), collides, np.zeros(4),
+                          np.arange(4), (), {}, 0, methods=decisions)
 
 
 def test_aggregate_by_hand():
     collides = np.array([True, False, False, True])
-    a = ScenarioResult(("s", "r", 1, "e"), collides, 1, (
-        MethodOutcome("ego", 0, np.array([0, 1, 2, 3]), 0, 0),
-        MethodOutcome("ego+concern", 1, np.array([1, 0, 2, 3]), 1, 20),
-    ))
-    b = ScenarioResult(("s", "r", 2, "e"), collides, 1, (
-        MethodOutcome("ego", 0, np.array([1, 2, 0, 3]), 0, 0),
-        MethodOutcome("ego+concern", 1, np.array([3, 0, 1, 2]), 0, 4),
-    ))
+    a = _result(("s", "r", 1, "e"), collides, {
+        ("ego", 0): Decision(np.array([0, 1, 2, 3]), (), 0),
+        ("ego+concern", 1): Decision(np.array([1, 0, 2, 3]), (0,), 20),
+    })
+    b = _result(("s", "r", 2, "e"), collides, {
+        ("ego", 0): Decision(np.array([1, 2, 0, 3]), (), 0),
+        ("ego+concern", 1): Decision(np.array([3, 0, 1, 2]), (), 4),
+    })
     rows = {(r.method, r.n_com): r for r in aggregate([a, b])}
     # ego: top-1 collides in a, not in b -> 50%; ego+concern: not in a, yes in b -> 50%.
     assert rows[("ego", 0)].top1 == 50.0 and rows[("ego+concern", 1)].top1_rel == 100.0
@@ -72,19 +73,22 @@ def test_aggregate_by_hand():
     assert "[5.8]" in markdown(list(rows.values()))
 
 
-def test_truth_forecaster_diagnostic(hidden_pedestrian):
+def test_truth_forecaster_knows_only_what_each_agent_saw(hidden_pedestrian):
     import pytest
 
     from cobev.scenarios.windows import WindowConfig, make_scenario
 
     rec = hidden_pedestrian()
     sc = make_scenario(rec, 30, 0, WindowConfig(), seed=0)
-    res = evaluate_scenario(rec, sc, None, ForecastConfig(), EvalConfig(forecaster="truth"))
-    assert 0 < res.collides.sum() < 64  # the pedestrian steps into some candidates' way
-    by = {(o.method, o.n_com): o for o in res.outcomes}
-    # With its true future observation the ego sees the pedestrian once it steps out from
-    # behind the truck, so no top-10 candidate of ego (or of the oracle) collides.
-    for key in (("ego", 0), ("oracle", 0), ("ego+concern", 1)):
-        assert not res.collides[by[key].ranking[:10]].any(), key
+    res = evaluate_scenario(rec, sc, PipelineSettings(forecaster="truth"))
+    assert 0 < res.colliding.sum() < 64  # the pedestrian steps into some candidates' way
+    by = res.methods
+    # The perfect forecaster of what the ego observed knows nothing of the pedestrian hidden
+    # behind the truck: half of the blind ego's ten best plans (32 of its 64 candidates collide)
+    # run into it. Ground-truth vision (ego*) and the oracle saw it and keep all ten clear; so
+    # does the ego once it fuses every supporter's scores.
+    assert res.colliding[by[("ego", 0)].ranking[:10]].mean() == 0.5
+    for key in (("ego*", 0), ("oracle", 0), ("ego+all", 3)):
+        assert not res.colliding[by[key].ranking[:10]].any(), key
     with pytest.raises(ValueError, match="forecaster"):
-        EvalConfig(forecaster="crystal-ball")
+        PipelineSettings(forecaster="crystal-ball")

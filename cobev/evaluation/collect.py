@@ -1,11 +1,13 @@
 """The evaluation set: communication-critical scenarios, identified and augmented.
 
 For each recording of the chosen scenes: cut scenarios (``make_scenarios``), identify them, and
-keep those with ``n_collide_unseen > 0`` (identified). Augmented twins: a seeded sample of the
-remaining scenarios that have at least one supporter gets an adversarial occluder + pedestrian
-(``generate_augmentation`` on the ego); each success is the same scenario (same ego and
-supporters) on the augmented recording, kept if it identifies as critical. The selection never
-looks at any method's result.
+keep those with ``n_collide_unseen > 0`` (identified). Augmented twins, the one twin rule of the
+project: a seeded sample of the remaining scenarios that are *eligible* (the ego drives at least
+``ConstructiveConfig.min_ego_speed_mps`` and has at least one supporter) gets an occluder +
+pedestrian from ``cobev.scenarios.constructive.construct_augmentation`` (seed = the collect
+seed); each success is the same scenario (same ego and supporters) on the augmented recording,
+kept if it identifies as critical. The selection never looks at any method's result.
+``critical_in_recording`` also counts what Figure 4 per location needs (``WindowCounts``).
 """
 
 from __future__ import annotations
@@ -38,6 +40,27 @@ class CollectConfig:
     seed: int = 0
 
 
+@dataclass
+class WindowCounts:
+    """What one recording's collection saw (Figure 4 per location, augmentation success).
+
+    Attributes:
+        windows: scenario windows examined.
+        critical: of those, identified critical (a candidate hits an agent the ego never saw).
+        eligible: non-critical windows eligible for augmentation that were tried.
+        augmented: of those, augmentations that passed every check.
+        twins_critical: of those, twins that identify as critical.
+        failures: reason -> count of failed augmentations.
+    """
+
+    windows: int = 0
+    critical: int = 0
+    eligible: int = 0
+    augmented: int = 0
+    twins_critical: int = 0
+    failures: dict = dataclasses.field(default_factory=dict)
+
+
 @dataclass(frozen=True, eq=False)
 class CriticalScenario:
     """A scenario to evaluate: its recording (augmented or not), the scenario and its kind."""
@@ -49,12 +72,16 @@ class CriticalScenario:
 
 
 def critical_in_recording(recording, roadmap, cfg: CollectConfig, sim: SimConfig | None = None,
-                          ) -> Iterator[CriticalScenario]:
+                          counts: WindowCounts | None = None) -> Iterator[CriticalScenario]:
+    """The recording's identified critical scenarios, then its augmented twins (module doc)."""
+    from cobev.scenarios.augment import AugmentationError, apply_augmentation
+    from cobev.scenarios.constructive import ConstructiveConfig, construct_augmentation
     from cobev.scenarios.identify import identify
     from cobev.scenarios.windows import WindowConfig, make_scenarios
 
     sim = sim or SimConfig()
-
+    counts = counts if counts is not None else WindowCounts()
+    min_speed = ConstructiveConfig().min_ego_speed_mps
     wcfg = WindowConfig(stride_frames=cfg.stride_frames)
     scen = make_scenarios(recording, wcfg, seed=cfg.seed)
     rng = np.random.default_rng(np.random.SeedSequence([cfg.seed, len(scen)]))
@@ -63,30 +90,34 @@ def critical_in_recording(recording, roadmap, cfg: CollectConfig, sim: SimConfig
     for i in order:
         sc = scen[i]
         crit = identify(recording, sc, sim)
+        counts.windows += 1
         if crit.n_collide_unseen > 0:
+            counts.critical += 1
             if cfg.max_per_recording is None or found < cfg.max_per_recording:
                 found += 1
                 yield CriticalScenario(recording, sc, "identified", crit.n_collide_unseen)
-        elif sc.comm:
+        elif sc.comm and np.hypot(*recording.state_at(sc.ego, sc.frame0)[3:5]) >= min_speed:
             rest.append(sc)
-        if cfg.max_per_recording is not None and found >= cfg.max_per_recording and len(rest) >= cfg.augment_per_recording:
+        if (cfg.max_per_recording is not None and found >= cfg.max_per_recording
+                and len(rest) >= cfg.augment_per_recording):
             break
-    if roadmap is None or cfg.augment_per_recording <= 0:
-        return
-    try:
-        from cobev.scenarios.adversary import generate_augmentation
-        from cobev.scenarios.augment import AugmentationError, apply_augmentation
-    except ImportError:  # augmentation not available in this checkout
+    if cfg.augment_per_recording <= 0:
         return
     for sc in rest[: cfg.augment_per_recording]:
+        counts.eligible += 1
         try:
-            aug = generate_augmentation(recording, roadmap, sc.ego_id, sc.frame0, seed=cfg.seed, sim_cfg=sim)
-        except AugmentationError:
+            aug = construct_augmentation(recording, roadmap, sc, "ego", cfg.seed, sim)
+        except AugmentationError as err:
+            why = str(err).split(": ", 1)[-1]
+            why = why.split(" on the ")[0].split(", but the re-simulated check ")[-1]
+            counts.failures[why] = counts.failures.get(why, 0) + 1
             continue
+        counts.augmented += 1
         rec2 = apply_augmentation(recording, aug)
         sc2 = dataclasses.replace(sc, recording=f"{sc.recording}+aug")
         crit = identify(rec2, sc2, sim)
         if crit.n_collide_unseen > 0:
+            counts.twins_critical += 1
             yield CriticalScenario(rec2, sc2, "augmented", crit.n_collide_unseen)
 
 

@@ -1,50 +1,200 @@
-"""``cobev evaluate`` end to end: collect critical scenarios, score every method, write tables."""
+"""``cobev evaluate`` end to end: collect critical scenarios, score every method, write tables.
+
+One job per recording (collect its critical scenarios, identified and augmented twins, then run
+every registered method on each through ``cobev.pipeline``); jobs run in this process, on a
+process pool (``workers > 1``) or on Ray (``engine="ray"``). Every job is a pure function of
+(root, scene, recording, configs), so the outputs are identical across engines and worker
+counts; results are gathered in (scene, recording) order. Table 1 is written pooled and per
+location (scene), and Figure 4's headline per location: the share of windows with a candidate
+hitting an agent the ego never saw, original and after augmentation.
+"""
 
 from __future__ import annotations
 
+import dataclasses
 import json
+import math
 import time
 from dataclasses import asdict
 from pathlib import Path
 
-from cobev.evaluation.collect import CollectConfig, collect
-from cobev.evaluation.scenario import EvalConfig, evaluate_scenario, model_forecaster
+from cobev.evaluation.collect import CollectConfig, WindowCounts, critical_in_recording
+from cobev.evaluation.scenario import evaluate_scenario
 from cobev.evaluation.table1 import aggregate, markdown, plot, write_csv
+from cobev.pipeline import PipelineSettings, StageCache
 
 
-def run_evaluation(root, scenes, model, ecfg: EvalConfig, ccfg: CollectConfig, out: Path,
-                   title: str = "", progress: bool = True) -> list:
-    """Evaluate and write ``table.csv``, ``table.md``, ``table.png``, ``scenarios.json``."""
-    t0 = time.perf_counter()
-    crit = collect(root, scenes, ccfg, ecfg.sim, progress=progress)
-    t_collect = time.perf_counter() - t0
-    fc = model_forecaster(model)
-    results = []
-    for i, cs in enumerate(crit):
-        results.append(evaluate_scenario(cs.recording, cs.scenario, fc, model.cfg, ecfg))
-        if progress and (i + 1) % 25 == 0:
-            print(f"  evaluated {i + 1}/{len(crit)}", flush=True)
-    rows = aggregate(results, seed=ecfg.seed, horizon=model.cfg.horizon, grid=ecfg.sim.grid.size)
+@dataclasses.dataclass(frozen=True)
+class Job:
+    """One recording to evaluate.
+
+    Attributes:
+        root: data root path.
+        scene, recording: what to load.
+        cap: at most this many critical scenarios from it (None: all collected).
+    """
+
+    root: str
+    scene: str
+    recording: str
+    cap: int | None
+
+
+def run_job(job: Job, settings: PipelineSettings, ccfg: CollectConfig):
+    """(kinds, compact ScenarioResults, WindowCounts) of one recording."""
+    import torch
+
+    from cobev.data.root import DataRoot
+
+    torch.set_num_threads(1)
+    root = DataRoot(Path(job.root))
+    rec = root.load(job.scene, job.recording)
+    try:
+        roadmap = root.map(job.scene)
+    except Exception:  # noqa: BLE001 - a scene without a usable map is evaluated unaugmented
+        roadmap = None
+    counts = WindowCounts()
+    crit = list(critical_in_recording(rec, roadmap, ccfg, settings.sim, counts))
+    if job.cap is not None:
+        crit = crit[: job.cap]
+    out, kinds = [], []
+    for cs in crit:
+        cache = StageCache()
+        r = evaluate_scenario(cs.recording, cs.scenario, settings, cache=cache)
+        out.append(dataclasses.replace(r, forecasts={}, tables={}))
+        kinds.append((cs.kind, cs.n_collide_unseen))
+    return kinds, out, counts
+
+
+def _run_all(jobs, settings, ccfg, workers: int, engine: str, progress: bool):
+    if engine == "ray":
+        import ray
+
+        if not ray.is_initialized():
+            ray.init(num_cpus=max(1, workers), include_dashboard=False, log_to_driver=False)
+        remote = ray.remote(run_job)
+        return ray.get([remote.remote(j, settings, ccfg) for j in jobs])
+    if workers > 1:
+        from concurrent.futures import ProcessPoolExecutor
+
+        with ProcessPoolExecutor(max_workers=workers) as pool:
+            return list(pool.map(run_job, jobs, [settings] * len(jobs), [ccfg] * len(jobs)))
+    out = []
+    for j in jobs:
+        out.append(run_job(j, settings, ccfg))
+        if progress:
+            print(f"  {j.scene}/{j.recording}: {len(out[-1][1])} scenarios", flush=True)
+    return out
+
+
+def _write_table(results, kinds, out: Path, title: str, settings: PipelineSettings, ccfg) -> list:
     out.mkdir(parents=True, exist_ok=True)
+    rows = aggregate(results, seed=settings.seed, horizon=10, grid=settings.sim.grid.size)
     write_csv(rows, out / "table.csv")
-    n_aug = sum(c.kind == "augmented" for c in crit)
-    settings = (f"forecaster {ecfg.forecaster}, strategy {ecfg.strategy}, rule {ecfg.rule}, pose noise {ecfg.pose_noise_m} m / "
-                f"{ecfg.pose_noise_deg} deg, latency {ecfg.latency_ms} ms, seed {ecfg.seed}")
-    head = (f"# Table 1{': ' + title if title else ''}\n\n{len(crit)} communication-critical scenarios "
-            f"({len(crit) - n_aug} identified, {n_aug} augmented); {settings}.")
+    n_aug = sum(k == "augmented" for k, _ in kinds)
+    desc = (f"forecaster {settings.forecaster}, strategy {settings.extraction}, rule "
+            f"{settings.selection}, pose noise {settings.pose_noise_m} m / "
+            f"{settings.pose_noise_deg} deg, latency {settings.latency_ms} ms, seed {settings.seed}")
+    head = (f"# Table 1{': ' + title if title else ''}\n\n{len(results)} communication-critical "
+            f"scenarios ({len(results) - n_aug} identified, {n_aug} augmented); {desc}.")
     (out / "table.md").write_text(markdown(rows, head) if rows else head + "\n\nNo scenarios.\n")
     if rows:
         plot(rows, out / "table.png", title or "Table 1")
+    return rows
+
+
+def figure4_rows(per_scene: dict[str, WindowCounts]) -> list[dict]:
+    """Per location: share of windows critical originally and after augmentation (in percent),
+    and the augmentation's success on eligible windows."""
+    rows = []
+    for scene, c in per_scene.items():
+        rows.append({
+            "scene": scene, "windows": c.windows, "critical": c.critical,
+            "critical_pct": 100.0 * c.critical / c.windows if c.windows else math.nan,
+            "eligible_tried": c.eligible, "augmented": c.augmented,
+            "augmentation_success_pct": 100.0 * c.augmented / c.eligible if c.eligible else math.nan,
+            "twins_critical": c.twins_critical,
+            "critical_after_augmentation_pct":
+                100.0 * c.twins_critical / c.eligible if c.eligible else math.nan,
+            "failures": dict(c.failures),
+        })
+    return rows
+
+
+def run_evaluation(root, scenes, settings: PipelineSettings, ccfg: CollectConfig, out: Path,
+                   title: str = "", progress: bool = True, workers: int = 1,
+                   engine: str = "process", max_per_location: int | None = None) -> list:
+    """Evaluate and write ``table.{csv,md,png}`` (pooled), ``<scene>/table.*`` per location,
+    ``figure4.{csv,md}`` and ``scenarios.json``."""
+    t0 = time.perf_counter()
+    scenes = list(scenes) if scenes else root.scenes()
+    jobs = []
+    for scene in scenes:
+        recs = root.recordings(scene)
+        cap = None if max_per_location is None else math.ceil(max_per_location / len(recs))
+        jobs += [Job(str(root.path), scene, r, cap) for r in recs]
+    got = _run_all(jobs, settings, ccfg, workers, engine, progress)
+    per_scene: dict[str, list] = {}
+    counts: dict[str, WindowCounts] = {}
+    for job, (kinds, res, cnt) in zip(jobs, got, strict=True):
+        bucket = per_scene.setdefault(job.scene, [[], []])
+        bucket[0] += kinds
+        bucket[1] += res
+        c = counts.setdefault(job.scene, WindowCounts())
+        for f in ("windows", "critical", "eligible", "augmented", "twins_critical"):
+            setattr(c, f, getattr(c, f) + getattr(cnt, f))
+        for k, v in cnt.failures.items():
+            c.failures[k] = c.failures.get(k, 0) + v
+    if max_per_location is not None:
+        for scene, (kinds, res) in per_scene.items():
+            per_scene[scene] = [kinds[:max_per_location], res[:max_per_location]]
+    kinds = [k for s in scenes for k in per_scene.get(s, [[], []])[0]]
+    results = [r for s in scenes for r in per_scene.get(s, [[], []])[1]]
+    out.mkdir(parents=True, exist_ok=True)
+    rows = _write_table(results, kinds, out, title, settings, ccfg)
+    if len(scenes) > 1:
+        for scene in scenes:
+            k, r = per_scene.get(scene, [[], []])
+            _write_table(r, k, out / _safe(scene), f"{title} {scene}".strip(), settings, ccfg)
+    fig4 = figure4_rows(counts)
+    _write_figure4(fig4, out)
     meta = {
         "scenarios": [
-            {"key": list(map(str, r.key)), "kind": c.kind, "n_collide_unseen": c.n_collide_unseen,
-             "num_supporters": r.num_supporters, "n_colliding_candidates": int(r.collides.sum())}
-            for c, r in zip(crit, results, strict=True)
+            {"key": list(map(str, r.key)), "kind": k, "n_collide_unseen": n,
+             "num_supporters": len(r.scenario.comm), "n_colliding_candidates": int(r.colliding.sum())}
+            for (k, n), r in zip(kinds, results, strict=True)
         ],
-        "eval_config": {k: v for k, v in asdict(ecfg).items() if k != "sim"},
+        "settings": {k: v for k, v in asdict(settings).items() if k not in ("sim", "candidates")},
         "collect_config": asdict(ccfg),
-        "seconds_collect": t_collect,
+        "figure4": fig4,
+        "engine": engine, "workers": workers,
         "seconds_total": time.perf_counter() - t0,
     }
     (out / "scenarios.json").write_text(json.dumps(meta, indent=2, default=str))
     return rows
+
+
+def _safe(name: str) -> str:
+    """A scene name as one path component (data-derived names never become paths as they are)."""
+    keep = "".join(ch if ch.isalnum() or ch in "-_." else "_" for ch in str(name)).strip(".")
+    return keep or "scene"
+
+
+def _write_figure4(rows: list[dict], out: Path) -> None:
+    import csv
+
+    cols = ["scene", "windows", "critical", "critical_pct", "eligible_tried", "augmented",
+            "augmentation_success_pct", "twins_critical", "critical_after_augmentation_pct"]
+    with open(out / "figure4.csv", "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(cols)
+        for r in rows:
+            w.writerow([r[c] if not isinstance(r[c], float) else f"{r[c]:.3f}" for c in cols])
+    lines = ["| location | windows | critical (%) | eligible tried | augmented (success %) | "
+             "critical after augmentation (% of eligible) |", "| --- | --- | --- | --- | --- | --- |"]
+    for r in rows:
+        lines.append(f"| {r['scene']} | {r['windows']} | {r['critical']} ({r['critical_pct']:.2f}) "
+                     f"| {r['eligible_tried']} | {r['augmented']} "
+                     f"({r['augmentation_success_pct']:.1f}) | {r['twins_critical']} "
+                     f"({r['critical_after_augmentation_pct']:.1f}) |")
+    (out / "figure4.md").write_text("\n".join(lines) + "\n")

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from cobev.evaluation.scenario import ScenarioResult
+from cobev.pipeline import ScenarioResult
 from cobev.planning import raster_bytes
 
 #: The paper's Table 1: (method, n_com) -> (top1 %, top1 rel, top10 %, top10 rel, links).
@@ -65,22 +65,28 @@ def bootstrap_ci(values: np.ndarray, rng: np.random.Generator, n_boot: int = 200
     return float(np.quantile(means, a)), float(np.quantile(means, 1 - a))
 
 
+def top_k(result: ScenarioResult, k: int) -> dict[tuple[str, int], float]:
+    """(method, n_com) -> share of the k best-ranked candidates that collide in one scenario."""
+    return {key: float(result.colliding[d.ranking[:k]].mean()) for key, d in result.methods.items()}
+
+
 def aggregate(results: Sequence[ScenarioResult], seed: int = 0, horizon: int = 10,
               grid: tuple[int, int] = (160, 160)) -> list[Row]:
-    """Average the per-scenario outcomes into rows, in the order the methods first appear."""
+    """Average the per-scenario decisions (``ScenarioResult.methods``) into rows, in the order of
+    the first result's methods."""
     if not results:
         return []
-    keys = [(o.method, o.n_com) for o in results[0].outcomes]
+    keys = list(results[0].methods)
     top = {k: {key: [] for key in keys} for k in (1, 10)}
     links = {key: [] for key in keys}
     nbytes = {key: [] for key in keys}
     for r in results:
         for k in (1, 10):
-            for key, v in r.top_k(k).items():
+            for key, v in top_k(r, k).items():
                 top[k][key].append(v)
-        for o in r.outcomes:
-            links[(o.method, o.n_com)].append(o.links)
-            nbytes[(o.method, o.n_com)].append(o.bytes)
+        for key, d in r.methods.items():
+            links[key].append(len(d.links))
+            nbytes[key].append(d.bytes)
     rng = np.random.default_rng(seed)
     ego1 = 100 * np.mean(top[1][("ego", 0)])
     ego10 = 100 * np.mean(top[10][("ego", 0)])

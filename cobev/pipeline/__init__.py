@@ -24,13 +24,15 @@ memoises stage outputs by the *values* they depend on, so an edit re-runs only w
 
 from cobev.pipeline.cache import STAGE_LIMITS, StageCache
 from cobev.pipeline.forecasts import (
+    ForecastRequest,
     agent_forecast,
     agent_forecasts,
     resolve_forecaster,
     scene_key,
     scene_observation,
 )
-from cobev.pipeline.run import run_scenario
+from cobev.pipeline.methods import METHODS, MODE_METHODS, Decision, Method, PlanInputs
+from cobev.pipeline.run import run_scenario, scenario_rng
 from cobev.pipeline.scoring import (
     FootprintPlan,
     candidates_ego,
@@ -50,7 +52,14 @@ from cobev.pipeline.types import (
 
 __all__ = [
     "AgentForecast",
+    "Decision",
     "FootprintPlan",
+    "ForecastRequest",
+    "METHODS",
+    "MODE_METHODS",
+    "Method",
+    "PlanInputs",
+    "scenario_rng",
     "MODES",
     "MODE_LABELS",
     "ModeOutcome",

@@ -7,13 +7,15 @@ from __future__ import annotations
 
 import functools
 from collections.abc import Sequence
+from typing import NamedTuple
 
 import numpy as np
 
 from cobev.classes import BevClass
 from cobev.config import SimConfig
 from cobev.data.recording import Recording
-from cobev.forecast import forecast, ground_truth_forecast, load_forecaster
+from cobev.forecast import Forecast, ForecastConfig, forecast, ground_truth_forecast, load_forecaster
+from cobev.forecast.cv import cv_forecast
 from cobev.pipeline.cache import StageCache, _NoCache
 from cobev.pipeline.types import (
     AgentForecast,
@@ -23,7 +25,7 @@ from cobev.planning import (
     sdf,
 )
 from cobev.scenarios.windows import Scenario
-from cobev.sensing import BevObservation, LidarScan, observe_boxes
+from cobev.sensing import BevObservation, LidarScan, observe_boxes, seen_during
 
 
 @functools.lru_cache(maxsize=4)
@@ -32,13 +34,17 @@ def _load_model(weights: str):
 
 
 def resolve_forecaster(settings: PipelineSettings) -> str:
-    """``"cnn"`` or ``"oracle"``: what ``settings.forecaster`` means on this machine."""
+    """``"cnn"``, ``"cv"`` or ``"truth"``: what ``settings.forecaster`` means on this machine
+    (``auto``: the CNN when its weights load, else the truth; ``oracle`` is an old name of
+    ``truth``)."""
+    if settings.forecaster == "oracle":
+        return "truth"
     if settings.forecaster != "auto":
         return settings.forecaster
     try:
         _load_model(settings.weights)
     except ValueError:
-        return "oracle"
+        return "truth"
     return "cnn"
 
 
@@ -72,11 +78,14 @@ def scene_observation(
     ground_truth: bool = False,
     body: tuple[int, ...] = (),
     cache: StageCache | None = None,
+    unknown: tuple[int, ...] = (),
 ) -> tuple[LidarScan, BevObservation]:
     """``agent``'s scan and raster of the scene at ``frame`` (``cobev.sensing.observe_boxes``),
     memoised by :func:`scene_key`.
 
     ``sensor_pose`` defaults to the agent's pose at ``frame``, ``grid_pose`` to the sensor pose.
+    ``unknown`` agents are left out of the scene (the truth forecaster's agents the observer
+    never saw).
     ``observation_sequence`` = sensor at each frame, grid at the last; ``future_observations``
     = sensor and grid at ``frame0``, scene at each planning frame (cobev.sensing.observe).
     """
@@ -100,95 +109,148 @@ def scene_observation(
         None if gp is None else gp.tobytes(),
         bool(ground_truth),
         tuple(body),
+        tuple(unknown),
         sim,
         scene_key(recording, frame, sensor_pose, sim.lidar.range_m),
     )
 
     def compute():
+        boxes = recording.boxes_at(int(frame))
+        if unknown:
+            boxes = boxes.select(~np.isin(boxes.agent_index, np.asarray(unknown, np.int64)))
         return observe_boxes(
-            recording.boxes_at(int(frame)), sensor_pose, sim, agent, grid_pose=gp,
-            ground_truth=ground_truth, body=tuple(body),
+            boxes, sensor_pose, sim, agent, grid_pose=gp, ground_truth=ground_truth,
+            body=tuple(body),
         )
 
     return (cache if cache is not None else _NoCache()).get(key, compute)
 
 
-def _forecast_inputs(recording, sc: Scenario, agent: int, gt: bool, source: str, settings, cache):
-    """(frame keys, lazy raster list) of one agent's forecaster input (CNN) or target (oracle)."""
-    sim = settings.sim
-    body = () if agent == sc.ego else (sc.ego,)
+class ForecastRequest(NamedTuple):
+    """One forecast the pipeline needs.
+
+    Attributes:
+        agent: agent index in the recording.
+        ground_truth: observe with no occlusion (ego*, oracle).
+        source: ``"cnn"``, ``"cv"`` or ``"truth"`` (true future observations, one-hot).
+        lag: frames of latency: the agent's data ends ``lag`` frames before ``frame0``.
+    """
+
+    agent: int
+    ground_truth: bool = False
+    source: str = "truth"
+    lag: int = 0
+
+
+def _input_offsets(source: str, settings: PipelineSettings) -> tuple[int, ...]:
     if source == "cnn":
-        _, fcfg = _load_model(settings.weights)
-        frames = np.asarray(sc.obs_frames)[fcfg.obs_indices(len(sc.obs_frames))]
-        poses = []
-        for f in frames:
-            st = recording.state_at(agent, int(f))
-            if st is None:
-                raise ValueError(f"agent {agent} is not present at frame {int(f)}")
-            poses.append(st[:3])
-        grid = poses[-1]
-        jobs = [(int(f), p, grid) for f, p in zip(frames, poses, strict=True)]
+        return _load_model(settings.weights)[1].input_frames
+    return ForecastConfig().input_frames  # cv reads the frames the shipped CNN reads
+
+
+def _t0(recording: Recording, sc: Scenario, lag: int) -> int:
+    return max(int(sc.frame0) - int(lag), int(recording.frame_range[0]))
+
+
+def _state(recording: Recording, agent: int, frame: int) -> np.ndarray:
+    st = recording.state_at(agent, int(frame))
+    if st is None:
+        raise ValueError(
+            f"agent {agent} (track {recording.track_ids[agent]}) is not present at frame "
+            f"{int(frame)} of {recording.scene}/{recording.name}"
+        )
+    return st
+
+
+def _forecast_inputs(recording, sc: Scenario, req: ForecastRequest, settings, cache):
+    """One agent's rasters: the forecaster input (cnn, cv) or the true future (truth)."""
+    sim = settings.sim
+    body = () if req.agent == sc.ego else (sc.ego,)
+    t0 = _t0(recording, sc, req.lag)
+    if req.source in ("cnn", "cv"):
+        first = int(recording.frame_range[0])
+        frames = [max(t0 + int(o), first) for o in _input_offsets(req.source, settings)]
+        poses = [_state(recording, req.agent, f)[:3] for f in frames]
+        jobs = [(f, p, poses[-1]) for f, p in zip(frames, poses, strict=True)]
+        unknown: tuple[int, ...] = ()
     else:
-        st = recording.state_at(agent, int(sc.frame0))
-        if st is None:
-            raise ValueError(f"agent {agent} is not present at frame {int(sc.frame0)}")
-        jobs = [(int(f), st[:3], None) for f in np.asarray(sc.plan_frames)]
+        pose = _state(recording, req.agent, t0)[:3]
+        jobs = [(t0 + k, pose, None) for k in range(1, len(sc.plan_frames) + 1)]
+        unknown = () if req.ground_truth else _never_seen(recording, sc, req, settings, cache)
     return [
-        scene_observation(recording, agent, f, sim, p, g, gt, body, cache)[1].classes
+        scene_observation(recording, req.agent, f, sim, p, g, req.ground_truth, body, cache,
+                          unknown)[1].classes
         for f, p, g in jobs
     ]
+
+
+def _never_seen(recording, sc: Scenario, req: ForecastRequest, settings, cache) -> tuple[int, ...]:
+    """Agents that ``req.agent`` saw at none of its observation frames (ending ``lag`` early).
+
+    The truth forecaster is a perfect forecaster of what the agent observed: the true future of
+    every agent it has seen, and nothing of the ones it never saw (no forecaster can predict an
+    agent it has no evidence of). Without this, the true future observation would reveal a
+    hidden pedestrian the moment it steps out of the shadow, and the blind ego would "see" it.
+    """
+    t0 = _t0(recording, sc, req.lag)
+    first = int(recording.frame_range[0])
+    frames = np.arange(max(t0 - len(sc.obs_frames) + 1, first), t0 + 1)
+    key = ("seen", recording, int(req.agent), int(frames[0]), int(frames[-1]),
+           settings.sim.lidar)
+    seen = cache.get(key, lambda: seen_during(recording, req.agent, frames, settings.sim.lidar))
+    return tuple(int(a) for a in np.flatnonzero(~seen) if a != req.agent)
 
 
 def agent_forecasts(
     recording: Recording,
     scenario: Scenario,
-    requests: Sequence[tuple[int, bool]],
+    requests: Sequence[ForecastRequest],
     settings: PipelineSettings,
     cache: StageCache | None = None,
-) -> dict[tuple[int, bool], AgentForecast]:
-    """Eq. (1)-(4) for several (agent, ground_truth) at once: one batched CNN forward pass over
-    those whose input frames changed since they were last forecast (all of them without a cache).
+) -> dict[ForecastRequest, AgentForecast]:
+    """Eq. (1)-(4) for several requests at once: one batched CNN forward pass over those whose
+    input frames changed since they were last forecast (all of them without a cache).
 
-    ``ground_truth`` observes with no occlusion (ego*). The oracle forecaster returns the true
+    ``ground_truth`` observes with no occlusion (ego*). The truth forecaster returns the true
     future observations from the agent's t = 0 pose (DESIGN.md section 4, forecast target).
     A supporter observes with the ego as a planner body (``cobev.sensing.observe``): the ego
     blocks its rays, but the ego's own cells are not an obstacle to the ego's candidates.
     """
     cache = cache if cache is not None else _NoCache()
-    source = resolve_forecaster(settings)
-    out: dict[tuple[int, bool], AgentForecast] = {}
+    out: dict[ForecastRequest, AgentForecast] = {}
     todo = []
-    for agent, gt in requests:
-        seq = _forecast_inputs(recording, scenario, agent, gt, source, settings, cache)
-        pose = recording.state_at(agent, scenario.frame0)[:3].copy()
-        key = (
-            "forecast",
-            source,
-            settings.weights,
-            int(agent),
-            bool(gt),
-            settings.sim,
-            settings.d_max_m,
-            pose.tobytes(),
-            tuple(id(s) for s in seq),
-        )
+    for req in requests:
+        req = ForecastRequest(*req)
+        seq = _forecast_inputs(recording, scenario, req, settings, cache)
+        pose = _state(recording, req.agent, _t0(recording, scenario, req.lag))[:3].copy()
+        key = ("forecast", req, settings.weights, settings.sim, settings.d_max_m,
+               pose.tobytes(), tuple(id(s) for s in seq))
         hit = cache.peek(key)
         if hit is not None and all(a is b for a, b in zip(hit[1], seq, strict=True)):
-            out[(agent, gt)] = hit[0]
+            out[req] = hit[0]
         else:
-            todo.append((agent, gt, key, seq, pose))
+            todo.append((req, key, seq, pose))
     if not todo:
         return out
-    if source == "cnn":
-        model, _ = _load_model(settings.weights)
-        fcs = forecast(model, np.stack([np.stack(t[3]) for t in todo]))
-    else:
-        fcs = [ground_truth_forecast(np.stack(t[3])) for t in todo]
-    for (agent, gt, key, seq, pose), fc in zip(todo, fcs, strict=True):
+    fcs: dict[int, Forecast] = {}
+    for source in {t[0].source for t in todo}:
+        idx = [i for i, t in enumerate(todo) if t[0].source == source]
+        batch = np.stack([np.stack(todo[i][2]) for i in idx])
+        if source == "cnn":
+            got = forecast(_load_model(settings.weights)[0], batch)
+        elif source == "cv":
+            offsets = np.asarray(_input_offsets("cv", settings))
+            got = cv_forecast(batch, offsets, len(scenario.plan_frames),
+                              settings.sim.grid.resolution_m)
+        else:
+            got = [ground_truth_forecast(b) for b in batch]
+        fcs.update(zip(idx, got, strict=True))
+    for i, (req, key, seq, pose) in enumerate(todo):
+        fc = fcs[i]
         d = sdf(fc.M == BevClass.OCCUPIED, settings.sim.grid.resolution_m, settings.d_max_m)
-        af = AgentForecast(agent, pose, fc, d, source)
+        af = AgentForecast(req.agent, pose, fc, d, req.source)
         cache.put(key, (af, seq))  # the rasters are kept so their ids stay unique while cached
-        out[(agent, gt)] = af
+        out[req] = af
     return out
 
 
@@ -199,10 +261,9 @@ def agent_forecast(
     settings: PipelineSettings,
     ground_truth: bool = False,
 ) -> AgentForecast:
-    """Eq. (1)-(4) for one agent (see :func:`agent_forecasts`)."""
-    return agent_forecasts(recording, scenario, [(agent, ground_truth)], settings)[
-        (agent, ground_truth)
-    ]
+    """Eq. (1)-(4) for one agent with the settings' forecaster (see :func:`agent_forecasts`)."""
+    req = ForecastRequest(agent, ground_truth, resolve_forecaster(settings))
+    return agent_forecasts(recording, scenario, [req], settings)[req]
 
 
 # ---------------------------------------------------------------------------------- scoring

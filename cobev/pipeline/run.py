@@ -1,39 +1,47 @@
 """``run_scenario``: forecast, score, select, fuse and rank for one scenario (Eq. 1-17).
 
-Part of ``cobev.pipeline`` (see its docstring).
+Part of ``cobev.pipeline`` (see its docstring). ``cobev evaluate`` and the dashboard both call
+it: the dashboard reads the modes (``ScenarioResult.outcomes``), Table 1 the registered methods
+(``ScenarioResult.methods``, ``cobev.pipeline.methods``).
 """
 
 from __future__ import annotations
+
+import zlib
+from collections.abc import Sequence
 
 import numpy as np
 
 from cobev.data.recording import Recording
 from cobev.data.roadmap import RoadMap
+from cobev.forecast import Forecast
 from cobev.geometry import se2_matrix, transform_poses
 from cobev.pipeline.cache import StageCache, _NoCache
-from cobev.pipeline.forecasts import (
-    agent_forecasts,
-)
-from cobev.pipeline.scoring import (
-    candidates_ego,
-    footprint_plan,
-    footprint_scores,
-    topk_collision,
-)
-from cobev.pipeline.types import (
-    MODES,
-    ModeOutcome,
-    PipelineSettings,
-    ScenarioResult,
-)
-from cobev.planning import (
-    ScoreTable,
-    plan,
-    seeded_tie_order,
-)
+from cobev.pipeline.forecasts import ForecastRequest, agent_forecasts, resolve_forecaster
+from cobev.pipeline.methods import METHODS, MODE_METHODS, PlanInputs, decide_all
+from cobev.pipeline.scoring import candidates_ego, footprint_plan, footprint_scores, topk_collision
+from cobev.pipeline.types import MODES, AgentForecast, ModeOutcome, PipelineSettings, ScenarioResult
+from cobev.planning import ScoreTable, seeded_tie_order
 from cobev.planning import concern as concern_of
 from cobev.scenarios.identify import scenario_collisions
 from cobev.scenarios.windows import Scenario
+
+
+def scenario_rng(seed: int, key: tuple, stream: str) -> np.random.Generator:
+    """A generator fixed by ``seed``, a scenario ``key`` and a stream name (``"noise"``,
+    ``"methods"``): the same in every run, whatever else is computed."""
+    words = [int(seed) & 0xFFFFFFFF, zlib.crc32(stream.encode())]
+    words += [zlib.crc32(str(k).encode()) for k in key]
+    return np.random.default_rng(np.random.SeedSequence(words))
+
+
+def _shift(af: AgentForecast, lag: int) -> tuple[Forecast, np.ndarray]:
+    """The ego's step t read from forecast step min(t + lag, T) (latency compensation)."""
+    fc = af.forecast
+    if lag == 0:
+        return fc, af.sdf
+    idx = np.minimum(np.arange(fc.horizon) + lag, fc.horizon - 1)
+    return Forecast(fc.P[idx], fc.M[idx]), af.sdf[idx]
 
 
 def run_scenario(
@@ -42,6 +50,7 @@ def run_scenario(
     scenario: Scenario,
     settings: PipelineSettings = PipelineSettings(),
     cache: StageCache | None = None,
+    methods: Sequence[tuple[str, int]] = (),
 ) -> ScenarioResult:
     """Forecast, score, select, fuse and rank for one scenario (module docstring).
 
@@ -50,13 +59,15 @@ def run_scenario(
         roadmap: the scene's map (not needed by the current stages; kept so map-aware stages
             can join without changing callers).
         scenario: ego, available supporters (``scenario.comm``) and window.
-        settings: modes, rules, forecaster.
+        settings: modes, rules, forecaster, pose noise, latency, seed.
         cache: optional memo shared between calls (outputs are identical with or without).
+        methods: Table 1 rows to decide as well, keys of ``cobev.pipeline.METHODS``.
     """
     del roadmap
     cache = cache if cache is not None else _NoCache()
     sc, cfg, ego = scenario, settings, scenario.ego
-    agents = (ego, *sc.comm)
+    key = (sc.scene, sc.recording, int(sc.frame0), sc.ego_id)
+    wanted = [METHODS.get_named(tuple(m)) for m in methods]
     col = cache.get(
         ("collide", recording, ego, int(sc.frame0), cfg.candidates),
         lambda: scenario_collisions(recording, sc, cfg.candidates),
@@ -66,47 +77,66 @@ def run_scenario(
     ckey = ("cands", float(np.hypot(ego_st[3], ego_st[4])), cfg.candidates)
     cands = cache.get(ckey, lambda: candidates_ego(recording, sc, cfg.candidates))
     size = (float(recording.length[ego]), float(recording.width[ego]))
-    gt_needed = cfg.all_modes or cfg.mode == "ego*"
-    requests = [(a, False) for a in agents] + ([(ego, True)] if gt_needed else [])
-    afs = agent_forecasts(recording, sc, requests, cfg, cache)
-    ego_pose = afs[(ego, False)].pose
 
-    def table_of(a: int, gt: bool = False) -> ScoreTable:
-        af = afs[(a, gt)]
-        fkey = ("footprint", ego_pose.tobytes(), af.pose.tobytes(), ckey, size, cfg.sim)
-        fp = cache.get(fkey, lambda: footprint_plan(cands, ego_pose, af.pose, cfg.sim, *size))
+    source, lag = resolve_forecaster(cfg), cfg.latency_frames
+    own = {a: ForecastRequest(a, False, source, 0 if a == ego else lag) for a in (ego, *sc.comm)}
+    gt_req = ForecastRequest(ego, True, source, 0)
+    oracle_req = ForecastRequest(ego, True, "truth", 0)
+    need_gt = cfg.all_modes or cfg.mode == "ego*" or any(m.needs == "gt_vision" for m in wanted)
+    need_oracle = any(m.needs == "oracle" for m in wanted)
+    requests = [*own.values()] + [gt_req] * need_gt + [oracle_req] * need_oracle
+    afs = agent_forecasts(recording, sc, list(dict.fromkeys(requests)), cfg, cache)
+    ego_pose = afs[own[ego]].pose
+
+    # The ego pose each supporter receives: exact, or with the settings' noise.
+    recv = {ego: ego_pose}
+    noise_rng = scenario_rng(cfg.seed, key, "noise")
+    scale = np.array([cfg.pose_noise_m, cfg.pose_noise_m, np.deg2rad(cfg.pose_noise_deg)])
+    for a in sc.comm:
+        noisy = cfg.pose_noise_m > 0 or cfg.pose_noise_deg > 0
+        recv[a] = ego_pose + (noise_rng.normal(0.0, 1.0, 3) * scale if noisy else 0.0)
+
+    def table_of(req: ForecastRequest) -> ScoreTable:
+        af = afs[req]
+        pose_in = recv[req.agent] if req.agent in recv else ego_pose
+        fkey = ("footprint", pose_in.tobytes(), af.pose.tobytes(), ckey, size, cfg.sim)
+        fp = cache.get(fkey, lambda: footprint_plan(cands, pose_in, af.pose, cfg.sim, *size))
         # Keyed by the forecast object; the entry keeps it, so a recycled id never matches.
-        tkey = ("table", id(af), fkey, cfg.extraction, cfg.d_max_m)
+        tkey = ("table", id(af), fkey, req.lag, cfg.extraction, cfg.d_max_m)
         hit = cache.peek(tkey)
         if hit is None or hit[0] is not af:
-            hit = (af, footprint_scores(af.forecast, af.sdf, fp, cfg.extraction, cfg.d_max_m))
+            fc, d = _shift(af, req.lag)
+            hit = (af, footprint_scores(fc, d, fp, cfg.extraction, cfg.d_max_m))
             cache.put(tkey, hit)
         return hit[1]
 
-    forecasts = {a: afs[(a, False)] for a in agents}
-    tables = {a: table_of(a) for a in agents}
-    supporters = [tables[a] for a in sc.comm]
-
-    # The same neutral tie order as ``cobev evaluate`` for this scenario (fusion.prioritize).
-    ties = seeded_tie_order((sc.scene, sc.recording, int(sc.frame0), sc.ego_id), len(cands))
-
-    def decide(mode: str):
-        if mode == "ego*":
-            return plan(table_of(ego, True), [], "ego", cfg.selection, tie_order=ties)
-        return plan(tables[ego], supporters, mode, cfg.selection, tie_order=ties)
-
-    chosen = decide(cfg.mode)
+    tables = {a: table_of(r) for a, r in own.items()}
+    inputs = PlanInputs(
+        ego=tables[ego],
+        supporters=tuple(tables[a] for a in sc.comm),
+        gt_vision=table_of(gt_req) if need_gt else None,
+        oracle=table_of(oracle_req) if need_oracle else None,
+        rule=cfg.selection,
+        # One neutral tie order per scenario, shared by every method (fusion.prioritize).
+        tie_order=seeded_tie_order(key, len(cands), cfg.seed),
+        rng=scenario_rng(cfg.seed, key, "methods"),
+    )
+    mode_keys = {m: MODE_METHODS[m](len(sc.comm)) for m in MODES}
+    asked = [m.key for m in wanted]
+    asked += [mode_keys[m] for m in (MODES if cfg.all_modes else (cfg.mode,))]
+    decisions = decide_all(list(dict.fromkeys(asked)), inputs)
+    chosen = decisions[mode_keys[cfg.mode]]
     outcomes = {}
     for mode in MODES if cfg.all_modes else (cfg.mode,):
-        p = chosen if mode == cfg.mode else decide(mode)
-        outcomes[mode] = ModeOutcome(
-            mode, topk_collision(colliding, p.ranking), len(p.links), p.bytes
-        )
-    if gt_needed:
-        forecasts[-1] = afs[(ego, True)]
-        tables[-1] = table_of(ego, True)
-    links = () if cfg.mode == "ego*" else tuple(sc.comm[i] for i in chosen.links)
-    concerns = {a: concern_of(tables[a]) for a in agents}
+        d = decisions[mode_keys[mode]]
+        outcomes[mode] = ModeOutcome(mode, topk_collision(colliding, d.ranking), len(d.links),
+                                     d.bytes)
+    forecasts = {a: afs[r] for a, r in own.items()}
+    if need_gt:
+        forecasts[-1] = afs[gt_req]
+        tables[-1] = inputs.gt_vision
+    links = tuple(sc.comm[i] for i in chosen.links)
+    concerns = {a: concern_of(tables[a]) for a in (ego, *sc.comm)}
     return ScenarioResult(
         scenario=sc,
         mode=cfg.mode,
@@ -122,6 +152,7 @@ def run_scenario(
         forecasts=forecasts,
         tables=tables,
         outcomes=outcomes,
+        methods={m.key: decisions[m.key] for m in wanted},
     )
 
 

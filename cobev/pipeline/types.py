@@ -28,6 +28,8 @@ MODE_LABELS = {
     "ego*": "ground-truth vision (ego*)",
 }
 TOP_K = (1, 10)
+#: Forecaster names ``PipelineSettings.forecaster`` accepts.
+FORECASTERS = ("auto", "cnn", "cv", "truth", "oracle")
 
 
 @dataclass(frozen=True)
@@ -40,11 +42,21 @@ class PipelineSettings:
         mode: one of ``MODES``; the ranking the result reports as chosen.
         selection: name in ``cobev.planning.SELECTION_RULES``.
         extraction: name in ``cobev.planning.EXTRACTION_STRATEGIES``.
-        forecaster: ``"cnn"`` (the trained weights), ``"oracle"`` (the true future observations,
-            one-hot) or ``"auto"`` (the CNN when its weights load, else the oracle).
+        forecaster: ``"cnn"`` (the trained weights), ``"cv"`` (constant-velocity extrapolation
+            of the agent's own observations), ``"truth"`` (every agent's true future
+            observation, one-hot: a diagnostic separating forecast quality from selection and
+            fusion) or ``"auto"`` (the CNN when its weights load, else the truth); ``"oracle"``
+            is accepted as an old name of ``"truth"``.
         weights: path of the forecaster weights ("" = the shipped default).
         d_max_m: SDF clip.
         all_modes: also compute every mode's outcome (``ScenarioResult.outcomes``).
+        pose_noise_m, pose_noise_deg: std of the Gaussian noise on the ego pose each supporter
+            receives (per axis; OpenCOOD uses 0.2 m and 0.2 degree).
+        latency_ms: age of the supporters' data: ``L = round(latency_ms / 100)`` frames; a
+            supporter's observations end at ``frame0 - L``, its grid is its pose then, and the
+            ego's step t is scored on its forecast step ``min(t + L, T)``.
+        seed: seeds the neutral tie order, the random baselines and the pose noise (per
+            scenario, order independent).
     """
 
     sim: SimConfig = SimConfig()
@@ -56,12 +68,25 @@ class PipelineSettings:
     weights: str = ""
     d_max_m: float = D_MAX_M
     all_modes: bool = True
+    pose_noise_m: float = 0.0
+    pose_noise_deg: float = 0.0
+    latency_ms: float = 0.0
+    seed: int = 0
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:
             raise ValueError(f"unknown mode {self.mode!r}; modes: {', '.join(MODES)}")
-        if self.forecaster not in ("auto", "cnn", "oracle"):
-            raise ValueError(f"forecaster must be auto, cnn or oracle, got {self.forecaster!r}")
+        if self.forecaster not in FORECASTERS:
+            raise ValueError(
+                f"forecaster must be one of {', '.join(FORECASTERS)}, got {self.forecaster!r}"
+            )
+        for name in ("pose_noise_m", "pose_noise_deg", "latency_ms"):
+            if not getattr(self, name) >= 0:
+                raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
+
+    @property
+    def latency_frames(self) -> int:
+        return int(round(self.latency_ms / 100.0))
 
 
 @dataclass(frozen=True, eq=False)
@@ -73,7 +98,7 @@ class AgentForecast:
         pose: (3,) world pose of the agent (its grid) at ``frame0``.
         forecast: P (T, 4, H, W) and M (T, H, W).
         sdf: (T, H, W) float32 metres (Eq. 4).
-        source: ``"cnn"`` or ``"oracle"``.
+        source: ``"cnn"``, ``"cv"`` or ``"truth"``.
     """
 
     agent: int
@@ -117,6 +142,8 @@ class ScenarioResult:
         forecasts: agent index -> AgentForecast (ego and supporters; key -1: ego*'s, if run).
         tables: agent index -> ScoreTable.
         outcomes: mode -> ModeOutcome (every mode when ``settings.all_modes``).
+        methods: (method, n_com) -> ``cobev.pipeline.methods.Decision`` of the Table 1 rows
+            asked for (``run_scenario(..., methods=...)``).
     """
 
     scenario: Scenario
@@ -131,3 +158,9 @@ class ScenarioResult:
     forecasts: dict[int, AgentForecast] = field(default_factory=dict)
     tables: dict[int, ScoreTable] = field(default_factory=dict)
     outcomes: dict[str, ModeOutcome] = field(default_factory=dict)
+    methods: dict = field(default_factory=dict)
+
+    @property
+    def key(self) -> tuple:
+        sc = self.scenario
+        return (sc.scene, sc.recording, int(sc.frame0), sc.ego_id)
