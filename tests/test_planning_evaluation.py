@@ -1,7 +1,6 @@
 """Table 1 plumbing: one hand-built scenario through every method, and aggregation by hand."""
 
 import numpy as np
-import torch
 
 from cobev.data.recording import Recording
 from cobev.evaluation.scenario import evaluate_scenario

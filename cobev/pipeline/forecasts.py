@@ -14,7 +14,13 @@ import numpy as np
 from cobev.classes import BevClass
 from cobev.config import SimConfig
 from cobev.data.recording import Recording
-from cobev.forecast import Forecast, ForecastConfig, forecast, ground_truth_forecast, load_forecaster
+from cobev.forecast import (
+    Forecast,
+    ForecastConfig,
+    forecast,
+    ground_truth_forecast,
+    load_forecaster,
+)
 from cobev.forecast.cv import cv_forecast
 from cobev.pipeline.cache import StageCache, _NoCache
 from cobev.pipeline.types import (
