@@ -127,7 +127,7 @@ def test_no_room_for_an_occluder(make_recording):
                                     (-5.0, 2.6), (0.0, -2.6), (5.0, -2.6), (-5.0, -2.6)])
     ]
     rec = _ego_scene(make_recording, speed=0.0, extra=park)
-    with pytest.raises(AugmentationError, match="target 7.*attempts"):
+    with pytest.raises(AugmentationError, match="target 7.*0.0 m/s"):
         generate_augmentation(rec, _road(), "7", 40, seed=0, max_attempts=10)
 
 

@@ -75,7 +75,11 @@ def critical_in_recording(recording, roadmap, cfg: CollectConfig, sim: SimConfig
                           counts: WindowCounts | None = None) -> Iterator[CriticalScenario]:
     """The recording's identified critical scenarios, then its augmented twins (module doc)."""
     from cobev.scenarios.augment import AugmentationError, apply_augmentation
-    from cobev.scenarios.constructive import ConstructiveConfig, construct_augmentation
+    from cobev.scenarios.constructive import (
+        ConstructiveConfig,
+        construct_augmentation,
+        twin_seed,
+    )
     from cobev.scenarios.identify import identify
     from cobev.scenarios.windows import WindowConfig, make_scenarios
 
@@ -106,7 +110,8 @@ def critical_in_recording(recording, roadmap, cfg: CollectConfig, sim: SimConfig
     for sc in rest[: cfg.augment_per_recording]:
         counts.eligible += 1
         try:
-            aug = construct_augmentation(recording, roadmap, sc, "ego", cfg.seed, sim)
+            seed = twin_seed(cfg.seed, sc.scene, sc.recording, int(sc.frame0), sc.ego_id)
+            aug = construct_augmentation(recording, roadmap, sc, "ego", seed, sim)
         except AugmentationError as err:
             why = str(err).split(": ", 1)[-1]
             why = why.split(" on the ")[0].split(", but the re-simulated check ")[-1]

@@ -274,11 +274,48 @@ def generate_augmentation(
     max_attempts: int | None = None,
     acfg: AdversaryConfig = _ADV,
     wcfg: WindowConfig = _WIN,
+    scenario=None,
+    blocks: str = "ego",
 ) -> Augmentation:
-    """An adversarial occluder + pedestrian for ``target_id``'s window ending at ``frame0``.
+    """An adversarial occluder + pedestrian for ``target_id``'s window ending at ``frame0``, from
+    the constructive generator (``cobev.scenarios.constructive``), the project's one generator.
 
-    Returns the first seeded draw whose required checks pass (``aug.ok``); ``attempts`` counts
-    the draws tried.
+    ``scenario`` gives the window's supporters (default: ``make_scenario`` with seed 0);
+    ``max_attempts`` and ``acfg`` belong to the old sampler (:func:`sample_augmentation`) and are
+    ignored here.
+
+    Raises:
+        AugmentationError: a bad request, or no placement (the message says why).
+    """
+    from cobev.scenarios.constructive import construct_augmentation
+    from cobev.scenarios.windows import make_scenario
+
+    del max_attempts, acfg
+    if scenario is None:
+        base = target_scenario(recording, target_id, frame0, wcfg)
+        try:
+            scenario = make_scenario(recording, frame0, base.ego, wcfg, 0)
+        except ValueError as err:
+            raise AugmentationError(str(err)) from None
+    return construct_augmentation(recording, roadmap, scenario, blocks, seed, sim_cfg, cand_cfg,
+                                  wcfg)
+
+
+def sample_augmentation(
+    recording: Recording,
+    roadmap: RoadMap,
+    target_id: str,
+    frame0: int,
+    seed: int = 0,
+    sim_cfg: SimConfig = _SIM,
+    cand_cfg: CandidateConfig = _CAND,
+    max_attempts: int | None = None,
+    acfg: AdversaryConfig = _ADV,
+    wcfg: WindowConfig = _WIN,
+) -> Augmentation:
+    """The previous generator, kept as the benchmark's peer: rejection sampling with
+    re-simulation. Returns the first seeded draw whose required checks pass (``aug.ok``);
+    ``attempts`` counts the draws tried.
 
     Raises:
         AugmentationError: unknown track id, a window outside the recording, a target absent from

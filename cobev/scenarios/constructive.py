@@ -74,7 +74,7 @@ class ConstructiveConfig:
     front_gaps_m: tuple[float, ...] = (0.2, 0.8)
     hide_depths_m: tuple[float, ...] = (0.8, 1.4)
     occluder_speeds_mps: tuple[float, ...] = (3.0, 1.5, 0.0)
-    pedestrian_speed_mps: tuple[float, float] = (0.8, 4.0)
+    pedestrian_speed_mps: tuple[float, float] = (0.8, 3.0)
     overlap_m: float = 0.3
     min_ego_speed_mps: float = 2.0
     margin_m: float = 0.2
@@ -203,6 +203,14 @@ def _clear_of_agents(recording, frames, occ, ped, ego, n_obs, ped_size, ccfg) ->
         ok &= ~obb_overlap(occ[:, j, :2], occ[:, j, 2], occ_l, occ_w, ped[:, j, :2],
                            ped[:, j, 2], ped_size, ped_size)
     return ok
+
+
+def twin_seed(seed: int, scene: str, recording: str, frame0: int, ego_id: str) -> int:
+    """The one seed rule of augmented twins: ``cobev identify --augment``, ``cobev evaluate`` and
+    the dashboard all augment a window with this seed, so they hold the same twins."""
+    from cobev.scenarios.windows import scenario_rng
+
+    return int(scenario_rng(seed + 1, scene, recording, frame0, ego_id).integers(2**31))
 
 
 def window_recording(recording: Recording, first: int, last: int) -> Recording:
@@ -355,7 +363,8 @@ def construct_augmentation(
             for f in frames[n_obs - 10:])
         checks["pedestrian_seen_by_supporter"] = bool(seen)
         aug = aug.with_checks(checks)
-        need = (*REQUIRED_CHECKS, "pedestrian_seen_by_supporter")
+        # A supporter that sees the danger is required when the window has one to ask.
+        need = (*REQUIRED_CHECKS, "pedestrian_seen_by_supporter") if helpers else REQUIRED_CHECKS
         bad = [c for c in need if not checks.get(c, False)]
         if not bad:
             return aug

@@ -3,9 +3,15 @@ optionally with its augmented twin, streamed to ``criticality.csv``; Figure 4's 
 
 Work is split into tasks of up to ``chunk`` windows of one recording; each task loads its
 recording once (cached per worker process) and returns rows. Rows are appended to the index as
-tasks finish (resumable: rows already there, keyed by (scene, recording, frame0, ego_id,
-augmented), are skipped) and the file is rewritten sorted by that key at the end, so the
-process pool, a single process and Ray give byte-identical files.
+tasks finish and the file is rewritten sorted by (scene, recording, frame0, ego_id, augmented)
+at the end, so the process pool, a single process and Ray give byte-identical files.
+
+Resume: ``.cobev-identify.json`` beside the index records the fingerprint of the inputs (every
+data file's SHA-256, the config with its seed, the scenes, the stage's code version). A rerun
+keeps the rows already there only when the fingerprint matches; a mismatch is an error (or,
+with ``force``, a fresh start), never a merge. A torn last line (a kill, a full disk) or a row
+with missing or non-integer counts is dropped and redone. Ctrl-C keeps every finished row,
+including those of the tasks in flight.
 
 The augmented twin of a window: an adversarial occluder blinds the window's ego (the occluder
 crosses in front of the ego, so the ego cannot see the pedestrian while a supporter may) and an
@@ -17,6 +23,7 @@ original's numbers with ``aug_ok = 0`` (the window stays as it was in the augmen
 from __future__ import annotations
 
 import csv
+import io
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -94,11 +101,27 @@ def _load(root_path: str, scene: str, rec_name: str):
     return _CACHE[key]
 
 
+#: Set when a task was cut short by Ctrl-C in this process (its finished rows are returned).
+_STOPPED = [False]
+
+
 def run_task(task: tuple) -> list[dict]:
-    """Rows for one task ``(root, scene, recording, [(frame0, ego_id, need_orig, need_aug)], cfg)``."""
+    """Rows for one task ``(root, scene, recording, [(frame0, ego_id, need_orig, need_aug)], cfg)``.
+
+    Ctrl-C inside a task returns the rows finished so far (and marks this process stopped), so
+    an interrupted worker still hands back every finished row.
+    """
+    rows: list[dict] = []
+    try:
+        _fill_rows(task, rows)
+    except KeyboardInterrupt:
+        _STOPPED[0] = True
+    return rows
+
+
+def _fill_rows(task: tuple, rows: list[dict]) -> None:
     root_path, scene, rec_name, items, cfg = task
     recording, roadmap = _load(root_path, scene, rec_name)
-    rows = []
     for frame0, ego_id, need_orig, need_aug in items:
         ego = recording.index_of(ego_id)
         sc = make_scenario(recording, frame0, ego, cfg.window, cfg.seed)
@@ -110,7 +133,7 @@ def run_task(task: tuple) -> list[dict]:
             seed = int(scenario_rng(cfg.seed + 1, scene, rec_name, frame0, ego_id).integers(2**31))
             try:
                 aug = generate_augmentation(recording, roadmap, ego_id, frame0, seed, cfg.sim,
-                                            cfg.candidates, acfg=cfg.adversary, wcfg=cfg.window)
+                                            cfg.candidates, wcfg=cfg.window, scenario=sc)
             except AugmentationError as err:
                 msg = str(err).split("; all:")[0].split("most common reason: ")[-1]
                 rows.append({**base, "augmented": 1, "aug_ok": 0,
@@ -119,7 +142,6 @@ def run_task(task: tuple) -> list[dict]:
             twin = identify(apply_augmentation(recording, aug), sc, cfg.sim, cfg.candidates)
             rows.append({**twin.to_row(), "augmented": 1, "aug_ok": 1,
                          "aug_attempts": aug.attempts, "aug_error": ""})
-    return rows
 
 
 def _key(row: dict) -> tuple:
@@ -127,16 +149,36 @@ def _key(row: dict) -> tuple:
             int(row["augmented"]))
 
 
+_INT_COLUMNS = ("frame0", "augmented", "n_candidates", "n_collide", "n_collide_unseen",
+                "n_resolvable")
+
+
+def _complete(row: dict) -> bool:
+    """A row every column of which is present and whose counts are integers."""
+    try:
+        return all(int(row[c]) >= 0 for c in _INT_COLUMNS) and bool(row["scene"])
+    except (KeyError, TypeError, ValueError):
+        return False
+
+
 def read_index(path: Path) -> list[dict]:
-    """Rows of an index file (a torn last line from an interrupted run is dropped)."""
+    """The complete rows of an index file.
+
+    A row is kept only when its line ends in a newline (a kill or a full disk tears the last
+    line, in any field) and it has every column with integer counts; torn rows are dropped and
+    redone by a resume.
+    """
     if not path.is_file():
         return []
-    with open(path, newline="") as fh:
-        reader = csv.reader(fh)
-        header = next(reader, None)
-        if header is None:
-            return []
-        return [dict(zip(header, r, strict=True)) for r in reader if len(r) == len(header)]
+    data = path.read_bytes()
+    if not data.endswith(b"\n"):
+        data = data[: data.rfind(b"\n") + 1]  # the torn tail (no newline yet)
+    reader = csv.reader(io.StringIO(data.decode("utf-8", "replace"), newline=""))
+    header = next(reader, None)
+    if header is None:
+        return []
+    rows = (dict(zip(header, r, strict=True)) for r in reader if len(r) == len(header))
+    return [r for r in rows if _complete(r)]
 
 
 def plan_tasks(root, root_path: str, scenes: list[str], cfg: MiningConfig, done: set) -> list[tuple]:
@@ -157,37 +199,130 @@ def plan_tasks(root, root_path: str, scenes: list[str], cfg: MiningConfig, done:
     return tasks
 
 
-def _results(tasks, workers: int, engine: str, address: str | None):
-    """Yield the row lists of the tasks as they finish."""
-    if engine == "ray":
-        import ray
+def _drain(tasks, workers: int, engine: str, address: str | None, write) -> bool:
+    """Run ``tasks``, calling ``write(rows)`` as each finishes; True when Ctrl-C stopped it.
 
-        started = not ray.is_initialized()
-        if started:
-            kw = {"address": address} if address else {"num_cpus": workers}
-            ray.init(include_dashboard=False, log_to_driver=False, **kw)
+    On Ctrl-C the tasks not started are cancelled and the ones in flight are waited for (a
+    worker that got the Ctrl-C too returns its finished rows), so every finished row is written.
+    """
+    if engine == "ray":
+        return _drain_ray(tasks, workers, address, write)
+    if engine not in ("process", "serial"):
+        raise ValueError(f"unknown engine {engine!r}; choose 'process' or 'ray'")
+    if engine == "serial" or workers <= 1 or len(tasks) <= 1:
+        _STOPPED[0] = False
+        for t in tasks:
+            write(run_task(t))
+            if _STOPPED[0]:
+                return True
+        return False
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+
+    ctx = mp.get_context("fork" if "fork" in mp.get_all_start_methods() else "spawn")
+    with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
+        futures = [pool.submit(run_task, t) for t in tasks]
+        written: set = set()
         try:
-            remote = ray.remote(run_task)
-            pending = [remote.remote(t) for t in tasks]
+            for fut in as_completed(futures):
+                write(fut.result())
+                written.add(fut)
+            return False
+        except KeyboardInterrupt:
+            for f in futures:
+                f.cancel()
+            for f in futures:  # a batch cut mid-write is written again: finalize dedups by key
+                if f in written or f.cancelled():
+                    continue
+                try:
+                    write(f.result())
+                except Exception:  # noqa: BLE001 - a worker killed by the Ctrl-C: redone on resume
+                    pass
+            return True
+
+
+def _drain_ray(tasks, workers: int, address: str | None, write) -> bool:
+    import ray
+
+    started = not ray.is_initialized()
+    if started:
+        kw = {"address": address} if address else {"num_cpus": workers}
+        ray.init(include_dashboard=False, log_to_driver=False, **kw)
+    try:
+        remote = ray.remote(run_task)
+        pending = [remote.remote(t) for t in tasks]
+        try:
             while pending:
                 ready, pending = ray.wait(pending, num_returns=1)
-                yield ray.get(ready[0])
-        finally:
-            if started:
-                ray.shutdown()
-    elif engine == "process" and workers > 1 and len(tasks) > 1:
-        import multiprocessing as mp
-        from concurrent.futures import ProcessPoolExecutor, as_completed
+                write(ray.get(ready[0]))
+            return False
+        except KeyboardInterrupt:
+            ready, _ = ray.wait(pending, num_returns=len(pending), timeout=0)
+            for ref in ready:
+                write(ray.get(ref))
+            return True
+    finally:
+        if started:
+            ray.shutdown()
 
-        ctx = mp.get_context("fork" if "fork" in mp.get_all_start_methods() else "spawn")
-        with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
-            for fut in as_completed([pool.submit(run_task, t) for t in tasks]):
-                yield fut.result()
-    elif engine in ("process", "serial"):
-        for t in tasks:
-            yield run_task(t)
-    else:
-        raise ValueError(f"unknown engine {engine!r}; choose 'process' or 'ray'")
+
+#: Code version of the identify stage (in the fingerprint: a new version never resumes old rows).
+MINING_VERSION = "identify-v2"
+
+
+def index_fingerprint(root, scenes: list[str], cfg: MiningConfig) -> dict:
+    """What an index depends on: the stage version, the config (the seed included; not the
+    chunk size, which changes no row), the scenes and the SHA-256 of every input file."""
+    import dataclasses
+
+    from cobev.data.fingerprint import code_version, data_fingerprint, fingerprint
+
+    config = (dataclasses.replace(cfg, chunk=0), sorted(scenes))
+    return fingerprint("identify", f"{MINING_VERSION} cobev {code_version()}", config,
+                       data_fingerprint(root, scenes))
+
+
+#: The files ``mine`` writes into its output folder (``--force`` clears them).
+OUTPUTS = ("criticality.csv", "histogram.csv", "histogram.png")
+MANIFEST = ".cobev-identify.json"
+
+
+def _start_or_resume(out: Path, fp: dict, force: bool) -> list[dict]:
+    """Rows to keep from an earlier run in ``out`` (after checking its fingerprint)."""
+    import json
+
+    from cobev.data.fingerprint import differences
+
+    index, manifest = out / "criticality.csv", out / MANIFEST
+    if force:
+        for name in (*OUTPUTS, MANIFEST):
+            if (out / name).is_file() and not (out / name).is_symlink():
+                (out / name).unlink()
+        return []
+    if not index.exists() and not manifest.exists():
+        return []
+    try:
+        old = json.loads(manifest.read_text())["fingerprint"]
+    except (OSError, ValueError, KeyError, TypeError):
+        raise ValueError(f"{out} holds {index.name} without a readable {MANIFEST} (the record "
+                         "of its inputs), so it cannot be resumed safely; pass --force to start "
+                         "afresh or choose another --out") from None
+    diff = differences(old, fp)
+    if diff:
+        raise ValueError(f"{out} holds rows of another run ({'; '.join(diff)}); resuming would "
+                         "mix them. Pass --force to start afresh or choose another --out")
+    return read_index(index)
+
+
+def _write_manifest(out: Path, fp: dict, status: str) -> None:
+    import json
+    import tempfile
+
+    fd, tmp = tempfile.mkstemp(dir=out, prefix=f"{MANIFEST}.", suffix=".tmp")
+    with os.fdopen(fd, "w") as fh:
+        json.dump({"command": "identify", "status": status, "files": list(OUTPUTS),
+                   "fingerprint": fp}, fh, indent=1)
+    os.replace(tmp, out / MANIFEST)
 
 
 def mine(
@@ -199,11 +334,19 @@ def mine(
     engine: str = "process",
     address: str | None = None,
     progress: bool = True,
+    force: bool = False,
 ) -> Path:
     """Mine a data root into ``out_dir/criticality.csv`` (+ histogram.csv/.png); resumable.
 
+    ``out_dir/.cobev-identify.json`` records the inputs' fingerprint (:func:`index_fingerprint`).
+    A rerun into the same folder resumes only when the fingerprint matches (rows already there
+    are kept, torn rows redone); any difference raises ``ValueError`` naming it, and
+    ``force=True`` starts afresh instead. Ctrl-C keeps every finished row, writes the sorted
+    index and histogram, then re-raises ``KeyboardInterrupt``.
+
     Raises:
-        ValueError: an unknown scene (the message lists the root's scenes) or engine.
+        ValueError: an unknown scene (the message lists the root's scenes) or engine, or a
+            fingerprint mismatch without ``force``.
     """
     from tqdm import tqdm
 
@@ -217,26 +360,46 @@ def mine(
     unknown = [s for s in scenes if s not in have]
     if unknown:
         raise ValueError(f"unknown scene(s) {unknown} in data root {root_path}; scenes: {have}")
+    if engine not in ("process", "serial", "ray"):
+        raise ValueError(f"unknown engine {engine!r}; choose 'process' or 'ray'")
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     index = out / "criticality.csv"
-    rows = read_index(index)
+    fp = index_fingerprint(root, scenes, cfg)
+    rows = _start_or_resume(out, fp, force)
     done = {_key(r) for r in rows}
     tasks = plan_tasks(root, str(Path(root_path).resolve()), scenes, cfg, done)
     total = sum(int(o) + int(a) for t in tasks for _, _, o, a in t[3])
     workers = max(1, int(workers or os.cpu_count() or 1))
-    # The rows kept from an earlier run are written back first (a torn last line is dropped).
-    with open(index, "w", newline="") as fh:
+    # The kept rows are written back atomically first; new rows are appended as tasks finish.
+    _write_rows(index, rows)
+    _write_manifest(out, fp, "partial")
+    with open(index, "a", newline="") as fh, \
+            tqdm(total=total, desc="identify", unit="row", disable=not progress) as bar:
+        writer = csv.DictWriter(fh, fieldnames=COLUMNS, extrasaction="ignore")
+
+        def write(batch: list[dict]) -> None:
+            writer.writerows(batch)
+            fh.flush()
+            bar.update(len(batch))
+
+        stopped = _drain(tasks, workers, engine, address, write)
+    finalize(out)
+    if stopped:
+        n = len(read_index(index))
+        raise KeyboardInterrupt(f"{n} finished rows kept in {index}; rerun the same command to "
+                                "resume")
+    _write_manifest(out, fp, "complete")
+    return index
+
+
+def _write_rows(index: Path, rows: list[dict]) -> None:
+    tmp = index.with_suffix(".csv.tmp")
+    with open(tmp, "w", newline="") as fh:
         writer = csv.DictWriter(fh, fieldnames=COLUMNS, extrasaction="ignore")
         writer.writeheader()
         writer.writerows(rows)
-        with tqdm(total=total, desc="identify", unit="row", disable=not progress) as bar:
-            for batch in _results(tasks, workers, engine, address):
-                writer.writerows(batch)
-                fh.flush()
-                bar.update(len(batch))
-    finalize(out)
-    return index
+    tmp.replace(index)
 
 
 def finalize(out_dir: str | Path) -> None:
