@@ -1,7 +1,11 @@
 """Share what a session built: a zip data root, or a standalone playback of the scenario.
 
 - :func:`scenario_zip`: an INTERACTION v1.0 data root (the edited recording + the map) with
-  ``augmentation.json`` and ``scenario.json``; unzip it and run ``cobev serve --data DIR``.
+  ``augmentation.json`` and ``scenario.json``; run ``cobev serve --data X.zip`` (or unzip it).
+  Every data-derived name (scene, recording, ego id, track ids in file names) is encoded
+  (:func:`cobev.data.names.file_name`), every file is written inside the temporary folder
+  (checked after resolving), and the zip's members are checked as ``--data X.zip`` checks them
+  (no absolute or ``..`` names).
 - :func:`playback`: every frame of the window drawn into a private viser server's scene while its
   serializer records, 10 Hz; returned as a ``.viser`` file or a standalone HTML page.
 """
@@ -19,6 +23,8 @@ from app import draw
 from app.layers import Layers
 from app.session import T_MAX, T_MIN
 from cobev.data import write_map, write_recording
+from cobev.data.archive import check_members
+from cobev.data.names import file_name, inside
 from cobev.scenarios.augment import Augmentation
 
 
@@ -52,10 +58,10 @@ def scenario_zip(session) -> tuple[bytes, str]:
     sc = session.scenario
     rec = session.recording
     with tempfile.TemporaryDirectory(prefix="cobev-export-") as tmp:
-        root = Path(tmp) / f"{sc.scene}_{sc.recording}_f{sc.frame0}_ego{sc.ego_id}"
+        root = inside(tmp, export_name(sc))
         write_recording(rec, root)
         (root / "maps").mkdir(parents=True, exist_ok=True)
-        write_map(session.roadmap, root / "maps" / f"{sc.scene}.osm_xy")
+        write_map(session.roadmap, inside(root, "maps", f"{file_name(rec.scene)}.osm_xy"))
         aug = merged_augmentation(session)
         if isinstance(aug, list):
             text = json.dumps({"augmentations": [a.to_dict() for a in aug]}, indent=1)
@@ -76,9 +82,23 @@ def scenario_zip(session) -> tuple[bytes, str]:
         buf = io.BytesIO()
         with zipfile.ZipFile(buf, "w", zipfile.ZIP_DEFLATED) as zf:
             for f in sorted(root.rglob("*")):
-                if f.is_file():
-                    zf.write(f, f.relative_to(root.parent))
+                if f.is_file() and not f.is_symlink():
+                    zf.write(f, member_name(f, Path(tmp)))
+        check_members(zipfile.ZipFile(io.BytesIO(buf.getvalue())), Path(f"{root.name}.zip"))
     return buf.getvalue(), f"{root.name}.zip"
+
+
+def export_name(sc) -> str:
+    """The exported root's folder (and zip) name: scene, recording, frame and ego id, each
+    encoded (data, never a path)."""
+    return "_".join((file_name(sc.scene), file_name(sc.recording), f"f{int(sc.frame0)}",
+                     f"ego{file_name(sc.ego_id)}"))
+
+
+def member_name(path: Path, tmp: Path) -> str:
+    """A zip member name for ``path``: relative to ``tmp``, refused if it lies outside."""
+    rel = inside(tmp, str(path.relative_to(tmp))).resolve().relative_to(Path(tmp).resolve())
+    return rel.as_posix()
 
 
 def _free_port() -> int:
@@ -113,5 +133,4 @@ def playback(session, fmt: str = "html") -> tuple[bytes, str]:
         data = serializer.as_html().encode() if fmt == "html" else serializer.serialize()
     finally:
         server.stop()
-    name = f"{sc.scene}_{sc.recording}_f{sc.frame0}_ego{sc.ego_id}.{fmt}"
-    return data, name
+    return data, f"{export_name(sc)}.{fmt}"

@@ -5,13 +5,17 @@ without one gets a quick index: :func:`quick_rows` mines a few evenly spaced win
 recording with their augmented twins (``cobev.scenarios.mining.run_task``, the same rows as
 ``cobev identify --augment --max-windows N``), streaming rows as they come; the finished index is
 written under the cache dir (``$COBEV_CACHE`` or ``~/.cache/cobev``, beside the synthetic root),
-never into the data root, so the next start reads it at once.
+never into the data root, so the next start reads it at once. The cache folder's name holds the
+fingerprint of the inputs (every map and track file's SHA-256): data changed in place is mined
+again. A recording that fails to load is skipped and named (``skipped.json`` in the cache; the
+dashboard shows each as a browser notification).
 """
 
 from __future__ import annotations
 
 import csv
 import hashlib
+import json
 import logging
 import os
 import shutil
@@ -19,6 +23,8 @@ import tempfile
 from collections.abc import Iterator
 from pathlib import Path
 
+from cobev.data.errors import DataError
+from cobev.data.names import file_name
 from cobev.scenarios.augment import REQUIRED_CHECKS
 from cobev.scenarios.mining import COLUMNS, MiningConfig, finalize, recording_windows, run_task
 from cobev.scenarios.windows import WindowConfig, scenario_rng
@@ -41,13 +47,30 @@ def quick_config(window: WindowConfig, seed: int, max_windows: int = QUICK_WINDO
 
 
 def quick_index_dir(root_path: str | Path, cfg: MiningConfig) -> Path:
-    """The cache folder of a root's quick index (keyed by the root's path and the config)."""
+    """The cache folder of a root's quick index, keyed by the root's path, the config and the
+    fingerprint of its inputs (the SHA-256 of every map and track file), so data changed in
+    place is mined again instead of reusing the old index."""
+    from cobev.data import DataRoot
+    from cobev.data.fingerprint import code_version, data_fingerprint
+
     root = Path(root_path).resolve()
+    try:
+        data = data_fingerprint(DataRoot(root))
+    except (DataError, OSError) as exc:  # unlistable: its own key, never a good root's
+        data = {"unlistable": str(exc)}
     # The required augmentation checks are in the key: changing them changes which twins exist.
-    tag = (f"{_VERSION}|{root}|{cfg.max_windows}|{cfg.seed}|{cfg.window}|{cfg.candidates}|"
-           f"{','.join(REQUIRED_CHECKS)}")
+    tag = (f"{_VERSION}|{code_version()}|{root}|{cfg.max_windows}|{cfg.seed}|{cfg.window}|"
+           f"{cfg.candidates}|{','.join(REQUIRED_CHECKS)}|{json.dumps(data, sort_keys=True)}")
     digest = hashlib.sha1(tag.encode()).hexdigest()[:12]
-    return cache_base() / "dashboard-index" / f"{root.name}-{digest}"
+    return cache_base() / "dashboard-index" / f"{file_name(root.name)}-{digest}"
+
+
+def _skip(root_path: str, what: str, exc: Exception, skipped: list) -> None:
+    """Log a skipped recording (the dashboard turns the record into a browser notification)."""
+    message = str(exc)
+    skipped.append([what, message])
+    log.warning("skipped recording %s of %s: %s", what, root_path, message,
+                extra={"cobev_skipped": (str(Path(root_path).resolve()), what, message)})
 
 
 def twin_seed(seed: int, scene: str, recording: str, frame0: int, ego_id: str) -> int:
@@ -55,13 +78,29 @@ def twin_seed(seed: int, scene: str, recording: str, frame0: int, ego_id: str) -
     return int(scenario_rng(seed + 1, scene, recording, frame0, ego_id).integers(2**31))
 
 
+#: Recordings skipped by the last quick index of each cache folder: {folder: [[name, why]]}.
+_SKIPPED: dict[Path, list] = {}
+
+
 def quick_rows(root, root_path: str, cfg: MiningConfig) -> Iterator[tuple[list[dict], float]]:
     """Yield (rows of one window, fraction done); windows interleaved across recordings so
-    every scene shows up early."""
+    every scene shows up early. A recording that does not load (a ``DataError``) or whose
+    window fails is skipped with a ``cobev_skipped`` warning; the rest stays usable."""
+    skipped = _SKIPPED.setdefault(quick_index_dir(root_path, cfg), [])
+    skipped.clear()
     per_rec = []
     for scene in root.scenes():
-        for rec_name in root.recordings(scene):
-            rec = root.load(scene, rec_name)
+        try:
+            names = root.recordings(scene)
+        except DataError as exc:
+            _skip(root_path, f"{scene}/*", exc, skipped)
+            continue
+        for rec_name in names:
+            try:
+                rec = root.load(scene, rec_name)
+            except DataError as exc:
+                _skip(root_path, f"{scene}/{rec_name}", exc, skipped)
+                continue
             wins = [(f0, str(rec.track_ids[e])) for f0, e in recording_windows(rec, cfg)]
             per_rec.append((scene, rec_name, wins))
     order = [
@@ -70,8 +109,16 @@ def quick_rows(root, root_path: str, cfg: MiningConfig) -> Iterator[tuple[list[d
         for scene, rec_name, w in per_rec
         if k < len(w)
     ]
+    failed: set[tuple[str, str]] = set()
     for j, (scene, rec_name, (f0, eid)) in enumerate(order):
-        rows = run_task((root_path, scene, rec_name, [(f0, eid, True, True)], cfg))
+        if (scene, rec_name) in failed:
+            continue
+        try:
+            rows = run_task((root_path, scene, rec_name, [(f0, eid, True, True)], cfg))
+        except Exception as exc:  # noqa: BLE001 - one bad recording must not stop the index
+            failed.add((scene, rec_name))
+            _skip(root_path, f"{scene}/{rec_name}", exc, skipped)
+            continue
         yield rows, (j + 1) / len(order)
 
 
@@ -86,6 +133,8 @@ def save_rows(rows: list[dict], out_dir: Path) -> Path | None:
             writer.writeheader()
             writer.writerows(rows)
         finalize(tmp)
+        if _SKIPPED.get(out_dir):
+            (tmp / "skipped.json").write_text(json.dumps(_SKIPPED[out_dir], indent=1))
         if out_dir.exists():
             shutil.rmtree(out_dir, ignore_errors=True)
         os.replace(tmp, out_dir)
@@ -93,6 +142,19 @@ def save_rows(rows: list[dict], out_dir: Path) -> Path | None:
     except OSError as exc:
         log.warning("could not cache the scenario index in %s: %s", out_dir, exc)
         return None
+
+
+def skipped_recordings(root_path: str | Path, catalog) -> list[tuple[str, str]]:
+    """(recording, reason) of every recording the root's quick index skipped (also when the
+    index came from the cache)."""
+    cfg = quick_config(catalog.window, catalog.seed, catalog.quick_windows)
+    out_dir = quick_index_dir(root_path, cfg)
+    found = list(_SKIPPED.get(out_dir, []))
+    try:
+        found += json.loads((out_dir / "skipped.json").read_text())
+    except (OSError, ValueError):
+        pass
+    return list(dict.fromkeys((str(a), str(b)) for a, b in found))
 
 
 def read_rows(path: Path) -> list[dict]:

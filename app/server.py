@@ -2,22 +2,182 @@
 
 Every browser that connects gets its own :class:`~app.controller.ClientApp` (own session, own
 scene nodes, own GUI) built in ``on_client_connect``; the data catalog is shared and read-only.
+
+The door (:class:`Door`): viser 1.1.1 serves its websocket with no ``origins=`` check, so any web
+page the user visits could open it. Every dashboard server therefore wraps viser's
+``process_request`` at the one seam it has (the ``websockets.asyncio.server.serve`` call, wrapped
+only while our server starts): a websocket handshake whose ``Origin`` is not the served host
+itself is refused with 403, and so is one without the per-run token when the dashboard has one.
+``serve`` always makes a token (``secrets.token_urlsafe``) and prints it in the URL, as Jupyter
+does: the page request ``/?token=...`` sets an ``HttpOnly; SameSite=Strict`` cookie that the
+page's websocket then carries; a page request without it gets a 403 page saying where the token
+is. ``--host`` beyond this machine is only allowed with the token. Without a token (tests,
+benchmarks, in-process use) the websocket also needs a loopback ``Host``, so a DNS-rebound name
+cannot reach it. Non-browser clients send no ``Origin`` and pass the Origin check (a web page
+cannot omit it).
+
+Start-up: :func:`serve` checks every data root (layout, scenes, maps, recording lists) before it
+binds; a bad root raises :class:`cobev.data.DataError` (the CLI prints one line, exit 2). A bad
+recording found while the index is mined in the background is skipped (:mod:`app.index`) and
+every browser gets a notification naming it (:attr:`Dashboard.notices`).
 """
 
 from __future__ import annotations
 
+import hmac
+import http
+import ipaddress
 import logging
+import secrets
 import threading
 import time
 from collections.abc import Sequence
 from pathlib import Path
+from urllib.parse import parse_qs, urlsplit
 
 import viser
+import websockets.asyncio.server as _ws_server
 
+from app import index as idx
 from app.catalog import Catalog
 from app.controller import ClientApp
 
 log = logging.getLogger("cobev.app")
+
+_LOOPBACK_NAMES = {"localhost", "127.0.0.1", "::1", "[::1]"}
+
+
+def is_loopback(host: str) -> bool:
+    """True for ``localhost`` and loopback addresses (``127.0.0.0/8``, ``::1``)."""
+    host = host.strip("[]")
+    if host in _LOOPBACK_NAMES:
+        return True
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False
+
+
+def _split_host(value: str) -> tuple[str, int | None]:
+    parts = urlsplit(f"//{value}")
+    try:
+        return (parts.hostname or "").lower(), parts.port
+    except ValueError:
+        return "", None
+
+
+class Door:
+    """Who may open a dashboard's websocket (see the module docstring).
+
+    Attributes:
+        token: the per-run token, or None (then only loopback ``Host`` names are served).
+        refused: (reason, origin, host) of every refused handshake, newest last.
+        accepted: number of websocket handshakes let through.
+    """
+
+    def __init__(self, token: str | None) -> None:
+        self.token = token
+        self.refused: list[tuple[str, str, str]] = []
+        self.accepted = 0
+        self._lock = threading.Lock()
+
+    def cookie_name(self, host_header: str) -> str:
+        return f"cobev-token-{_split_host(host_header)[1] or 0}"
+
+    def _token_ok(self, request) -> tuple[bool, bool]:
+        """(token present and right, it came in the query string)."""
+        if self.token is None:
+            return True, False
+        query = parse_qs(urlsplit(request.path).query).get("token", [])
+        if any(hmac.compare_digest(q.encode(), self.token.encode()) for q in query):
+            return True, True
+        name = self.cookie_name(request.headers.get("Host", ""))
+        for header in request.headers.get_all("Cookie"):
+            for part in header.split(";"):
+                key, _, value = part.strip().partition("=")
+                if key == name and hmac.compare_digest(value.encode(), self.token.encode()):
+                    return True, False
+        return False, False
+
+    def _refuse(self, connection, request, reason: str):
+        with self._lock:
+            self.refused.append((reason, request.headers.get("Origin", ""),
+                                 request.headers.get("Host", "")))
+        log.info("refused %s %s: %s", request.headers.get("Origin", "-"), request.path, reason)
+        if request.headers.get("Upgrade", "").lower() == "websocket":
+            return connection.respond(http.HTTPStatus.FORBIDDEN, f"refused: {reason}\n")
+        page = ("<!doctype html><title>cobev: token needed</title><p>This cobev dashboard needs "
+                "its access token: open the URL that <code>cobev serve</code> printed (it ends "
+                "in <code>?token=...</code>).</p>\n")
+        response = connection.respond(http.HTTPStatus.FORBIDDEN, page)
+        response.headers["Content-Type"] = "text/html; charset=utf-8"
+        return response
+
+    def check(self, connection, request):
+        """A 403 response for a refused request, else None (viser then serves it)."""
+        host = request.headers.get("Host", "")
+        ok, _ = self._token_ok(request)
+        if request.headers.get("Upgrade", "").lower() != "websocket":
+            return None if ok else self._refuse(connection, request, "no valid token")
+        origin = request.headers.get("Origin")
+        if origin is not None:
+            o = urlsplit(origin)
+            o_host, o_port = _split_host(o.netloc)
+            h_host, h_port = _split_host(host)
+            default = {"http": 80, "https": 443}.get(o.scheme)
+            if (o.scheme not in ("http", "https") or o_host != h_host
+                    or (o_port or default) != (h_port or default)):
+                return self._refuse(connection, request,
+                                    f"origin {origin} is not the served host {host}")
+        if self.token is None and not is_loopback(_split_host(host)[0]):
+            return self._refuse(connection, request, f"host {host} is not this machine")
+        if not ok:
+            return self._refuse(connection, request, "no valid token")
+        with self._lock:
+            self.accepted += 1
+        return None
+
+    def decorate(self, request, response):
+        """Set the token cookie on the page served for ``/?token=...``."""
+        ok, from_query = self._token_ok(request)
+        if response is not None and ok and from_query and self.token is not None:
+            name = self.cookie_name(request.headers.get("Host", ""))
+            response.headers["Set-Cookie"] = (f"{name}={self.token}; Path=/; HttpOnly; "
+                                              "SameSite=Strict")
+        return response
+
+
+_ORIGINAL_SERVE = _ws_server.serve
+_START_LOCK = threading.Lock()
+_STARTING: list[Door | None] = [None]
+
+
+def _guarded_serve(handler, *args, process_request=None, **kwargs):
+    """``websockets`` ``serve`` with the starting dashboard's door in front of viser's handler
+    (servers started outside :func:`_start_viser` are passed through unchanged)."""
+    door = _STARTING[0]
+    if door is None:
+        return _ORIGINAL_SERVE(handler, *args, process_request=process_request, **kwargs)
+
+    def process(connection, request):
+        refused = door.check(connection, request)
+        if refused is not None:
+            return refused
+        response = process_request(connection, request) if process_request else None
+        return door.decorate(request, response)
+
+    return _ORIGINAL_SERVE(handler, *args, process_request=process, **kwargs)
+
+
+def _start_viser(host: str, port: int, door: Door) -> viser.ViserServer:
+    """A ViserServer whose websocket (every port it tries) is guarded by ``door``."""
+    with _START_LOCK:
+        _ws_server.serve = _guarded_serve
+        _STARTING[0] = door
+        try:
+            return viser.ViserServer(host=host, port=port, verbose=False)
+        finally:
+            _STARTING[0] = None
 
 
 class Dashboard:
@@ -29,6 +189,10 @@ class Dashboard:
         port: TCP port.
         build_gui: build the GUI panels for each client (tests may turn it off).
         settings: ``cobev.pipeline.PipelineSettings`` for every session (default: defaults).
+        token: the per-run access token (None: no token, loopback ``host`` only).
+
+    Raises:
+        ValueError: a ``host`` beyond this machine without a token.
     """
 
     def __init__(
@@ -38,9 +202,16 @@ class Dashboard:
         port: int = 8080,
         build_gui: bool = True,
         settings=None,
+        token: str | None = None,
     ) -> None:
+        if token is None and not is_loopback(host):
+            raise ValueError(f"--host {host} lets other machines connect: only with a token")
         self.catalog = catalog
-        self.server = viser.ViserServer(host=host, port=port, verbose=False)
+        self.door = Door(token)
+        self.notices: list[tuple[str, str]] = []
+        self._notice_handler = _NoticeHandler(self)
+        logging.getLogger("cobev.app").addHandler(self._notice_handler)
+        self.server = _start_viser(host, port, self.door)
         self.server.gui.configure_theme(
             titlebar_content=None,
             control_width="large",
@@ -58,13 +229,37 @@ class Dashboard:
         self.server.on_client_disconnect(self._on_disconnect)
         threading.Thread(target=self._warm_index, daemon=True).start()
 
+    @property
+    def roots(self) -> list[str]:
+        """Resolved paths of the catalog's data roots."""
+        return [str(Path(s.path).resolve()) for s in self.catalog.sources
+                if getattr(s, "path", None) is not None]
+
+    def notice(self, title: str, body: str) -> None:
+        """Tell every browser (now and when it connects later), once per distinct notice."""
+        with self._lock:
+            if (title, body) in self.notices:
+                return
+            self.notices.append((title, body))
+            clients = list(self.server.get_clients().values())
+        for client in clients:
+            _notify(client, title, body)
+
     def _warm_index(self) -> None:
         try:
             self.catalog.entries()
-        except Exception:  # noqa: BLE001 - reported to each client when it asks
-            log.exception("building the scenario index failed")
+        except Exception as exc:  # noqa: BLE001 - a background failure becomes a notice
+            log.error("building the scenario index failed: %s", exc)
+            self.notice("Scenario index failed", str(exc))
+        for root in self.roots:
+            for rec, message in idx.skipped_recordings(root, self.catalog):
+                self.notice(f"Skipped recording {rec}", message)
 
     def _on_connect(self, client: viser.ClientHandle) -> None:
+        with self._lock:
+            notices = list(self.notices)
+        for title, body in notices:
+            _notify(client, title, body)
         try:
             app = ClientApp(
                 self.server, client, self.catalog, build_gui=self.build_gui, settings=self.settings
@@ -123,7 +318,58 @@ class Dashboard:
             time.sleep(0.02)
         for app in list(self.apps.values()):
             app.close()
+        logging.getLogger("cobev.app").removeHandler(self._notice_handler)
         self.server.stop()
+
+
+def _notify(client, title: str, body: str) -> None:
+    try:
+        client.add_notification(title, body, color="yellow")
+    except Exception:  # noqa: BLE001 - a client that is leaving
+        pass
+
+
+class _NoticeHandler(logging.Handler):
+    """Forwards the ``cobev_skipped`` log records of :mod:`app.index` about this dashboard's
+    roots to its browsers."""
+
+    def __init__(self, dash: Dashboard) -> None:
+        super().__init__(logging.WARNING)
+        self.dash = dash
+
+    def emit(self, record: logging.LogRecord) -> None:
+        skipped = getattr(record, "cobev_skipped", None)
+        if skipped and skipped[0] in self.dash.roots:
+            self.dash.notice(f"Skipped recording {skipped[1]}", skipped[2])
+
+
+def check_roots(data_roots: Sequence[str | Path]) -> list[Path]:
+    """Refuse a bad data root before anything binds: its layout, scenes, maps and recording
+    lists are read (the recordings themselves are read by the background index).
+
+    Raises:
+        DataError: naming the root, file and line.
+    """
+    from cobev.data import DataError, DataRoot
+
+    out = []
+    for path in data_roots:
+        root = DataRoot(path)
+        scenes = root.scenes()
+        if not scenes:
+            raise DataError("data root has no scenes (no track files)", root.path)
+        for scene in scenes:
+            root.map(scene)
+            if not root.recordings(scene):
+                raise DataError(f"scene {scene!r} has no recordings", root.path)
+        out.append(root.path)
+    return out
+
+
+def _block(dash: Dashboard) -> None:
+    """Serve until Ctrl-C."""
+    while True:
+        time.sleep(1.0)
 
 
 def serve(
@@ -132,29 +378,37 @@ def serve(
     port: int = 8080,
     results: Sequence[str | Path] = (),
     block: bool = True,
+    token: str | None = None,
 ) -> Dashboard:
     """Start the dashboard on ``data_roots`` (default: the built-in synthetic root).
 
     Args:
-        data_roots: INTERACTION-format data roots.
+        data_roots: INTERACTION-format data roots (checked first, :func:`check_roots`).
         host: interface to bind; 127.0.0.1 (this machine only) unless told otherwise.
         port: TCP port.
         results: ``cobev identify`` / ``cobev evaluate`` output folders (index, Table 1,
             Figure 4).
         block: serve until interrupted (False: return the running dashboard).
+        token: the access token (default: a new random one, printed in the URL).
+
+    Raises:
+        DataError: a bad data root (nothing is bound then).
     """
     if not data_roots:
         from cobev.data import default_data_root
 
         data_roots = [default_data_root()]
-    catalog = Catalog(list(data_roots), results=list(results))
-    dash = Dashboard(catalog, host=host, port=port)
-    print(f"cobev dashboard on http://{host}:{dash.port} (data: {', '.join(map(str, data_roots))})")
+    data_roots = check_roots(data_roots)
+    catalog = Catalog(list(data_roots), results=list(results), quick_windows=idx.QUICK_WINDOWS)
+    token = token or secrets.token_urlsafe(24)
+    dash = Dashboard(catalog, host=host, port=port, token=token)
+    shown = f"[{host}]" if ":" in host else host
+    print(f"cobev dashboard on http://{shown}:{dash.port}/?token={token} (data: "
+          f"{', '.join(map(str, data_roots))})", flush=True)
     if not block:
         return dash
     try:
-        while True:
-            time.sleep(1.0)
+        _block(dash)
     except KeyboardInterrupt:
         pass
     finally:

@@ -17,7 +17,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
             "observation window and a pedestrian that walks in its shadow and into the target's "
             "path during the planning window; both are checked by re-simulation. Writes "
             "DIR/augmentation.json and makes DIR a v1.0 data root holding the augmented "
-            "recording and the map (read it with --data DIR)."
+            "recording and the map (read it with --data DIR). --out may not be or contain the "
+            "input root; all files are written together or not at all."
         ),
     )
     add_data_option(p)
@@ -30,12 +31,13 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--seed", type=int, default=0, help="seed of the adversarial draws")
     p.add_argument("--max-attempts", type=int, default=40, help="draws tried (default 40)")
     p.add_argument("--out", type=Path, required=True, metavar="DIR", help="output directory")
-    p.add_argument("--force", action="store_true", help="overwrite files in a non-empty --out")
+    p.add_argument("--force", action="store_true",
+                   help="write into a non-empty --out, replacing what an earlier augment wrote")
     p.set_defaults(run=run)
 
 
 def run(args: argparse.Namespace) -> int:
-    from cobev.cli.common import open_root, prepare_out_dir
+    from cobev.cli.common import Staged, input_paths, open_root, prepare_out_dir
     from cobev.cli.simulate import resolve_recording
     from cobev.scenarios.adversary import generate_augmentation
     from cobev.scenarios.augment import write_augmented_root
@@ -50,8 +52,11 @@ def run(args: argparse.Namespace) -> int:
     roadmap = root.map(args.scene)
     aug = generate_augmentation(recording, roadmap, args.target, args.frame0, seed=args.seed,
                                 max_attempts=args.max_attempts)
-    out = prepare_out_dir(args.out, args.force)
-    path = write_augmented_root(recording, roadmap, aug, out, overwrite=args.force)
+    out = prepare_out_dir(args.out, args.force, "augment", input_paths(args) + [root.path])
+    with Staged(out, "augment") as stage:
+        write_augmented_root(recording, roadmap, aug, stage.dir)
+        stage.commit()
+    path = out / "augmentation.json"
     hits = int(aug.checks.get("n_candidates_hit_pedestrian", 0))
     print(f"wrote {path}: occluder {aug.occluder_id} and pedestrian {aug.pedestrian_id} around "
           f"target {aug.target_id} at frame0 {aug.frame0} (attempt {aug.attempts}); pedestrian "

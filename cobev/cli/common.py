@@ -1,13 +1,37 @@
-"""Options and helpers shared by the subcommands."""
+"""Options and helpers shared by the subcommands: ``--data`` (a root or an exported zip) and the
+one ``--out`` / ``--force`` rule every writer follows.
+
+The rule:
+
+- ``--out`` may not be an input (a data root or zip), contain one, or lie inside an input's
+  data folders (``maps/``, ``recorded_trackfiles/``, ``train/``, ``val/``).
+- A non-empty ``--out`` is refused without ``--force`` (``cobev identify`` resumes its own
+  output when the inputs' fingerprint matches, see :mod:`cobev.scenarios.mining`).
+- Each command records what it wrote in ``DIR/.cobev-<command>.json``. With ``--force`` the new
+  files replace the old ones and the files of the previous run of the same command that the
+  new run does not write are removed, so nothing stale remains; files the command never wrote
+  are left alone.
+- The new files are written into a staging folder inside ``--out`` and renamed into place only
+  once all of them are complete (:class:`Staged`): a failure (a full disk, Ctrl-C) leaves the old
+  state.
+"""
 
 from __future__ import annotations
 
 import argparse
+import json
+import os
+import shutil
+import tempfile
 from pathlib import Path
+
+#: Data folders of a root, which no output may be written into.
+DATA_FOLDERS = ("maps", "recorded_trackfiles", "train", "val")
 
 
 def add_data_option(parser: argparse.ArgumentParser, multiple: bool = False) -> None:
-    """``--data ROOT``: an INTERACTION-format data root (default: the built-in synthetic root)."""
+    """``--data ROOT``: an INTERACTION-format data root or an exported scenario zip (default: the
+    built-in synthetic root)."""
     parser.add_argument(
         "--data",
         type=Path,
@@ -16,25 +40,162 @@ def add_data_option(parser: argparse.ArgumentParser, multiple: bool = False) -> 
         metavar="ROOT",
         help=(
             "INTERACTION-format data root (v1.0 'recorded_trackfiles' + 'maps', or v1.2 "
-            "'train|val' + 'maps'); default: the built-in synthetic root, generated on first use"
+            "'train|val' + 'maps'), or a scenario .zip exported by the dashboard; default: the "
+            "built-in synthetic root, generated on first use"
             + (" (repeatable)" if multiple else "")
         ),
     )
 
 
+def resolve_data(path: Path | None) -> Path:
+    """The data root folder for ``--data``: the folder itself, a zip's root unpacked into the
+    cache (:func:`cobev.data.archive.unpack_root`), or the built-in synthetic root."""
+    from cobev.data.archive import is_zip_root, unpack_root
+    from cobev.data.root import default_data_root
+
+    if path is None:
+        return default_data_root()
+    return unpack_root(path) if is_zip_root(path) else Path(path)
+
+
 def open_root(path: Path | None):
-    """The DataRoot at ``path``, or the built-in synthetic root when ``path`` is None."""
-    from cobev.data.root import DataRoot, default_data_root
+    """The DataRoot at ``path`` (a folder or an exported zip), or the built-in synthetic root."""
+    from cobev.data.root import DataRoot
 
-    return DataRoot(path if path is not None else default_data_root())
+    return DataRoot(resolve_data(path))
 
 
-def prepare_out_dir(out: Path, force: bool) -> Path:
-    """Create ``out``; refuse to reuse a non-empty one unless ``force``."""
+def input_paths(args: argparse.Namespace) -> list[Path]:
+    """The data inputs a command reads (``--data``, or the synthetic root's folder)."""
+    from cobev.data.root import synthetic_cache_dir
+
+    data = getattr(args, "data", None)
+    if data is None:
+        return [synthetic_cache_dir()]
+    return [Path(p) for p in (data if isinstance(data, list) else [data])]
+
+
+def check_out_vs_inputs(out: Path, inputs: list[Path]) -> None:
+    """Refuse an ``--out`` that is an input, contains one, or lies in an input's data folders."""
+    o = Path(out).resolve()
+    for inp in inputs:
+        i = Path(inp).resolve()
+        if o == i or o in i.parents:
+            raise ValueError(f"--out {out} is or contains the input {inp}; write elsewhere")
+        if i.is_dir() and any(o == i / d or (i / d) in o.parents for d in DATA_FOLDERS):
+            raise ValueError(f"--out {out} lies inside the data folders of the input {inp}; "
+                             "write elsewhere")
+
+
+def manifest_path(out: Path, command: str) -> Path:
+    return Path(out) / f".cobev-{command}.json"
+
+
+def read_manifest(out: Path, command: str) -> dict | None:
+    """The record of an earlier run of ``command`` in ``out`` (None if absent or unreadable)."""
+    p = manifest_path(out, command)
+    try:
+        data = json.loads(p.read_text())
+    except (OSError, ValueError):
+        return None
+    return data if isinstance(data, dict) else None
+
+
+def write_json_atomic(path: Path, data: object) -> None:
+    """Write JSON to a temporary file beside ``path`` and rename it into place."""
+    fd, tmp = tempfile.mkstemp(dir=Path(path).parent, prefix=f".{Path(path).name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w") as fh:
+            json.dump(data, fh, indent=1)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def prepare_out_dir(
+    out: Path, force: bool, command: str | None = None, inputs: list[Path] = ()
+) -> Path:
+    """Create ``out``; refuse a non-empty one unless ``force`` (and any ``inputs`` clash).
+
+    Hidden staging folders of an interrupted run (``.cobev-stage-*``) do not count.
+    """
     out = Path(out)
+    check_out_vs_inputs(out, list(inputs))
     if out.exists() and not out.is_dir():
         raise FileExistsError(f"--out {out} exists and is not a directory")
-    if out.exists() and any(out.iterdir()) and not force:
-        raise FileExistsError(f"--out {out} is not empty; pass --force to overwrite its files")
+    if out.exists() and not force:
+        entries = [p for p in out.iterdir() if not p.name.startswith(".cobev-stage-")]
+        if entries:
+            earlier = command is not None and read_manifest(out, command) is not None
+            what = f" (it holds an earlier `cobev {command}` output)" if earlier else ""
+            raise FileExistsError(f"--out {out} is not empty{what}; pass --force to replace "
+                                  f"what `cobev {command or 'this command'}` writes there")
     out.mkdir(parents=True, exist_ok=True)
     return out
+
+
+class Staged:
+    """Write a command's files into a staging folder inside ``out``, then move them into place.
+
+    Usage::
+
+        with Staged(out, "simulate") as st:
+            np.savez(st.path("7.npz"), ...)
+            st.commit({"fingerprint": ...})
+
+    ``path(name)`` returns where to write ``name`` (relative to ``out``; encoded names only).
+    ``commit`` renames every staged file into ``out``, removes the files of the previous run of
+    the same command that were not written again, and records the new list in
+    ``.cobev-<command>.json``. Leaving the block without ``commit`` (an error, Ctrl-C) removes
+    the staging folder and leaves ``out`` as it was.
+    """
+
+    def __init__(self, out: Path, command: str) -> None:
+        self.out = Path(out)
+        self.command = command
+        self.dir: Path | None = None
+
+    def __enter__(self) -> Staged:
+        self.dir = Path(tempfile.mkdtemp(dir=self.out, prefix=".cobev-stage-"))
+        return self
+
+    def path(self, name: str) -> Path:
+        from cobev.data.names import inside
+
+        assert self.dir is not None, "use Staged as a context manager"
+        p = inside(self.dir, name)
+        p.parent.mkdir(parents=True, exist_ok=True)
+        return p
+
+    def commit(self, record: dict | None = None, also_old: list[str] = ()) -> list[str]:
+        """Move the staged files into ``out``; returns their names (relative, sorted).
+
+        ``also_old`` names earlier outputs to clear that no manifest recorded (outputs of a
+        version before manifests).
+        """
+        from cobev.data.names import inside
+
+        assert self.dir is not None
+        new = sorted(str(p.relative_to(self.dir)) for p in self.dir.rglob("*") if p.is_file())
+        old = (read_manifest(self.out, self.command) or {}).get("files", [])
+        old = (list(old) if isinstance(old, list) else []) + list(also_old)
+        for name in new:
+            target = inside(self.out, name)
+            target.parent.mkdir(parents=True, exist_ok=True)
+            os.replace(self.dir / name, target)
+        for name in set(map(str, old)) - set(new):
+            try:
+                target = inside(self.out, str(name))
+            except ValueError:
+                continue
+            if target.is_file() and not target.is_symlink():
+                target.unlink()
+        write_json_atomic(manifest_path(self.out, self.command),
+                          {"command": self.command, "files": new, **(record or {})})
+        return new
+
+    def __exit__(self, *exc) -> None:
+        if self.dir is not None:
+            shutil.rmtree(self.dir, ignore_errors=True)

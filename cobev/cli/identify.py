@@ -15,9 +15,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         description=(
             "Cut every recording into windows (3 s observed + 1 s planned, 10 Hz), give each "
             "eligible vehicle the 64 trajectory candidates, and count the candidates colliding "
-            "with agents it never saw. Writes DIR/criticality.csv (one row per window; resumes "
-            "an existing one), DIR/histogram.csv and DIR/histogram.png. With --augment every "
-            "window also gets its augmented twin (adversarial occluder + pedestrian)."
+            "with agents it never saw. Writes DIR/criticality.csv (one row per window), "
+            "DIR/histogram.csv and DIR/histogram.png. A rerun into the same DIR resumes only when "
+            "the inputs' fingerprint (data files, config, seed, code version; recorded in "
+            "DIR/.cobev-identify.json) matches, else it is refused; Ctrl-C keeps every finished "
+            "row. With --augment every window also gets its augmented twin (adversarial "
+            "occluder + pedestrian)."
         ),
     )
     add_data_option(p)
@@ -39,13 +42,16 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="Ray cluster address (e.g. auto or ray://host:10001); default: local")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--out", type=Path, required=True, metavar="DIR", help="output directory")
+    p.add_argument("--force", action="store_true",
+                   help="start afresh in a non-empty DIR: clear what an earlier identify wrote "
+                        "there (rows of other inputs are never resumed)")
     p.set_defaults(run=run)
 
 
 def run(args: argparse.Namespace) -> int:
-    from cobev.cli.common import open_root
+    from cobev.cli.common import check_out_vs_inputs, input_paths, open_root
     from cobev.scenarios.histogram import histogram_counts, share_positive
-    from cobev.scenarios.mining import MiningConfig, mine, read_index
+    from cobev.scenarios.mining import MANIFEST, MiningConfig, mine, read_index
     from cobev.scenarios.windows import WindowConfig
 
     if args.max_windows is not None and args.max_windows < 1:
@@ -60,10 +66,15 @@ def run(args: argparse.Namespace) -> int:
     if out.exists() and not out.is_dir():
         raise FileExistsError(f"--out {out} exists and is not a directory")
     root = open_root(args.data)
+    check_out_vs_inputs(out, input_paths(args) + [root.path])
+    resumable = (out / MANIFEST).is_file()
+    if out.is_dir() and any(out.iterdir()) and not resumable and not args.force:
+        raise FileExistsError(f"--out {out} is not empty and holds no earlier `cobev identify` "
+                              "output to resume; pass --force to write there anyway")
     cfg = MiningConfig(window=WindowConfig(stride_frames=args.stride), seed=args.seed,
                        augment=args.augment, max_windows=args.max_windows)
     index = mine(root.path, out, args.scene, cfg, workers=args.workers, engine=args.engine,
-                 address=args.address, progress=not args.no_progress)
+                 address=args.address, progress=not args.no_progress, force=args.force)
     counts = histogram_counts(read_index(index))
     so, sa = share_positive(counts)
     print(f"wrote {index} ({int(counts[:, 0].sum())} original, {int(counts[:, 1].sum())} "

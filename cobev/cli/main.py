@@ -2,6 +2,11 @@
 
 Each subcommand module ``cobev.cli.<name>`` exposes ``add_parser(subparsers)`` and
 ``run(args) -> int``; heavy imports (torch, viser) happen inside ``run`` so ``--help`` stays fast.
+
+Every command with ``--out`` is refused (exit 2) when ``--out`` is, contains or lies in the data
+folders of an input (:func:`cobev.cli.common.check_out_vs_inputs`). Bad input (``DataError``,
+``ValueError``, ``KeyError``) and system errors (``OSError``: a full disk, a permission) print one
+``cobev <command>: error: ...`` line and exit 2; Ctrl-C prints ``interrupted`` and exits 130.
 """
 
 from __future__ import annotations
@@ -44,13 +49,23 @@ def main(argv: list[str] | None = None) -> int:
 
     warnings.simplefilter("default")
     try:
+        if getattr(args, "out", None) is not None:
+            from cobev.cli.common import check_out_vs_inputs, input_paths
+
+            check_out_vs_inputs(args.out, input_paths(args))
         return int(args.run(args) or 0)
-    except (DataError, ValueError, KeyError, FileNotFoundError, FileExistsError) as exc:
+    except (DataError, ValueError, KeyError, OSError) as exc:
         message = exc.args[0] if isinstance(exc, KeyError) and exc.args else exc
+        if isinstance(exc, OSError) and not isinstance(exc, (FileNotFoundError, FileExistsError)):
+            message = f"{exc.strerror or exc} ({exc.filename})" if exc.filename else exc
         print(f"cobev {args.command}: error: {message}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
-        print(f"cobev {args.command}: interrupted", file=sys.stderr)
+    except MemoryError:
+        print(f"cobev {args.command}: error: out of memory", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt as exc:
+        note = f"; {exc.args[0]}" if exc.args else ""
+        print(f"cobev {args.command}: interrupted{note}", file=sys.stderr)
         return 130
 
 

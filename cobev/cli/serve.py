@@ -16,14 +16,18 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
             "Serve the interactive dashboard: browse scenarios ranked by criticality, see lidar "
             "rays, shadow masks, forecasts, SDF costmaps and the 64 candidates, toggle "
             "communicators, switch fusion modes, drag occluders, and export what you built. "
-            "Each browser gets its own session. Binds 127.0.0.1 unless --host says otherwise."
+            "Each browser gets its own session. Binds 127.0.0.1 unless --host says otherwise; "
+            "the printed URL carries a per-run access token (?token=...), and the websocket "
+            "refuses pages from any other origin. A bad data root stops it at start-up with one "
+            "error line; a bad recording found later is skipped with a browser notification."
         ),
     )
     add_data_option(p, multiple=True)
     p.add_argument(
         "--host",
         default="127.0.0.1",
-        help="interface to bind (default 127.0.0.1: this machine only)",
+        help="interface to bind (default 127.0.0.1: this machine only); other machines "
+        "still need the token in the printed URL",
     )
     p.add_argument("--port", type=int, default=8080, help="TCP port (default 8080)")
     p.add_argument(
@@ -40,8 +44,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from app.server import serve
+    from cobev.cli.common import resolve_data
 
     if not 0 <= args.port <= 65535:
         raise ValueError(f"--port must be in 0..65535, got {args.port}")
-    serve(args.data, host=args.host, port=args.port, results=args.results)
+    roots = [resolve_data(p) for p in args.data] if args.data else None
+    serve(roots, host=args.host, port=args.port, results=args.results)
     return 0

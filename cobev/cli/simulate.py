@@ -4,13 +4,19 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
 
-from cobev.cli.common import add_data_option, open_root, prepare_out_dir
+from cobev.cli.common import (
+    Staged,
+    add_data_option,
+    input_paths,
+    open_root,
+    prepare_out_dir,
+    read_manifest,
+)
+from cobev.data.names import file_name
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -20,7 +26,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         description=(
             "Synthesise, for chosen agents at one frame, a 2D lidar scan and a BEV raster "
             "(EMPTY/OCCUPIED/SHADOW/OUT_OF_RANGE) in the agent's frame. Writes DIR/summary.json, "
-            "one DIR/<track_id>.npz per agent (bev, angles_rad, ranges_m, hit_ids) and DIR/frame.png."
+            "one DIR/<track_id>.npz per agent (bev, angles_rad, ranges_m, hit_ids; an id with "
+            "characters other than letters, digits, '_', '-' and inner dots is percent-encoded, "
+            "summary.json names each file) and DIR/frame.png. All files are written together "
+            "or not at all; --force replaces an earlier output and removes its stale scans."
         ),
     )
     add_data_option(p)
@@ -40,7 +49,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--draw", default=None, metavar="ID",
                    help="track id whose rays and shadow frame.png shows (default: the first agent)")
     p.add_argument("--out", type=Path, required=True, help="output directory")
-    p.add_argument("--force", action="store_true", help="write into a non-empty --out")
+    p.add_argument("--force", action="store_true",
+                   help="write into a non-empty --out, replacing what an earlier simulate wrote")
     p.set_defaults(run=run)
 
 
@@ -55,10 +65,17 @@ def resolve_recording(root, scene: str, recording: str) -> str:
 
 
 def _write_npz(path: Path, **arrays: np.ndarray) -> None:
-    fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".npz")
-    os.close(fd)
-    np.savez_compressed(tmp, **arrays)
-    os.replace(tmp, path)
+    with open(path, "wb") as fh:
+        np.savez_compressed(fh, **arrays)
+
+
+def _legacy_scans(out: Path) -> list[str]:
+    """Scan files listed by an earlier summary.json (outputs written before manifests)."""
+    try:
+        agents = json.loads((out / "summary.json").read_text()).get("agents", {})
+        return [str(a["scan"]) for a in agents.values() if isinstance(a, dict) and "scan" in a]
+    except (OSError, ValueError, AttributeError, TypeError):
+        return []
 
 
 def run(args: argparse.Namespace) -> int:
@@ -87,7 +104,7 @@ def run(args: argparse.Namespace) -> int:
             agents.append(a)
     if not agents:
         raise ValueError(f"no agents to simulate at frame {args.frame}")
-    out = prepare_out_dir(args.out, args.force)
+    out = prepare_out_dir(args.out, args.force, "simulate", input_paths(args))
     summary = {
         "scene": args.scene,
         "recording": rec_name,
@@ -99,27 +116,30 @@ def run(args: argparse.Namespace) -> int:
     }
     draw_agent = recording.index_of(args.draw) if args.draw else agents[0]
     drawn = None
-    for a in agents:
-        scan, obs = observe(recording, a, args.frame, cfg, ground_truth=args.ground_truth)
-        tid = str(recording.track_ids[a])
-        hit_ids = np.where(scan.hit_index >= 0, recording.track_ids[np.maximum(scan.hit_index, 0)], "")
-        _write_npz(out / f"{tid}.npz", bev=obs.classes, angles_rad=scan.angles_rad,
-                   ranges_m=scan.ranges_m, hit_ids=hit_ids.astype(str))
-        summary["agents"][tid] = {
-            "pose": [float(v) for v in obs.sensor_pose],
-            "sensor": [float(v) for v in scan.sensor_pose[:2]],
-            "visible_ids": sorted(str(recording.track_ids[v]) for v in obs.visible),
-            "scan": f"{tid}.npz",
-            "cell_from_world": obs.cell_from_world.tolist(),
-        }
-        if a == draw_agent:
-            drawn = (scan, obs)
-    if drawn is None:
-        drawn = observe(recording, draw_agent, args.frame, cfg, ground_truth=args.ground_truth)
-    draw_frame_png(out / "frame.png", recording, roadmap, args.frame, draw_agent, *drawn,
-                   range_m=cfg.lidar.range_m)
-    tmp = out / "summary.json.tmp"
-    tmp.write_text(json.dumps(summary, indent=1))
-    tmp.replace(out / "summary.json")
+    with Staged(out, "simulate") as stage:
+        for a in agents:
+            scan, obs = observe(recording, a, args.frame, cfg, ground_truth=args.ground_truth)
+            tid = str(recording.track_ids[a])
+            scan_name = f"{file_name(tid)}.npz"
+            hit_ids = np.where(scan.hit_index >= 0,
+                               recording.track_ids[np.maximum(scan.hit_index, 0)], "")
+            _write_npz(stage.path(scan_name), bev=obs.classes, angles_rad=scan.angles_rad,
+                       ranges_m=scan.ranges_m, hit_ids=hit_ids.astype(str))
+            summary["agents"][tid] = {
+                "pose": [float(v) for v in obs.sensor_pose],
+                "sensor": [float(v) for v in scan.sensor_pose[:2]],
+                "visible_ids": sorted(str(recording.track_ids[v]) for v in obs.visible),
+                "scan": scan_name,
+                "cell_from_world": obs.cell_from_world.tolist(),
+            }
+            if a == draw_agent:
+                drawn = (scan, obs)
+        if drawn is None:
+            drawn = observe(recording, draw_agent, args.frame, cfg, ground_truth=args.ground_truth)
+        draw_frame_png(stage.path("frame.png"), recording, roadmap, args.frame, draw_agent, *drawn,
+                       range_m=cfg.lidar.range_m)
+        stage.path("summary.json").write_text(json.dumps(summary, indent=1))
+        legacy = [] if read_manifest(out, "simulate") else _legacy_scans(out)
+        stage.commit(also_old=legacy)
     print(f"wrote {len(agents)} agents to {out} (summary.json, frame.png)")
     return 0

@@ -6,6 +6,7 @@ Line numbers are 1-based with the header on line 1, so data row ``i`` (0-based) 
 
 from __future__ import annotations
 
+import os
 import re
 import warnings
 from pathlib import Path
@@ -34,12 +35,12 @@ def read_table(
         DataError: missing file, empty file, bad encoding, wrong field count, missing column.
     """
     path = Path(path)
-    if not path.is_file():
-        raise DataError("no such file", path)
+    check_regular_file(path)
     with open(path, "rb") as f:
         head = f.read(1 << 16)
     if not head.strip():
         raise DataError("file is empty (expected a CSV header and rows)", path, 1)
+    _check_header(head, path, required)
     if b"\r\n" in head:
         warnings.warn(f"{path}: CRLF line endings (accepted)", DataWarning, stacklevel=3)
     try:
@@ -73,6 +74,43 @@ def read_table(
     return table, lines
 
 
+def check_regular_file(path: Path, what: str = "file") -> None:
+    """Raise a :class:`DataError` saying why ``path`` is not a readable regular file."""
+    if path.is_symlink() and not path.exists():
+        raise DataError(f"{what} is a broken symbolic link or a symlink loop", path)
+    if not path.exists():
+        raise DataError(f"no such {what}", path)
+    if path.is_dir():
+        raise DataError(f"{what} is a directory, not a file", path)
+    if not path.is_file():
+        raise DataError(f"{what} is not a regular file", path)
+    if not os.access(path, os.R_OK):
+        raise DataError(f"{what} is not readable (permission denied)", path)
+
+
+def _check_header(head: bytes, path: Path, required: tuple[str, ...]) -> None:
+    """Refuse a file whose first line is not a CSV header with the required columns, before
+    pandas reads the whole file (a 200 MB binary fails here at once)."""
+    first = head.split(b"\n", 1)[0]
+    if b"\n" not in head and len(head) >= 1 << 16:
+        raise DataError("no CSV header: the first 64 KiB hold no line break", path, 1)
+    if b"\x00" in first:
+        raise DataError("binary data, not a CSV header (NUL bytes)", path, 1)
+    try:
+        text = first.decode("utf-8-sig").strip("\r")
+    except UnicodeDecodeError as exc:
+        raise DataError(f"not UTF-8 text ({exc.reason} at byte {exc.start})", path, 1) from None
+    names = [c.strip().strip('"').strip() for c in text.split(",")]
+    dup = sorted({c for c in names if names.count(c) > 1 and c})
+    if dup:
+        raise DataError(f"column(s) {dup} appear more than once in the header", path, 1, dup[0])
+    missing = [c for c in required if c not in names]
+    if missing:
+        shown = names if len(text) <= 300 else names[:12] + ["..."]
+        raise DataError(f"missing column(s) {missing}; the header has {shown}", path, 1,
+                        missing[0])
+
+
 def numbers(
     table: pd.DataFrame, column: str, lines: np.ndarray, path: Path, allow_empty: bool = False
 ) -> np.ndarray:
@@ -97,6 +135,11 @@ def numbers(
 def integers(table: pd.DataFrame, column: str, lines: np.ndarray, path: Path) -> np.ndarray:
     """(N,) int64 values of ``column``, which must be integral (``1.0`` is accepted)."""
     values = numbers(table, column, lines, path)
+    huge = np.abs(values) > 2.0**53
+    if huge.any():
+        i = int(np.argmax(huge))
+        raise DataError(f"{table[column].iloc[i]!r} is too large for an integer", path,
+                        int(lines[i]), column)
     bad = values != np.round(values)
     if bad.any():
         i = int(np.argmax(bad))

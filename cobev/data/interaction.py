@@ -35,6 +35,7 @@ import numpy as np
 import pandas as pd
 
 from cobev.data import _csv
+from cobev.data.bounds import LIMITS, check_continuity, check_range, check_track_ids
 from cobev.data.errors import DataError, DataWarning
 from cobev.data.recording import Recording
 from cobev.geometry import wrap_angle
@@ -81,34 +82,62 @@ def _natural(track_id: str) -> tuple:
     return tuple(int(p) if p.isdigit() else p for p in re.split(r"(\d+)", track_id))
 
 
-def _columns(table: pd.DataFrame, lines: np.ndarray, path: Path, sized: bool) -> dict:
-    """Validated columns of one track table (sizes NaN where absent)."""
+def _columns(table: pd.DataFrame, lines: np.ndarray, path: Path, sized: bool, src: int = 0) -> dict:
+    """Validated, bounded columns of one track table (sizes NaN where absent).
+
+    ``src`` is the file's index in the list of files the recording is read from.
+    """
+    lim = LIMITS
     out = {
         "track": _csv.strings(table, "track_id", lines, path),
         "frame": _csv.integers(table, "frame_id", lines, path),
         "time": _csv.numbers(table, "timestamp_ms", lines, path),
         "type": _csv.strings(table, "agent_type", lines, path),
         "line": lines,
+        "src": np.full(len(lines), src, dtype=np.int64),
         "no_size": np.full(len(lines), not sized),
     }
+    check_track_ids(out["track"], lines, path)
+    check_range(out["frame"], lines, path, "frame_id", 0, lim.max_frame, "frames count from 0")
+    check_range(out["time"], lines, path, "timestamp_ms", 0, 100.0 * lim.max_frame,
+                "milliseconds from the start")
     for c in ("x", "y", "vx", "vy"):
         out[c] = _csv.numbers(table, c, lines, path)
+    for c in ("x", "y"):
+        check_range(out[c], lines, path, c, -lim.max_abs_xy_m, lim.max_abs_xy_m, "metres")
+    for c in ("vx", "vy"):
+        check_range(out[c], lines, path, c, -lim.max_abs_speed_mps, lim.max_abs_speed_mps, "m/s")
     for c in ("psi_rad", "length", "width"):
         out[c] = (
             _csv.numbers(table, c, lines, path, allow_empty=True)
             if sized else np.full(len(lines), np.nan)
         )
+    check_range(out["psi_rad"], lines, path, "psi_rad", -lim.max_abs_yaw_rad, lim.max_abs_yaw_rad,
+                "radians")
+    check_range(out["length"], lines, path, "length", -np.inf, lim.max_length_m, "metres")
+    check_range(out["width"], lines, path, "width", -np.inf, lim.max_width_m, "metres")
     return out
 
 
-def _assemble(scene: str, name: str, cols: dict, path: Path, ped_size: float) -> Recording:
-    """Validate rows (any order) of one recording and build it. ``path`` may be a list."""
-    types, lines = cols["type"], cols["line"]
+def _assemble(scene: str, name: str, cols: dict, paths, ped_size: float) -> Recording:
+    """Validate rows (any order) of one recording and build it.
+
+    ``paths`` is one file or the list of files ``cols["src"]`` indexes; every error about a row
+    names that row's own file and line.
+    """
+    paths = list(paths) if isinstance(paths, (list, tuple)) else [paths]
+    everywhere = paths[0] if len(paths) == 1 else " + ".join(map(str, paths))
+    types, lines, src = cols["type"], cols["line"], cols["src"]
+
+    def at(i: int):
+        return paths[int(src[i])]
+
     if len(lines) == 0:
-        raise DataError(f"recording {scene}/{name} has no data rows", path)
+        raise DataError(f"recording {scene}/{name} has no data rows", everywhere)
     unknown = sorted(set(types.tolist()) - PEDESTRIAN_TYPES - VEHICLE_TYPES)
     if unknown:
-        warnings.warn(f"{path}: unknown agent_type(s) {unknown} (accepted)", DataWarning, stacklevel=3)
+        warnings.warn(f"{everywhere}: unknown agent_type(s) {unknown} (accepted)", DataWarning,
+                      stacklevel=3)
     sizeless = np.isnan(cols["length"]) | np.isnan(cols["width"]) | np.isnan(cols["psi_rad"])
     is_ped = cols["no_size"] | np.isin(types, list(PEDESTRIAN_TYPES)) | (
         sizeless & ~np.isin(types, list(VEHICLE_TYPES))
@@ -117,13 +146,13 @@ def _assemble(scene: str, name: str, cols: dict, path: Path, ped_size: float) ->
     if bad.any():
         i = int(np.argmax(bad))
         col = next(c for c in ("psi_rad", "length", "width") if np.isnan(cols[c][i]))
-        raise DataError(f"empty value for a {types[i]!r}", path, int(lines[i]), col)
+        raise DataError(f"empty value for a {str(types[i])!r}", at(i), int(lines[i]), col)
     track = cols["track"].astype(str)
     clash = is_ped & np.isin(track, np.unique(track[~is_ped]))
     if clash.any():
         ids = sorted(set(track[clash].tolist()), key=_natural)
-        warnings.warn(f"{path}: pedestrian ids {ids} also name vehicles; renamed to 'P<id>'",
-                      DataWarning, stacklevel=3)
+        warnings.warn(f"{everywhere}: pedestrian ids {ids} also name vehicles; renamed to "
+                      "'P<id>'", DataWarning, stacklevel=3)
         track = np.where(clash, np.char.add("P", track), track)
     codes, uniques = pd.factorize(pd.Series(track), sort=False)
     first_row = np.full(len(uniques), -1)
@@ -132,34 +161,42 @@ def _assemble(scene: str, name: str, cols: dict, path: Path, ped_size: float) ->
     if changed.any():
         i = int(np.argmax(changed))
         raise DataError(
-            f"track {track[i]!r} changes agent_type from {types[first_row[codes[i]]]!r} to "
-            f"{types[i]!r}", path, int(lines[i]), "agent_type",
+            f"track {str(track[i])!r} changes agent_type from {str(types[first_row[codes[i]]])!r} "
+            f"to {str(types[i])!r}", at(i), int(lines[i]), "agent_type",
         )
     order = sorted(range(len(uniques)), key=lambda a: (bool(is_ped[first_row[a]]), _natural(uniques[a])))
     remap = np.empty(len(uniques), dtype=np.int64)
     remap[order] = np.arange(len(uniques))
     agent = remap[codes]
     frame = cols["frame"]
+    span = int(frame.max() - frame.min())
+    if span > LIMITS.max_span_frames:
+        i = int(np.argmax(frame))
+        raise DataError(f"recording {scene}/{name} spans {span} frames (frames {int(frame.min())}"
+                        f"..{int(frame.max())}), more than {LIMITS.max_span_frames}", at(i),
+                        int(lines[i]), "frame_id")
     rows = np.lexsort((frame, agent))  # Shape: (N,) rows sorted by (agent, frame)
     a_s, f_s = agent[rows], frame[rows]
     dup = (np.diff(a_s) == 0) & (np.diff(f_s) == 0)
     if dup.any():
         j = int(np.argmax(dup))
-        first, second = sorted((int(lines[rows[j]]), int(lines[rows[j + 1]])))
+        r1, r2 = sorted((int(rows[j]), int(rows[j + 1])), key=lambda r: (src[r], lines[r]))
+        first = f"line {int(lines[r1])}" + (f" of {at(r1)}" if src[r1] != src[r2] else "")
         raise DataError(
-            f"duplicate row for track {track[rows[j]]!r} frame {int(f_s[j])} (first on line {first})",
-            path, second,
+            f"duplicate row for track {str(track[rows[j]])!r} frame {int(f_s[j])} (first on "
+            f"{first})", at(r2), int(lines[r2]),
         )
-    off = cols["time"] != 100.0 * frame
+    check_continuity(track, agent, frame, np.stack([cols["x"], cols["y"]], axis=1), lines, rows, at)
+    off = np.abs(cols["time"] - 100.0 * frame) > 0.5
     if off.any():
         i = int(np.argmax(off))
-        warnings.warn(f"{path}: line {int(lines[i])}: timestamp_ms is not 100 * frame_id",
+        warnings.warn(f"{at(i)}: line {int(lines[i])}: timestamp_ms is not 100 * frame_id",
                       DataWarning, stacklevel=3)
     small = ~is_ped & ((cols["length"] <= 0) | (cols["width"] <= 0))
     if small.any():
         i = int(np.argmax(small))
         col = "length" if cols["length"][i] <= 0 else "width"
-        raise DataError("box size must be > 0", path, int(lines[i]), col)
+        raise DataError("box size must be > 0", at(i), int(lines[i]), col)
     fr = first_row[np.asarray(order)]  # Shape: (A,) first file row of each agent
     agent_ped = is_ped[fr]
     yaw = cols["psi_rad"].copy()
@@ -197,13 +234,30 @@ def read_v10_recording(
     parts = []
     if vehicle_csv is not None:
         t, lines = _csv.read_table(Path(vehicle_csv), VEHICLE_COLUMNS)
-        parts.append(_columns(t, lines, Path(vehicle_csv), sized=True))
+        if len(t) == 0:
+            raise DataError("vehicle file has a header but no data rows", vehicle_csv, 2)
+        parts.append(_columns(t, lines, Path(vehicle_csv), sized=True, src=0))
     if pedestrian_csv is not None:
         t, lines = _csv.read_table(Path(pedestrian_csv), PEDESTRIAN_COLUMNS)
-        parts.append(_columns(t, lines, Path(pedestrian_csv), sized=False))
-    where = paths[0] if len(paths) == 1 else " + ".join(map(str, paths))
+        _check_pedestrian_file(t, lines, Path(pedestrian_csv))
+        parts.append(_columns(t, lines, Path(pedestrian_csv), sized=False, src=len(parts)))
     cols = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
-    return _assemble(scene, name, cols, where, pedestrian_size_m)
+    return _assemble(scene, name, cols, paths, pedestrian_size_m)
+
+
+def _check_pedestrian_file(table: pd.DataFrame, lines: np.ndarray, path: Path) -> None:
+    """A pedestrian file holds no vehicle columns and no vehicle rows (say, a copy of the
+    vehicle file under the pedestrian name, which would load every car twice)."""
+    sized = [c for c in ("psi_rad", "length", "width") if c in table.columns]
+    if sized:
+        raise DataError(f"a pedestrian file with vehicle column(s) {sized}: is it a copy of the "
+                        "vehicle file?", path, 1, sized[0])
+    types = table["agent_type"].str.strip().to_numpy(dtype=object)
+    cars = np.isin(types, list(VEHICLE_TYPES))
+    if cars.any():
+        i = int(np.argmax(cars))
+        raise DataError(f"agent_type {str(types[i])!r} in a pedestrian file", path,
+                        int(lines[i]), "agent_type")
 
 
 def _split_of(path: Path, split: str | None) -> tuple[str, str]:
@@ -218,7 +272,9 @@ def read_case_ids(path: str | Path) -> list[int]:
     """The sorted case ids of a v1.2 file (reads only what it needs to validate them)."""
     path = Path(path)
     table, lines = _csv.read_table(path, CASE_COLUMNS)
-    return sorted(set(_csv.integers(table, "case_id", lines, path).tolist()))
+    case = _csv.integers(table, "case_id", lines, path)
+    check_range(case, lines, path, "case_id", 0, LIMITS.max_case_id, "case ids are integers")
+    return sorted(set(case.tolist()))
 
 
 def read_v12_cases(
@@ -237,6 +293,7 @@ def read_v12_cases(
     if len(table) == 0:
         raise DataError("no data rows", path)
     case = _csv.integers(table, "case_id", lines, path)
+    check_range(case, lines, path, "case_id", 0, LIMITS.max_case_id, "case ids are integers")
     cols = _columns(table, lines, path, sized=True)
     order = np.argsort(case, kind="stable")
     ids, starts = np.unique(case[order], return_index=True)

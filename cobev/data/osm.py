@@ -14,8 +14,10 @@
 - ``type=multipolygon`` relations (keep-out areas): their ``outer`` ways chained end to end
   into rings, each an open (P, 2) outline (closing vertex not repeated).
 
-Broken XML, a node without coordinates, a non-numeric coordinate or a way that references a
-missing node raise :class:`DataError` naming the file, line and attribute.
+Broken XML, a node without coordinates, a non-numeric or out-of-range coordinate (|x|, |y| <=
+1e6 m, |lat| <= 90, |lon| <= 180) or a way that references a missing node raise
+:class:`DataError` naming the file, line and attribute. Expat expands no external entity and
+refuses entity bombs ("billion laughs"), both reported as broken XML.
 """
 
 from __future__ import annotations
@@ -37,6 +39,8 @@ _E0 = 500000.0
 #: UTM zone 31 easting of (lat 0, lon 0), subtracted to give the dataset's local frame.
 UTM_ORIGIN_EASTING = 166021.443
 HIDDEN_TAG = ("cobev:boundary", "no")
+#: Largest accepted |coordinate| per node attribute (metres for x/y, degrees for lat/lon).
+_COORD_LIMITS = {"x": 1.0e6, "y": 1.0e6, "lat": 90.0, "lon": 180.0}
 
 
 def utm_from_latlon(lat_deg: np.ndarray, lon_deg: np.ndarray, lon0_deg: float = 3.0) -> np.ndarray:
@@ -112,6 +116,10 @@ def _float(attrs: dict, key: str, path: Path, line: int) -> float:
         raise DataError(f"{attrs[key]!r} is not a number", path, line, key) from None
     if not np.isfinite(value):
         raise DataError(f"{attrs[key]!r} is not finite", path, line, key)
+    limit = _COORD_LIMITS[key]
+    if abs(value) > limit:
+        raise DataError(f"{attrs[key]!r} is outside the accepted range -{limit:g}..{limit:g}",
+                        path, line, key)
     return value
 
 

@@ -189,7 +189,7 @@ class Recording:
             return self._index_of[str(track_id)]
         except KeyError:
             raise KeyError(
-                f"track id {track_id!r} is not in recording {self.scene}/{self.name}"
+                f"track id {str(track_id)!r} is not in recording {self.scene}/{self.name}"
             ) from None
 
     def check_frame(self, frame: int) -> None:

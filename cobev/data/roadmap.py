@@ -9,6 +9,9 @@ import numpy as np
 import shapely
 from shapely.geometry import Polygon
 
+#: How far beside a lanelet a vehicle's centre still counts as on it (``RoadMap.lane_area``).
+LANE_MARGIN_M = 3.0
+
 
 @dataclass(frozen=True)
 class LaneBoundary:
@@ -101,3 +104,18 @@ class RoadMap:
             if not p.is_empty:
                 polys.append(p)
         return shapely.union_all(polys) if polys else Polygon()
+
+    @cached_property
+    def lane_area(self) -> shapely.Geometry:
+        """Union of every lanelet polygon (crosswalks included) grown by
+        :data:`LANE_MARGIN_M`, prepared for fast point queries (the map coverage check)."""
+        polys = []
+        for ll in self.lanelets:
+            p = Polygon(ll.polygon)
+            if not p.is_valid:
+                p = p.buffer(0)
+            if not p.is_empty:
+                polys.append(p)
+        area = shapely.union_all(polys).buffer(LANE_MARGIN_M) if polys else Polygon()
+        shapely.prepare(area)
+        return area

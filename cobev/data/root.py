@@ -5,9 +5,10 @@
 - v1.2: ``maps/<scene>.osm[_xy]`` + ``train/<scene>_train.csv`` and/or ``val/<scene>_val.csv``;
   recordings are ``"<split>_<case>"``, e.g. ``"train_1"``.
 
-Map coverage rule (:func:`check_map_covers`, applied by :meth:`DataRoot.load`): a recording
-does not match its map when more than 20% of its track points lie outside the map's bounding
-box (over all boundary vertices) expanded by 50 m on every side.
+Map coverage rule (:func:`check_map_covers`, applied by :meth:`DataRoot.load`): at least 85% of
+a recording's vehicle track points lie on the map's lanelets (grown by 3 m), and no track lies
+wholly far outside the map. A v1.0 recording needs its vehicle file: a pedestrian file alone,
+a vehicle file that is a directory, a broken link or a symlink loop is an error.
 """
 
 from __future__ import annotations
@@ -18,6 +19,9 @@ import shutil
 import tempfile
 from pathlib import Path
 
+import numpy as np
+
+from cobev.data._csv import check_regular_file
 from cobev.data.errors import DataError
 from cobev.data.interaction import read_case_ids, read_v10_recording, read_v12_cases
 from cobev.data.osm import read_map
@@ -28,16 +32,36 @@ SPLITS = ("train", "val")
 _TRACKS = re.compile(r"^(?:vehicle|pedestrian)_tracks_(.+)\.csv$")
 
 
-def check_map_covers(
-    recording: Recording, roadmap: RoadMap, margin_m: float = 50.0, max_outside_fraction: float = 0.2
-) -> None:
-    """Raise :class:`DataError` if the map does not cover the recording's tracks.
+#: Least share of vehicle track points on the map's lanelets (:func:`check_map_covers`).
+MIN_ON_LANE_SHARE = 0.85
+#: A track whose every point lies this far outside the map's bounding box is refused.
+MAX_TRACK_OFF_MAP_M = 200.0
 
-    A track point is outside when it lies outside ``roadmap.bounds`` grown by ``margin_m``; the
-    recording fails when more than ``max_outside_fraction`` of its points are outside.
+
+def check_map_covers(
+    recording: Recording, roadmap: RoadMap, min_share: float = MIN_ON_LANE_SHARE,
+    track_file: str | Path | None = None, margin_m: float = 50.0,
+    max_outside_fraction: float = 0.2,
+) -> None:
+    """Raise :class:`DataError` if ``roadmap`` is not the map of ``recording``.
+
+    - Lanelet share: at least ``min_share`` of the vehicle track points (every point when there
+      are no vehicles) lie on a lanelet grown by ``LANE_MARGIN_M`` (3 m). On the 18 real v1.0
+      recordings their own map holds >= 96.8% of the points and every other location's map
+      <= 75%, although all six maps sit near (1000, 1000).
+    - No track lies wholly more than ``MAX_TRACK_OFF_MAP_M`` outside the map's bounding box (one
+      car at x = 1e5 among a hundred would pass the share).
+    - Bounding box (every map, the only rule for a map without lanelets): more than
+      ``max_outside_fraction`` of the points outside the boundaries' box grown by ``margin_m``
+      is refused.
+
+    ``track_file`` (the recording's file) is named in the message beside the map.
     """
+    import shapely
+
     x0, y0, x1, y1 = roadmap.bounds
     xy = recording.state[:, :2]  # Shape: (N, 2)
+    where = f" ({track_file})" if track_file else ""
     outside = (
         (xy[:, 0] < x0 - margin_m) | (xy[:, 0] > x1 + margin_m)
         | (xy[:, 1] < y0 - margin_m) | (xy[:, 1] > y1 + margin_m)
@@ -47,9 +71,38 @@ def check_map_covers(
         c = xy.mean(axis=0)
         raise DataError(
             f"map {roadmap.name} (x {x0:.1f}..{x1:.1f}, y {y0:.1f}..{y1:.1f}) does not match "
-            f"recording {recording.scene}/{recording.name}: {100 * frac:.0f}% of its track points "
-            f"(centre {c[0]:.1f}, {c[1]:.1f}) lie more than {margin_m:g} m outside the map",
+            f"recording {recording.scene}/{recording.name}{where}: {100 * frac:.0f}% of its track "
+            f"points (centre {c[0]:.1f}, {c[1]:.1f}) lie more than {margin_m:g} m outside the map",
             roadmap.source or None,
+        )
+    far = (
+        (xy[:, 0] < x0 - MAX_TRACK_OFF_MAP_M) | (xy[:, 0] > x1 + MAX_TRACK_OFF_MAP_M)
+        | (xy[:, 1] < y0 - MAX_TRACK_OFF_MAP_M) | (xy[:, 1] > y1 + MAX_TRACK_OFF_MAP_M)
+    )
+    off_tracks = np.bincount(recording.agent_index, weights=~far, minlength=recording.num_agents)
+    if (off_tracks == 0).any():
+        a = int(np.argmax(off_tracks == 0))
+        _, st = recording.track(a)
+        raise DataError(
+            f"track {str(recording.track_ids[a])!r} of {recording.scene}/{recording.name}{where} "
+            f"lies wholly more than {MAX_TRACK_OFF_MAP_M:g} m outside map {roadmap.name} "
+            f"(x {x0:.1f}..{x1:.1f}, y {y0:.1f}..{y1:.1f}); it starts at ({st[0, 0]:g}, "
+            f"{st[0, 1]:g})", roadmap.source or None, column="track_id",
+        )
+    if not roadmap.lanelets:
+        return
+    veh = ~recording.is_pedestrian[recording.agent_index]
+    pts = xy[veh] if veh.any() else xy
+    pts = pts[:: max(1, len(pts) // 20000)]  # Shape: (<= 2 * 20000, 2) an even subsample
+    on = shapely.contains_xy(roadmap.lane_area, pts[:, 0], pts[:, 1])
+    share = float(on.mean())
+    if share < min_share:
+        c = pts.mean(axis=0)
+        raise DataError(
+            f"map {roadmap.name} does not match recording {recording.scene}/{recording.name}"
+            f"{where}: only {100 * share:.0f}% of its vehicle track points (centre {c[0]:.1f}, "
+            f"{c[1]:.1f}) lie on the map's lanelets, at least {100 * min_share:.0f}% expected; "
+            "is it another location's map?", roadmap.source or None, column="lanelet",
         )
 
 
@@ -133,7 +186,7 @@ class DataRoot:
         if self.layout == "v1.0":
             folder = self.path / "recorded_trackfiles" / scene
             files = [folder / f"{k}_tracks_{recording}.csv" for k in ("vehicle", "pedestrian")]
-            return [f for f in files if f.is_file()]
+            return [f for f in files if os.path.lexists(f)]
         return [self._v12_files()[scene][recording.split("_", 1)[0]]]
 
     # ------------------------------------------------------------------ loading
@@ -143,9 +196,19 @@ class DataRoot:
         """Read one recording (validated); with ``check_map``, check the map covers it."""
         files = self.track_files(scene, recording)
         if self.layout == "v1.0":
-            folder = files[0].parent
+            folder = self.path / "recorded_trackfiles" / scene
             veh, ped = (folder / f"{k}_tracks_{recording}.csv" for k in ("vehicle", "pedestrian"))
-            rec = read_v10_recording(veh if veh.is_file() else None, ped if ped.is_file() else None,
+            if not os.path.lexists(veh):
+                others = sorted(f.name for f in folder.iterdir()
+                                if f.name.endswith(".csv") and not _TRACKS.match(f.name))
+                raise DataError(
+                    f"recording {recording!r} has no vehicle_tracks_{recording}.csv (a recording "
+                    "needs its vehicle file)"
+                    + (f"; misnamed files in the folder: {others}" if others else ""), veh)
+            check_regular_file(veh, "vehicle track file")
+            if os.path.lexists(ped):
+                check_regular_file(ped, "pedestrian track file")
+            rec = read_v10_recording(veh, ped if os.path.lexists(ped) else None,
                                      scene=scene, name=recording, pedestrian_size_m=pedestrian_size_m)
         else:
             key = ("cases-data", files[0], pedestrian_size_m)
@@ -155,7 +218,7 @@ class DataRoot:
                 self._cache[key] = {r.name: r for r in recs}
             rec = self._cache[key][recording]
         if check_map:
-            check_map_covers(rec, self.map(scene))
+            check_map_covers(rec, self.map(scene), track_file=files[0] if files else None)
         return rec
 
     def map_path(self, scene: str) -> Path:

@@ -27,6 +27,7 @@ import numpy as np
 import pandas as pd
 
 from cobev.data.interaction import PEDESTRIAN_COLUMNS, VEHICLE_COLUMNS
+from cobev.data.names import file_name, inside
 from cobev.data.osm import HIDDEN_TAG
 from cobev.data.recording import Recording
 from cobev.data.roadmap import RoadMap
@@ -57,10 +58,11 @@ def _csv_text(table: dict[str, np.ndarray], decimals: int | None) -> str:
 
 
 def recording_paths(root: str | Path, recording: Recording) -> tuple[Path, Path]:
-    """(vehicle csv, pedestrian csv) paths of ``recording`` under a v1.0 ``root``."""
-    folder = Path(root) / "recorded_trackfiles" / recording.scene
-    return (folder / f"vehicle_tracks_{recording.name}.csv",
-            folder / f"pedestrian_tracks_{recording.name}.csv")
+    """(vehicle csv, pedestrian csv) paths of ``recording`` under a v1.0 ``root``; the scene
+    and recording names are encoded with :func:`cobev.data.names.file_name` (data, not paths)."""
+    scene, name = file_name(recording.scene), file_name(recording.name)
+    return (inside(root, "recorded_trackfiles", scene, f"vehicle_tracks_{name}.csv"),
+            inside(root, "recorded_trackfiles", scene, f"pedestrian_tracks_{name}.csv"))
 
 
 def write_recording(
