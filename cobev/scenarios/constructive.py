@@ -32,6 +32,7 @@ last placements.
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 from dataclasses import dataclass
 
@@ -55,7 +56,8 @@ class ConstructiveConfig:
     """The discrete placements tried.
 
     Attributes:
-        occluder_size_m: (length, width) of the truck.
+        occluder_size_m: (length, width) of the occluder being placed.
+        occluder_sizes_m: sizes tried in turn (a truck, then a van where a truck has no room).
         conflict_steps: planning steps (1-based) at which the pedestrian meets the recorded box.
         lateral_gaps_m: gap between the ego's recorded box and the truck's inner edge.
         front_gaps_m: gap between the truck's front and the pedestrian, along the path.
@@ -69,6 +71,7 @@ class ConstructiveConfig:
     """
 
     occluder_size_m: tuple[float, float] = (10.0, 2.5)
+    occluder_sizes_m: tuple[tuple[float, float], ...] = ((10.0, 2.5), (6.0, 2.2))
     conflict_steps: tuple[int, ...] = (5, 6, 7, 8, 9, 10, 4, 3)
     lateral_gaps_m: tuple[float, ...] = (0.5, 1.0, 1.8, 2.8, 4.0)
     front_gaps_m: tuple[float, ...] = (0.2, 0.8)
@@ -121,13 +124,16 @@ def _placements(ego_states, k_steps, n_obs, ego_size, ped_size, ccfg):
     combos = np.array(list(itertools.product(
         k_steps, (1.0, -1.0), ccfg.lateral_gaps_m, ccfg.front_gaps_m, ccfg.hide_depths_m,
         ccfg.occluder_speeds_mps)), dtype=np.float64)
+    lat_k = 0.5 * W + 0.5 * ped_size - ccfg.overlap_m  # reaches overlap_m into the box
+    v_all = (0.5 * W + combos[:, 2] + combos[:, 4] - lat_k) / (combos[:, 0] * DT_S)
+    lo, hi = ccfg.pedestrian_speed_mps
+    combos = combos[(v_all >= lo) & (v_all <= hi)]  # walking speeds within bounds only
     k, side, gap, front, depth, u = combos.T
     ki = k.astype(np.int64)
     pose_k = ego_states[n_obs - 1 + ki]  # Shape: (P, 5) the recorded ego at step k
     e = np.stack([np.cos(pose_k[:, 2]), np.sin(pose_k[:, 2])], axis=1)
     n = np.stack([-e[:, 1], e[:, 0]], axis=1) * side[:, None]
     x_ped = 0.5 * L  # crossing line: the recorded front bumper at step k
-    lat_k = 0.5 * W + 0.5 * ped_size - ccfg.overlap_m  # reaches overlap_m into the box
     inner = 0.5 * W + gap
     lat0 = inner + depth  # where it waits at t = 0, behind the truck's front
     v_ped = (lat0 - lat_k) / (ki * DT_S)
@@ -137,12 +143,14 @@ def _placements(ego_states, k_steps, n_obs, ego_size, ped_size, ccfg):
     t = np.arange(-(n_obs - 1), ego_states.shape[0] - n_obs + 1) * DT_S  # Shape: (F,)
     move = e[:, None, :] * (u[:, None] * t)[..., None]  # Shape: (P, F, 2)
     occ_xy = occ_c0[:, None] + move
-    # The pedestrian walks with the truck until t = 0, then straight across the path.
-    walk = np.where(t[None, :, None] <= 0, move,
-                    -n[:, None, :] * (v_ped[:, None] * t)[..., None])
+    # The pedestrian walks with the truck until t = 0, then straight towards the path, and
+    # stops on its centre line (frozen in the lane: every later candidate through it collides).
+    across = np.minimum(v_ped[:, None] * np.maximum(t, 0.0)[None], lat0[:, None])  # (P, F)
+    walk = np.where(t[None, :, None] <= 0, move, -n[:, None, :] * across[..., None])
     ped_xy = ped_0[:, None] + walk
+    walking = (t[None] > 0) & (v_ped[:, None] * t[None] < lat0[:, None])  # Shape: (P, F)
     ped_vel = np.where(t[None, :, None] <= 0, (e * u[:, None])[:, None],
-                       (-n * v_ped[:, None])[:, None])
+                       np.where(walking[..., None], (-n * v_ped[:, None])[:, None], 0.0))
     f = len(t)
     occ = np.concatenate([occ_xy, np.repeat(pose_k[:, None, 2:3], f, 1),
                           np.repeat((e * u[:, None])[:, None], f, 1)], axis=2)
@@ -157,15 +165,22 @@ def _placements(ego_states, k_steps, n_obs, ego_size, ped_size, ccfg):
 
 def _hidden_from(sensors, occ, ped, n_obs, ped_size, occ_size) -> np.ndarray:
     """(P,) bool: every sight line from every sensor (S, n_obs, 2) to the pedestrian's corners
-    crosses the truck at every observation frame."""
+    crosses the truck at every observation frame. Frames are tested last first (the closest
+    view), then the rest on the placements still standing."""
     occ_l, occ_w = occ_size
-    c = box_corners(ped[:, :n_obs, :2], ped[:, :n_obs, 2], ped_size, ped_size)  # (P, O, 4, 2)
     ok = np.ones(occ.shape[0], bool)
-    for s in sensors:  # Shape: (n_obs, 2)
-        hit = segments_hit_box(
-            s[None, :, None, :], c, occ[:, :n_obs, None, :2], occ[:, :n_obs, None, 2],
-            0.5 * occ_l, 0.5 * occ_w)
-        ok &= hit.all(axis=(1, 2))
+    for frames in (np.array([n_obs - 1]), np.arange(n_obs - 1)):
+        live = np.flatnonzero(ok)
+        if not len(live) or not len(frames):
+            continue
+        o, p = occ[live][:, frames], ped[live][:, frames]
+        c = box_corners(p[..., :2], p[..., 2], ped_size, ped_size)  # Shape: (P, F, 4, 2)
+        hid = np.ones(len(live), bool)
+        for s in sensors:  # Shape: (n_obs, 2)
+            hit = segments_hit_box(s[frames][None, :, None, :], c, o[:, :, None, :2],
+                                   o[:, :, None, 2], 0.5 * occ_l, 0.5 * occ_w)
+            hid &= hit.all(axis=(1, 2))
+        ok[live[~hid]] = False
     return ok
 
 
@@ -240,6 +255,47 @@ def _drivable(roadmap: RoadMap):
     return area
 
 
+def _geometric_passes(ccfg, recording, roadmap, sc, local, frames, n_obs, ego_states, ego_size,
+                      ped_size, k_steps, sensors, helpers, rng):
+    """Placements of one occluder size that pass every geometric test, in the seeded order
+    (placements that some helping supporter can see past first), at most ``max_checks``.
+
+    Returns (occ, ped, params, order, reason): reason maps each test to the placements left.
+    """
+    occ, ped, params = _placements(ego_states, k_steps, n_obs, ego_size, ped_size, ccfg)
+    reason = {"a walking speed within bounds": len(occ)}  # _placements keeps only those
+    idx = np.arange(len(occ))
+    hid = _hidden_from(sensors, occ, ped, n_obs, ped_size, ccfg.occluder_size_m)
+    idx = idx[hid]
+    reason["hidden from the blocked sensors at every observed frame"] = len(idx)
+    if roadmap is not None and len(roadmap.lanelets) and len(idx):
+        area = _drivable(roadmap)
+        inside = shapely.contains_xy(area, occ[idx, :, 0].ravel(), occ[idx, :, 1].ravel())
+        idx = idx[inside.reshape(len(idx), -1).all(axis=1)]
+        reason["the truck on the drivable area"] = len(idx)
+    order = idx[rng.permutation(len(idx))]  # the seed orders every geometric pass
+    if helpers and len(order):
+        # Placements where some helping supporter's sight lines at t = 0 miss the truck first.
+        blocked_all = np.ones(len(order), bool)
+        for a in helpers:
+            h = np.repeat(recording.state_at(a, int(sc.frame0))[None, :2], n_obs, 0)
+            blocked_all &= _hidden_from([h], occ[order], ped[order], n_obs, ped_size,
+                                        ccfg.occluder_size_m)
+        order = np.concatenate([order[~blocked_all], order[blocked_all]])
+    # Clearance is the dearest test: run it in the seeded order until enough placements pass.
+    passing: list[int] = []
+    ego_local = local.index_of(sc.ego_id)
+    for start in range(0, len(order), 32):
+        chunk = order[start:start + 32]
+        clear = _clear_of_agents(local, frames, occ[chunk], ped[chunk], ego_local, n_obs,
+                                 ped_size, ccfg)
+        passing.extend(chunk[clear].tolist())
+        if len(passing) >= ccfg.max_checks:
+            break
+    reason["clear of every agent at every frame"] = len(passing)
+    return occ, ped, params, np.asarray(passing, dtype=np.int64), reason
+
+
 def construct_augmentation(
     recording: Recording,
     roadmap: RoadMap | None,
@@ -291,12 +347,6 @@ def construct_augmentation(
     ego_size = (float(recording.length[sc.ego]), float(recording.width[sc.ego]))
     ped_size = float(sim_cfg.pedestrian_size_m)
     k_steps = [k for k in ccfg.conflict_steps if 1 <= k <= len(sc.plan_frames)]
-    occ, ped, params = _placements(ego_states, k_steps, n_obs, ego_size, ped_size, ccfg)
-    reason = {}
-    v = params["pedestrian_speed_mps"]
-    ok = (v >= ccfg.pedestrian_speed_mps[0]) & (v <= ccfg.pedestrian_speed_mps[1])
-    reason["a walking speed within bounds"] = int(ok.sum())
-    idx = np.flatnonzero(ok)
     sensors = [ego_states[:n_obs, :2]]
     blocked_sup = None
     if blocks == "supporter":
@@ -304,44 +354,29 @@ def construct_augmentation(
         blocked_sup = int(sc.comm[int(rng_s.integers(len(sc.comm)))])
         fs, ss = recording.track(blocked_sup)
         sensors.append(ss[np.searchsorted(fs, frames[:n_obs]), :2])
-    hid = _hidden_from(sensors, occ[idx], ped[idx], n_obs, ped_size, ccfg.occluder_size_m)
-    idx = idx[hid]
-    reason["hidden from the blocked sensors at every observed frame"] = len(idx)
-    if roadmap is not None and len(roadmap.lanelets) and len(idx):
-        area = _drivable(roadmap)
-        inside = shapely.contains_xy(area, occ[idx, :, 0].ravel(), occ[idx, :, 1].ravel())
-        idx = idx[inside.reshape(len(idx), -1).all(axis=1)]
-        reason["the truck on the drivable area"] = len(idx)
+    helpers = [int(a) for a in sc.comm if int(a) != blocked_sup]
     rng = np.random.default_rng(np.random.SeedSequence([int(seed) & 0xFFFFFFFF, int(sc.frame0),
                                                         sc.ego]))
-    order = idx[rng.permutation(len(idx))]  # the seed orders every geometric pass
-    helpers = [int(a) for a in sc.comm if int(a) != blocked_sup]
-    if helpers and len(order):
-        # Placements where some helping supporter's sight lines at t = 0 miss the truck first.
-        blocked_all = np.ones(len(order), bool)
-        for a in helpers:
-            h = np.repeat(recording.state_at(a, int(sc.frame0))[None, :2], n_obs, 0)
-            blocked_all &= _hidden_from([h], occ[order], ped[order], n_obs, ped_size,
-                                        ccfg.occluder_size_m)
-        order = np.concatenate([order[~blocked_all], order[blocked_all]])
-    # Clearance is the dearest test: run it in the seeded order until enough placements pass.
-    passing = []
-    for start in range(0, len(order), 32):
-        chunk = order[start:start + 32]
-        clear = _clear_of_agents(local, frames, occ[chunk], ped[chunk], local.index_of(sc.ego_id),
-                                 n_obs, ped_size, ccfg)
-        passing.extend(chunk[clear].tolist())
-        if len(passing) >= ccfg.max_checks:
+    geo = dict(recording=recording, roadmap=roadmap, sc=sc, local=local, frames=frames,
+               n_obs=n_obs, ego_states=ego_states, ego_size=ego_size, ped_size=ped_size,
+               k_steps=k_steps, sensors=sensors, helpers=helpers, rng=rng)
+    tried = []
+    for size in ccfg.occluder_sizes_m:  # the truck first, a smaller van where it has no room
+        size_cfg = dataclasses.replace(ccfg, occluder_size_m=tuple(size))
+        occ, ped, params, order, reason = _geometric_passes(size_cfg, **geo)
+        tried.append(reason)
+        if len(order):
+            ccfg = size_cfg
             break
-    reason["clear of every agent at every frame"] = len(passing)
-    if not passing:
-        last = next((k for k, n in reason.items() if n == 0), "a placement")
+    else:
+        n_total = sum(next(iter(r.values())) for r in tried)
+        last = next((k for k, n in tried[0].items() if n == 0), "a placement")
         raise AugmentationError(
-            f"no augmentation for {where}: of {len(ok)} placements none keeps {last}")
-    idx = np.asarray(passing)
-    order = idx
+            f"no augmentation for {where}: of {n_total} placements ({len(tried)} occluder sizes) "
+            f"none keeps {last}")
     occ_id, ped_id = free_ids(recording)
     failed: dict[str, int] = {}
+    idx = order
     for tries, p in enumerate(order[: ccfg.max_checks], start=1):
         prm = {k: (float(v[p]) if k != "conflict_step" else int(v[p])) for k, v in params.items()}
         prm.update(method="constructive", blocks=blocks,
