@@ -126,9 +126,50 @@ def test_box_overlaps_matches_shapely(boxes):
 
 
 def test_busy_moment(loaded):
+    # The presets are tuned towards real traffic (realism.py; the first presets, 2-3x denser,
+    # had 40+ agents in the intersection's busiest frame, now about 17); rate_scale brings the
+    # congested stress scenes back.
     rec, _ = loaded["SYN_Intersection"]
-    counts = np.bincount(rec.frame_ids)
-    assert counts.max() >= 40
+    assert np.bincount(rec.frame_ids).max() >= 12
+    busy, _ = generate_scene("SYN_Intersection", seed=0, duration_s=60.0, rate_scale=2.5)
+    assert np.bincount(busy.frame_ids).max() >= 40
+    with pytest.raises(ValueError, match="rate_scale"):
+        generate_scene("SYN_Merge", duration_s=5.0, rate_scale=0.0)
+
+
+@pytest.mark.parametrize("name, least", [("SYN_Intersection", 0.45), ("SYN_Roundabout", 0.6),
+                                         ("SYN_Merge", 0.75)])
+def test_traffic_moves_like_real_traffic(name, least, loaded):
+    # Real locations: 74-95% of vehicle rows move; the first presets had 26% / 48% / 84%.
+    from cobev.data.synthetic.realism import recording_stats
+
+    rec, _ = loaded[name]
+    assert recording_stats(rec).moving_share >= least
+
+
+def test_realism_frame_stats_worked_by_hand():
+    from cobev.data.synthetic.realism import TrafficStats, distance, frame_stats
+
+    # Three 4 m cars in a row heading east 10 m apart (centres), one car 50 m north heading
+    # west, one oncoming car in the next lane (3.5 m to the side, heading west).
+    xy = np.array([[0.0, 0.0], [10.0, 0.0], [20.0, 0.0], [0.0, 50.0], [15.0, 3.5]])
+    yaw = np.array([0.0, 0.0, 0.0, np.pi, np.pi])
+    vel = np.array([[5.0, 0.0], [3.0, 4.0], [0.0, 0.0], [-0.2, 0.0], [-8.0, 0.0]])
+    length = np.full(5, 4.0)
+    speed, gap, density = frame_stats(xy, yaw, vel, length)
+    np.testing.assert_allclose(speed, [5.0, 5.0, 0.0, 0.2, 8.0])
+    # Bumper to bumper: 10 - 4 = 6 m behind the next car; the lead car and the two heading west
+    # have nobody ahead in their lane (the oncoming car is 3.5 m to the side).
+    np.testing.assert_allclose(gap, [6.0, 6.0, np.inf, np.inf, np.inf])
+    # Within 40 m: the east-bound three and the oncoming car see each other; 50 m north alone.
+    np.testing.assert_array_equal(density, [3, 3, 3, 0, 3])
+    a = TrafficStats(speed, gap[np.isfinite(gap)], density.astype(float))
+    assert a.moving_share == pytest.approx(3 / 5) and a.leader_share == pytest.approx(2 / 5)
+    b = TrafficStats(speed + 1.0, gap[np.isfinite(gap)] + 2.0, density + 1.0)
+    d = distance(a, b)
+    assert d["w1_speed_mps"] == pytest.approx(1.0) and d["w1_gap_m"] == pytest.approx(2.0)
+    # +1 m/s lifts the 0 and 0.2 m/s rows over the 0.5 m/s bar: 3/5 - 5/5.
+    assert d["w1_density"] == pytest.approx(1.0) and d["moving_share_diff"] == pytest.approx(-2 / 5)
 
 
 @pytest.mark.parametrize("name", SCENES)

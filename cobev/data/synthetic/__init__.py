@@ -8,6 +8,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
 import numpy as np
@@ -38,8 +39,13 @@ def layout(name: str) -> Layout:
         raise KeyError(f"unknown synthetic scene {name!r}; choose one of {SCENES}") from None
 
 
-def generate_scene(name: str, seed: int = 0, duration_s: float = 120.0) -> tuple[Recording, RoadMap]:
+def generate_scene(name: str, seed: int = 0, duration_s: float = 120.0,
+                   rate_scale: float = 1.0) -> tuple[Recording, RoadMap]:
     """Simulate ``duration_s`` seconds (10 Hz, frames 1..10*duration_s) of traffic on a preset.
+
+    The presets' traffic is tuned towards the real INTERACTION locations (``realism.py``);
+    ``rate_scale`` multiplies every spawn rate (e.g. 2.5 for congested stress scenes with 40+
+    agents in a frame, as the sensing benchmark wants; 1.0 = the preset).
 
     Values are rounded to the dataset's precision (3 decimals), and pedestrian yaw is derived
     from velocity exactly as the loader does, so the written and re-read recording is identical.
@@ -49,7 +55,12 @@ def generate_scene(name: str, seed: int = 0, duration_s: float = 120.0) -> tuple
     """
     if not duration_s >= 0.1:
         raise ValueError(f"duration_s must be >= 0.1, got {duration_s}")
+    if not rate_scale > 0:
+        raise ValueError(f"rate_scale must be > 0, got {rate_scale}")
     lay = layout(name)
+    if rate_scale != 1.0:
+        lay = dataclasses.replace(lay, spawns=tuple(
+            dataclasses.replace(g, rate_per_s=g.rate_per_s * rate_scale) for g in lay.spawns))
     agents, frames, agent, state = simulate(lay, build_tables(lay), seed, duration_s)
     _, types, length, width, is_ped = (np.array(col) for col in zip(*agents, strict=True))
     # Keep agents present in the recorded frames; number them by first appearance.

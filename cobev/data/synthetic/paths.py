@@ -45,9 +45,12 @@ class Route:
 
 @dataclass(frozen=True)
 class SpawnGroup:
-    """Vehicles entering at one lane: Poisson arrivals at ``rate_per_s``, each drawing a route
-    from ``routes`` with ``weights``, a desired speed in ``speed_mps`` and a truck with
-    probability ``truck_share`` (trucks only take routes in ``truck_routes`` if given)."""
+    """Vehicles entering at one lane: Poisson arrivals of ``rate_per_s`` vehicles a second on
+    average, each drawing a route from ``routes`` with ``weights``, a desired speed in
+    ``speed_mps`` and a truck with probability ``truck_share`` (trucks only take routes in
+    ``truck_routes`` if given). ``platoon`` > 1: vehicles arrive in platoons of 1 + Poisson
+    (platoon - 1) vehicles (mean ``platoon``) that enter one after the other as soon as the
+    entry is free, as real traffic bunches behind signals and slow leaders upstream."""
 
     routes: tuple[int, ...]
     weights: tuple[float, ...]
@@ -55,6 +58,7 @@ class SpawnGroup:
     speed_mps: tuple[float, float]
     truck_share: float = 0.1
     truck_routes: tuple[int, ...] | None = None
+    platoon: float = 1.0
 
 
 @dataclass(frozen=True)

@@ -17,6 +17,10 @@ CURB = ("curbstone", "low")
 SOLID = ("line_thin", "solid")
 DASHED = ("line_thin", "dashed")
 VIRTUAL = ("virtual", "")
+#: Vehicles per second per spawn group, tuned against the real locations
+#: (``cobev.data.synthetic.realism``; the first presets had 0.075 and 0.13).
+RATE_INTERSECTION = 0.033
+RATE_ROUNDABOUT = 0.065
 
 
 def _arm(k: int):
@@ -100,17 +104,16 @@ def intersection() -> Layout:
         for lane, weights in ((0, (0.65, 0.35)), (1, (0.6, 0.4))):
             idx = tuple(i for i, _ in group[lane])
             straight = tuple(i for i, dk in group[lane] if dk == 2)
-            spawns.append(SpawnGroup(idx, weights, 0.075, (7.0, 10.0), 0.12, straight))
-    crossings = [Crossing((tuple(_p(k, box + 2.5, -9.0)), tuple(_p(k, box + 2.5, 9.0))), 0.035)
+            spawns.append(SpawnGroup(idx, weights, RATE_INTERSECTION, (5.0, 8.0), 0.12, straight,
+                                     platoon=2.0))
+    crossings = [Crossing((tuple(_p(k, box + 2.5, -9.0)), tuple(_p(k, box + 2.5, 9.0))), 0.018)
                  for k in range(4)]
-    crossings += [Crossing((tuple(_p(0, 47.0, 11.5)), tuple(_p(0, 47.0, -9.0))), 0.015, False),
-                  Crossing((tuple(_p(2, 34.3, 11.5)), tuple(_p(2, 34.3, -9.0))), 0.015, False)]
+    crossings += [Crossing((tuple(_p(0, 47.0, 11.5)), tuple(_p(0, 47.0, -9.0))), 0.008, False),
+                  Crossing((tuple(_p(2, 34.3, 11.5)), tuple(_p(2, 34.3, -9.0))), 0.008, False)]
     lat = 2 * LANE_M + 0.5 * park
-    parked = (
+    parked = (  # occluders beside two zebras and around the arm-0 mid-block crossing
         _parked(1, near + 6.5, lat, 11.0, 2.5, "truck"), _parked(3, near + 4.0, lat, 6.0, 2.1, "car"),
         _parked(0, 40.0, lat, 4.6, 1.9, "car"), _parked(0, 55.0, lat, 11.5, 2.5, "truck"),
-        _parked(2, 30.0, lat, 6.0, 2.1, "car"), _parked(2, 38.0, lat, 4.5, 1.9, "car"),
-        _parked(2, 62.0, lat, 10.5, 2.5, "truck"),
     )
     return Layout(mb.build(), tuple(routes), tuple(spawns), tuple(crossings), parked,
                   signal_cycle_s=40.0)
@@ -166,15 +169,15 @@ def roundabout() -> Layout:
                    arm_out[m, r_arm], arm_out[m, mid])
             mine.append(len(routes))
             routes.append(Route(lls, (0, 0, 0, *([1] * len(segs)), 1, 0, 0)))
-        spawns.append(SpawnGroup(tuple(mine), (0.3, 0.45, 0.25), 0.13, (6.0, 9.0), 0.0))
+        spawns.append(SpawnGroup(tuple(mine), (0.3, 0.45, 0.25), RATE_ROUNDABOUT, (6.0, 9.0), 0.0,
+                                 platoon=2.0))
     w = sp + LANE_M + 2.0
-    crossings = [Crossing((tuple(_p(k, r_arm + 4.5, -w)), tuple(_p(k, r_arm + 4.5, w))), 0.03)
+    crossings = [Crossing((tuple(_p(k, r_arm + 4.5, -w)), tuple(_p(k, r_arm + 4.5, w))), 0.015)
                  for k in range(4)]
-    crossings.append(Crossing((tuple(_p(0, 66.0, w + park)), tuple(_p(0, 66.0, -w))), 0.015, False))
+    crossings.append(Crossing((tuple(_p(0, 66.0, w + park)), tuple(_p(0, 66.0, -w))), 0.008, False))
     lat = sp + LANE_M + 0.5 * park
     parked = (
-        _parked(0, 53.0, lat, 11.0, 2.5, "truck"), _parked(0, 72.0, lat, 4.5, 1.9, "car"),
-        _parked(0, 88.0, lat, 6.0, 2.1, "car"), _parked(2, 51.0, lat, 6.0, 2.1, "car"),
+        _parked(0, 53.0, lat, 11.0, 2.5, "truck"), _parked(2, 51.0, lat, 6.0, 2.1, "car"),
         _parked(2, 72.0, lat, 11.5, 2.5, "truck"),
     )
     return Layout(mb.build(), tuple(routes), tuple(spawns), tuple(crossings), parked)
@@ -221,12 +224,12 @@ def merge() -> Layout:
         post = _virtual_lane(line((xm + 30.0, y_lane), (1200.0, y_lane), 8), LANE_M)
         nxt = len(routes) + 1 if n + 1 < len(merge_at) else None
         routes.append(Route((ramp, pre, change, post), (0, 0, 0, 1), switch_to=nxt))
-    spawns = (
-        SpawnGroup((0,), (1.0,), 0.3, (12.0, 14.0), 0.05),
-        SpawnGroup((1,), (1.0,), 0.16, (10.0, 13.0), 0.2),
-        SpawnGroup((2,), (1.0,), 0.3, (12.0, 14.0), 0.05),
-        SpawnGroup((3,), (1.0,), 0.25, (10.0, 13.0), 0.2),
-        SpawnGroup((4,), (1.0,), 0.1, (8.0, 11.0), 0.1),
+    spawns = (  # vehicles per second, halved from the first presets (realism.py), in platoons
+        SpawnGroup((0,), (1.0,), 0.15, (12.0, 14.0), 0.05, platoon=2.0),
+        SpawnGroup((1,), (1.0,), 0.08, (10.0, 13.0), 0.2, platoon=2.0),
+        SpawnGroup((2,), (1.0,), 0.15, (12.0, 14.0), 0.05, platoon=2.0),
+        SpawnGroup((3,), (1.0,), 0.125, (10.0, 13.0), 0.2, platoon=2.0),
+        SpawnGroup((4,), (1.0,), 0.05, (8.0, 11.0), 0.1, platoon=2.0),
     )
     a, b = ramp_c[k] - 4.0 * nrm, ramp_c[k] + 4.0 * nrm
     crossings = (Crossing((tuple(a), tuple(b)), 0.03),)

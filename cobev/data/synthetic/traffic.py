@@ -54,7 +54,8 @@ class _Sim(PedestrianMixin):
         self.agents: list[tuple[str, str, float, float, bool]] = []
         self.n_veh = 0
         self.time = -layout.burn_in_s
-        self.next_spawn = self.time + rng.exponential(1.0 / np.array([g.rate_per_s for g in layout.spawns]))
+        self.next_spawn = self.time + rng.exponential(
+            np.array([g.platoon / g.rate_per_s for g in layout.spawns]))
         self.pending = np.zeros(len(layout.spawns), np.int64)
         self.length = tables.nsamp.astype(float) * DS_M - DS_M
         self.peds: list[list] = []  # [agent, crossing, dir, t, speed, state]
@@ -117,8 +118,9 @@ class _Sim(PedestrianMixin):
         lay = self.lay
         for g, grp in enumerate(lay.spawns):
             while self.time >= self.next_spawn[g]:
-                self.next_spawn[g] += self.rng.exponential(1.0 / grp.rate_per_s)
-                self.pending[g] = min(self.pending[g] + 1, 2)
+                self.next_spawn[g] += self.rng.exponential(grp.platoon / grp.rate_per_s)
+                n = 1 if grp.platoon <= 1.0 else 1 + int(self.rng.poisson(grp.platoon - 1.0))
+                self.pending[g] = min(self.pending[g] + n, max(2, int(np.ceil(2 * grp.platoon))))
             if self.pending[g] == 0:
                 continue
             truck = self.rng.random() < grp.truck_share
