@@ -227,7 +227,9 @@ class Dashboard:
         self._lock = threading.Lock()
         self.server.on_client_connect(self._on_connect)
         self.server.on_client_disconnect(self._on_disconnect)
-        threading.Thread(target=self._warm_index, daemon=True).start()
+        #: Builds the scenario index in the background (skipped recordings become notices).
+        self.index_thread = threading.Thread(target=self._warm_index, daemon=True)
+        self.index_thread.start()
 
     @property
     def roots(self) -> list[str]:
@@ -355,10 +357,7 @@ def check_roots(data_roots: Sequence[str | Path]) -> list[Path]:
     out = []
     for path in data_roots:
         root = DataRoot(path)
-        scenes = root.scenes()
-        if not scenes:
-            raise DataError("data root has no scenes (no track files)", root.path)
-        for scene in scenes:
+        for scene in root.require_scenes():
             root.map(scene)
             if not root.recordings(scene):
                 raise DataError(f"scene {scene!r} has no recordings", root.path)

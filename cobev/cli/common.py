@@ -59,10 +59,16 @@ def resolve_data(path: Path | None) -> Path:
 
 
 def open_root(path: Path | None):
-    """The DataRoot at ``path`` (a folder or an exported zip), or the built-in synthetic root."""
+    """The DataRoot at ``path`` (a folder or an exported zip), or the built-in synthetic root.
+
+    Raises:
+        DataError: not a root, or a root without scenes.
+    """
     from cobev.data.root import DataRoot
 
-    return DataRoot(resolve_data(path))
+    root = DataRoot(resolve_data(path))
+    root.require_scenes()
+    return root
 
 
 def input_paths(args: argparse.Namespace) -> list[Path]:

@@ -54,7 +54,8 @@ def read_table(
             f"malformed CSV row ({str(exc).strip()})", path, int(m.group(1)) if m else None
         ) from None
     except UnicodeDecodeError as exc:
-        raise DataError(f"not UTF-8 text ({exc.reason} at byte {exc.start})", path) from None
+        line = _first_undecodable_line(path)
+        raise DataError(f"not UTF-8 text ({exc.reason})", path, line) from None
     except (pd.errors.EmptyDataError, ValueError) as exc:
         raise DataError(f"unreadable CSV ({exc})", path) from None
     table.columns = [str(c).strip() for c in table.columns]
@@ -86,6 +87,17 @@ def check_regular_file(path: Path, what: str = "file") -> None:
         raise DataError(f"{what} is not a regular file", path)
     if not os.access(path, os.R_OK):
         raise DataError(f"{what} is not readable (permission denied)", path)
+
+
+def _first_undecodable_line(path: Path) -> int | None:
+    """1-based line of the first line that is not UTF-8 (read line by line; error path only)."""
+    with open(path, "rb") as fh:
+        for n, raw in enumerate(fh, start=1):
+            try:
+                raw.decode("utf-8-sig" if n == 1 else "utf-8")
+            except UnicodeDecodeError:
+                return n
+    return None
 
 
 def _check_header(head: bytes, path: Path, required: tuple[str, ...]) -> None:

@@ -3,7 +3,7 @@
 Track ids, scene and recording names and agent ids come from input files, so they may hold
 ``/``, ``..``, NUL or anything else. Before one becomes part of a file name it goes through
 :func:`file_name`, which keeps ``[A-Za-z0-9_-]`` and inner dots and percent-encodes every other
-character (UTF-8 bytes as ``%XX``), so ``"12"``, ``"P3"`` and ``"DR_DEU_Roundabout_OF"`` are
+character (UTF-8 bytes as ``%XX``; a dot is kept only between two kept characters), so ``"12"``, ``"P3"`` and ``"DR_DEU_Roundabout_OF"`` are
 unchanged and ``"../../x"`` becomes ``"%2E%2E%2F%2E%2E%2Fx"``: one path component, never a
 separator, never ``.`` or ``..``, never hidden. The encoding is injective (``%`` itself is
 encoded), so two ids never share a file. Names longer than :data:`MAX_NAME` characters are cut
@@ -34,7 +34,10 @@ def file_name(text: object) -> str:
     text = str(text)
     out = []
     for i, ch in enumerate(text):
-        if _KEEP.fullmatch(ch) or (ch == "." and 0 < i < len(text) - 1):
+        if _KEEP.fullmatch(ch) or (
+            ch == "." and 0 < i < len(text) - 1
+            and _KEEP.fullmatch(text[i - 1]) and _KEEP.fullmatch(text[i + 1])
+        ):
             out.append(ch)
         else:
             out.extend(f"%{b:02X}" for b in ch.encode("utf-8", "surrogatepass"))

@@ -17,7 +17,7 @@
 Broken XML, a node without coordinates, a non-numeric or out-of-range coordinate (|x|, |y| <=
 1e6 m, |lat| <= 90, |lon| <= 180) or a way that references a missing node raise
 :class:`DataError` naming the file, line and attribute. Expat expands no external entity and
-refuses entity bombs ("billion laughs"), both reported as broken XML.
+refuses every entity declaration (entity bombs, external entities) with the line.
 """
 
 from __future__ import annotations
@@ -94,8 +94,14 @@ def _parse(path: Path) -> tuple[str, list]:
     def end(tag):
         stack.pop()
 
+    def entity(name, *_args):
+        raise DataError(f"the map declares an XML entity ({name!r}); entities are refused "
+                        "(entity bombs, external files)", path, parser.CurrentLineNumber)
+
     parser.StartElementHandler = start
     parser.EndElementHandler = end
+    parser.EntityDeclHandler = entity
+    parser.SetParamEntityParsing(xml.parsers.expat.XML_PARAM_ENTITY_PARSING_NEVER)
     data = path.read_bytes()
     if not data.strip():
         raise DataError("map file is empty", path, 1)
@@ -213,5 +219,5 @@ def read_map(path: str | Path) -> RoadMap:
             outer = [points[ref] for t, ref, ro in r["members"] if t == "way" and ro == "outer" and ref in points]
             keepout.extend(_chain(outer))
     if not boundaries:
-        raise DataError("map has no ways with two or more nodes", path)
+        raise DataError("map has no ways with two or more nodes", path, column="way")
     return RoadMap(path.stem, tuple(boundaries), tuple(lanelets), tuple(keepout), str(path))

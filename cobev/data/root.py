@@ -49,11 +49,10 @@ def check_map_covers(
       are no vehicles) lie on a lanelet grown by ``LANE_MARGIN_M`` (3 m). On the 18 real v1.0
       recordings their own map holds >= 96.8% of the points and every other location's map
       <= 75%, although all six maps sit near (1000, 1000).
-    - No track lies wholly more than ``MAX_TRACK_OFF_MAP_M`` outside the map's bounding box (one
-      car at x = 1e5 among a hundred would pass the share).
-    - Bounding box (every map, the only rule for a map without lanelets): more than
-      ``max_outside_fraction`` of the points outside the boundaries' box grown by ``margin_m``
-      is refused.
+    - No track lies wholly more than ``MAX_TRACK_OFF_MAP_M`` outside the map's bounding box
+      while others are on it (one car at x = 1e5 among a hundred would pass the share).
+    - Bounding box: more than ``max_outside_fraction`` of the points outside the boundaries'
+      box grown by ``margin_m`` is refused; a map without lanelets is refused.
 
     ``track_file`` (the recording's file) is named in the message beside the map.
     """
@@ -62,6 +61,20 @@ def check_map_covers(
     x0, y0, x1, y1 = roadmap.bounds
     xy = recording.state[:, :2]  # Shape: (N, 2)
     where = f" ({track_file})" if track_file else ""
+    far = (
+        (xy[:, 0] < x0 - MAX_TRACK_OFF_MAP_M) | (xy[:, 0] > x1 + MAX_TRACK_OFF_MAP_M)
+        | (xy[:, 1] < y0 - MAX_TRACK_OFF_MAP_M) | (xy[:, 1] > y1 + MAX_TRACK_OFF_MAP_M)
+    )
+    off_tracks = np.bincount(recording.agent_index, weights=~far, minlength=recording.num_agents)
+    if (off_tracks == 0).any() and (off_tracks > 0).any():
+        a = int(np.argmax(off_tracks == 0))
+        _, st = recording.track(a)
+        raise DataError(
+            f"track {str(recording.track_ids[a])!r} of {recording.scene}/{recording.name}{where} "
+            f"lies wholly more than {MAX_TRACK_OFF_MAP_M:g} m outside map {roadmap.name} "
+            f"(x {x0:.1f}..{x1:.1f}, y {y0:.1f}..{y1:.1f}); it starts at ({st[0, 0]:g}, "
+            f"{st[0, 1]:g})", roadmap.source or None, column="track_id",
+        )
     outside = (
         (xy[:, 0] < x0 - margin_m) | (xy[:, 0] > x1 + margin_m)
         | (xy[:, 1] < y0 - margin_m) | (xy[:, 1] > y1 + margin_m)
@@ -75,22 +88,10 @@ def check_map_covers(
             f"points (centre {c[0]:.1f}, {c[1]:.1f}) lie more than {margin_m:g} m outside the map",
             roadmap.source or None,
         )
-    far = (
-        (xy[:, 0] < x0 - MAX_TRACK_OFF_MAP_M) | (xy[:, 0] > x1 + MAX_TRACK_OFF_MAP_M)
-        | (xy[:, 1] < y0 - MAX_TRACK_OFF_MAP_M) | (xy[:, 1] > y1 + MAX_TRACK_OFF_MAP_M)
-    )
-    off_tracks = np.bincount(recording.agent_index, weights=~far, minlength=recording.num_agents)
-    if (off_tracks == 0).any():
-        a = int(np.argmax(off_tracks == 0))
-        _, st = recording.track(a)
-        raise DataError(
-            f"track {str(recording.track_ids[a])!r} of {recording.scene}/{recording.name}{where} "
-            f"lies wholly more than {MAX_TRACK_OFF_MAP_M:g} m outside map {roadmap.name} "
-            f"(x {x0:.1f}..{x1:.1f}, y {y0:.1f}..{y1:.1f}); it starts at ({st[0, 0]:g}, "
-            f"{st[0, 1]:g})", roadmap.source or None, column="track_id",
-        )
     if not roadmap.lanelets:
-        return
+        raise DataError(f"map {roadmap.name} has no lanelets, so it cannot be checked against "
+                        f"recording {recording.scene}/{recording.name}{where} (and the scenes "
+                        "need lanes)", roadmap.source or None, column="lanelet")
     veh = ~recording.is_pedestrian[recording.agent_index]
     pts = xy[veh] if veh.any() else xy
     pts = pts[:: max(1, len(pts) // 20000)]  # Shape: (<= 2 * 20000, 2) an even subsample
@@ -158,6 +159,21 @@ class DataRoot:
         base = self.path / "recorded_trackfiles"
         return sorted(d.name for d in base.iterdir()
                       if d.is_dir() and any(_TRACKS.match(f.name) for f in d.iterdir()))
+
+    def require_scenes(self) -> list[str]:
+        """The scenes, or a :class:`DataError` when there are none (naming unreadable entries,
+        such as a scene folder that is a broken link or a symlink loop)."""
+        scenes = self.scenes()
+        if not scenes:
+            where = self.path / ("recorded_trackfiles" if self.layout == "v1.0" else "")
+            odd = (sorted(p.name for p in where.iterdir() if not p.is_dir())
+                   if self.layout == "v1.0" else [])
+            raise DataError("data root has no scenes: no track files under "
+                            + ("recorded_trackfiles/<scene>/" if self.layout == "v1.0"
+                               else "train/ or val/")
+                            + (f"; unreadable entries (broken links, loops, files): {odd}"
+                               if odd else ""), self.path, column="scenes")
+        return scenes
 
     def _check_scene(self, scene: str) -> None:
         if scene not in self.scenes():

@@ -355,7 +355,7 @@ def mine(
     from cobev.data.root import DataRoot
 
     root = DataRoot(root_path)
-    have = root.scenes()
+    have = root.require_scenes()
     scenes = list(have) if not scenes else list(scenes)
     unknown = [s for s in scenes if s not in have]
     if unknown:
