@@ -95,10 +95,10 @@ def test_default_root_is_generated_once_and_atomically(tmp_path, monkeypatch):
     monkeypatch.setitem(sys.modules, "cobev.data.synthetic",
                         types.SimpleNamespace(write_synthetic_root=fake_write))
     root = default_data_root()
-    assert root == tmp_path / "cache" / "synthetic-v1" and DataRoot(root).layout == "v1.0"
+    assert root == tmp_path / "cache" / "synthetic-v2" and DataRoot(root).layout == "v1.0"
     assert calls[0][1] == 0 and calls[0][0] != root  # written elsewhere, then renamed
     assert default_data_root() == root and len(calls) == 1
-    assert [p.name for p in (tmp_path / "cache").iterdir()] == ["synthetic-v1"]
+    assert [p.name for p in (tmp_path / "cache").iterdir()] == ["synthetic-v2"]
 
 
 def test_default_root_failure_leaves_nothing(tmp_path, monkeypatch):

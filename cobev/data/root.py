@@ -260,10 +260,10 @@ def _short(names: list[str], n: int = 20) -> str:
 
 
 def synthetic_cache_dir() -> Path:
-    """Where the built-in synthetic root lives: ``$COBEV_CACHE/synthetic-v1`` if ``COBEV_CACHE``
-    is set, else ``~/.cache/cobev/synthetic-v1``."""
+    """Where the built-in synthetic root lives: ``$COBEV_CACHE/synthetic-v2`` if ``COBEV_CACHE``
+    is set, else ``~/.cache/cobev/synthetic-v2``."""
     base = os.environ.get("COBEV_CACHE")
-    return (Path(base) if base else Path.home() / ".cache" / "cobev") / "synthetic-v1"
+    return (Path(base) if base else Path.home() / ".cache" / "cobev") / "synthetic-v2"
 
 
 def default_data_root(regenerate: bool = False) -> Path:
