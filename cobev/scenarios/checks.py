@@ -24,6 +24,17 @@ _CAND = CandidateConfig()
 _WIN = WindowConfig()
 
 
+def drivable_with_shoulder(roadmap: RoadMap):
+    """The map's drivable area grown by 1 m (a truck may use the shoulder), prepared, computed
+    once per map."""
+    area = roadmap.__dict__.get("_cobev_drivable_1m")
+    if area is None:
+        area = roadmap.drivable_area.buffer(1.0)
+        shapely.prepare(area)
+        roadmap.__dict__["_cobev_drivable_1m"] = area  # beside its cached drivable_area
+    return area
+
+
 def target_scenario(
     recording: Recording, target_id: str, frame0: int, wcfg: WindowConfig = _WIN
 ) -> Scenario:
@@ -92,31 +103,35 @@ def check_augmentation(
     spawn, target_clear, all_clear = True, True, {}
     for who, idx, frames in (("occluder", occ, aug.occluder_frames),
                              ("pedestrian", ped, aug.pedestrian_frames)):
-        if idx is None:
+        if idx is None or len(frames) == 0:
             continue
-        clear_all = True
-        for j, f in enumerate(frames):
-            b = rec.boxes_at(int(f))
-            me = np.flatnonzero(b.agent_index == idx)[0]
-            others = np.flatnonzero(b.agent_index != idx)
-            ov = obb_overlap(b.xy[me], b.yaw[me], b.length[me] + 2 * margin_m,
-                             b.width[me] + 2 * margin_m, b.xy[others], b.yaw[others],
-                             b.length[others], b.width[others])
-            hit = b.agent_index[others][ov]
-            if who == "occluder" and np.any(hit == sc.ego):
-                target_clear = False
-            if hit.size:
-                clear_all = False
-                if j == 0:
-                    spawn = False
-        all_clear[f"{who}_clear_all_frames"] = clear_all
+        # Every row of the added track's frames at once: its box against every other box.
+        f0, f1 = int(frames[0]), int(frames[-1])
+        rows = slice(rec.rows_at(f0).start, rec.rows_at(f1).stop)
+        agent, fr = rec.agent_index[rows], rec.frame_ids[rows]
+        st = rec.state[rows]
+        mine = agent == idx
+        me_at = np.full(f1 - f0 + 1, -1)
+        me_at[fr[mine] - f0] = np.flatnonzero(mine)
+        other = ~mine & (me_at[fr - f0] >= 0)
+        k = np.flatnonzero(other)
+        me = me_at[fr[k] - f0]
+        ov = obb_overlap(st[me, :2], st[me, 2], rec.length[idx] + 2 * margin_m,
+                         rec.width[idx] + 2 * margin_m, st[k, :2], st[k, 2],
+                         rec.length[agent[k]], rec.width[agent[k]])
+        hit_agents, hit_frames = agent[k][ov], fr[k][ov]
+        if who == "occluder" and np.any(hit_agents == sc.ego):
+            target_clear = False
+        if hit_agents.size and np.any(hit_frames == f0):
+            spawn = False
+        all_clear[f"{who}_clear_all_frames"] = not hit_agents.size
     checks["spawn_clear"] = spawn
     checks["occluder_clear_of_target"] = target_clear
     on_road = True
     if roadmap is not None and occ is not None and len(roadmap.lanelets):
-        area = roadmap.drivable_area.buffer(1.0)
-        pts = shapely.points(aug.occluder_state[:, :2])
-        on_road = bool(np.all(shapely.contains(area, pts)))
+        area = drivable_with_shoulder(roadmap)
+        xy = aug.occluder_state[:, :2]
+        on_road = bool(np.all(shapely.contains_xy(area, xy[:, 0], xy[:, 1])))
     checks["occluder_on_drivable_area"] = on_road
     checks.update(all_clear)
     return checks

@@ -45,6 +45,7 @@ from cobev.data.roadmap import RoadMap
 from cobev.geometry import box_corners
 from cobev.scenarios.augment import REQUIRED_CHECKS, Augmentation, AugmentationError, free_ids
 from cobev.scenarios.candidates import CandidateConfig
+from cobev.scenarios.checks import drivable_with_shoulder
 from cobev.scenarios.collisions import obb_overlap
 from cobev.scenarios.windows import Scenario, WindowConfig
 
@@ -186,38 +187,36 @@ def _hidden_from(sensors, occ, ped, n_obs, ped_size, occ_size) -> np.ndarray:
 
 def _clear_of_agents(recording, frames, occ, ped, ego, n_obs, ped_size, ccfg) -> np.ndarray:
     """(P,) bool: the added boxes touch no agent at any frame (nor the ego while observing;
-    the pedestrian may touch the ego's recorded box in the planning window, that is the threat)."""
+    the pedestrian may touch the ego's recorded box in the planning window, that is the threat).
+
+    One vectorised test over every (placement, row) pair of the window whose bounding circles
+    meet; ``recording`` should be the window itself (``window_recording``), so rows = boxes.
+    """
     m = ccfg.margin_m
     occ_l, occ_w = ccfg.occluder_size_m
-    ok = np.ones(occ.shape[0], bool)
-    r_occ = 0.5 * np.hypot(occ_l, occ_w) + m
-    r_ped = 0.5 * np.sqrt(2.0) * ped_size + m
-
-    def hits(xy, yaw, size, radius, b, keep):
-        # Only pairs whose bounding circles meet go through the exact test.
-        d = np.linalg.norm(xy[:, None] - b.xy[None, keep], axis=2)
-        near = d <= radius + 0.5 * np.hypot(b.length[keep], b.width[keep])[None]
-        pi, ai = np.nonzero(near)
-        out = np.zeros(len(xy), bool)
+    rows = slice(recording.rows_at(int(frames[0])).start, recording.rows_at(int(frames[-1])).stop)
+    j_row = recording.frame_ids[rows] - int(frames[0])  # Shape: (R,) window frame of each row
+    xy, yaw = recording.state[rows, :2], recording.state[rows, 2]
+    agent = recording.agent_index[rows]
+    r_row = 0.5 * np.hypot(recording.length[agent], recording.width[agent])
+    bad = np.zeros(occ.shape[0], bool)
+    for added, (al, aw), skip in (
+        (occ, (occ_l, occ_w), np.zeros(len(agent), bool)),
+        (ped, (ped_size, ped_size), (agent == ego) & (j_row >= n_obs)),
+    ):
+        at = added[:, j_row]  # Shape: (P, R, 5) the added box at each row's frame
+        d = np.hypot(at[..., 0] - xy[None, :, 0], at[..., 1] - xy[None, :, 1])
+        near = (d <= 0.5 * np.hypot(al, aw) + m + r_row[None]) & ~skip[None]
+        pi, ri = np.nonzero(near)
         if len(pi):
-            a = np.flatnonzero(keep)[ai]
-            ov = obb_overlap(xy[pi], yaw[pi], size[0] + 2 * m, size[1] + 2 * m, b.xy[a],
-                             b.yaw[a], b.length[a], b.width[a])
-            out[pi[ov]] = True
-        return out
-
-    for j, f in enumerate(frames):
-        b = recording.boxes_at(int(f))
-        if len(b.agent_index) == 0:
-            continue
-        every = np.ones(len(b.agent_index), bool)
-        others = b.agent_index != ego if j >= n_obs else every
-        ok &= ~hits(occ[:, j, :2], occ[:, j, 2], (occ_l, occ_w), r_occ, b, every)
-        ok &= ~hits(ped[:, j, :2], ped[:, j, 2], (ped_size, ped_size), r_ped, b, others)
-        # The two added boxes must not touch each other either.
-        ok &= ~obb_overlap(occ[:, j, :2], occ[:, j, 2], occ_l, occ_w, ped[:, j, :2],
-                           ped[:, j, 2], ped_size, ped_size)
-    return ok
+            a = agent[ri]
+            ov = obb_overlap(at[pi, ri, :2], at[pi, ri, 2], al + 2 * m, aw + 2 * m, xy[ri],
+                             yaw[ri], recording.length[a], recording.width[a])
+            bad[pi[ov]] = True
+    # The two added boxes must not touch each other either.
+    bad |= obb_overlap(occ[..., :2], occ[..., 2], occ_l, occ_w, ped[..., :2], ped[..., 2],
+                       ped_size, ped_size).any(axis=1)
+    return ~bad
 
 
 def twin_seed(seed: int, scene: str, recording: str, frame0: int, ego_id: str) -> int:
@@ -242,19 +241,6 @@ def window_recording(recording: Recording, first: int, last: int) -> Recording:
     )
 
 
-def _drivable(roadmap: RoadMap):
-    """The map's drivable area grown by 1 m (a truck may use the shoulder), prepared once."""
-    area = getattr(roadmap, "_cobev_drivable_1m", None)
-    if area is None:
-        area = roadmap.drivable_area.buffer(1.0)
-        shapely.prepare(area)
-        try:
-            object.__setattr__(roadmap, "_cobev_drivable_1m", area)
-        except (AttributeError, TypeError):
-            pass
-    return area
-
-
 def _geometric_passes(ccfg, recording, roadmap, sc, local, frames, n_obs, ego_states, ego_size,
                       ped_size, k_steps, sensors, helpers, rng):
     """Placements of one occluder size that pass every geometric test, in the seeded order
@@ -269,7 +255,7 @@ def _geometric_passes(ccfg, recording, roadmap, sc, local, frames, n_obs, ego_st
     idx = idx[hid]
     reason["hidden from the blocked sensors at every observed frame"] = len(idx)
     if roadmap is not None and len(roadmap.lanelets) and len(idx):
-        area = _drivable(roadmap)
+        area = drivable_with_shoulder(roadmap)
         inside = shapely.contains_xy(area, occ[idx, :, 0].ravel(), occ[idx, :, 1].ravel())
         idx = idx[inside.reshape(len(idx), -1).all(axis=1)]
         reason["the truck on the drivable area"] = len(idx)
@@ -395,7 +381,7 @@ def construct_augmentation(
                                  np.int64)
         seen = bool(helpers) and any(
             visibility(rec2, local_helpers, int(f), sim_cfg.lidar)[:, ped_i].any()
-            for f in frames[n_obs - 10:])
+            for f in frames[n_obs - 1:n_obs - 11:-1])  # the last second observed, t = 0 first
         checks["pedestrian_seen_by_supporter"] = bool(seen)
         aug = aug.with_checks(checks)
         # A supporter that sees the danger is required when the window has one to ask.
