@@ -22,8 +22,9 @@ from pathlib import Path
 from app import index as idx
 from cobev.data import DataRoot, Recording, RoadMap
 from cobev.scenarios import Augmentation, AugmentationError, generate_augmentation
+from cobev.scenarios.constructive import twin_seed
 from cobev.scenarios.identify import identify
-from cobev.scenarios.windows import WindowConfig, make_scenarios
+from cobev.scenarios.windows import WindowConfig, make_scenario, make_scenarios
 
 log = logging.getLogger("cobev.app")
 
@@ -149,10 +150,13 @@ class Catalog:
         with self._lock:
             if entry not in self._twins:
                 rec = self.load(entry.source, entry.scene, entry.recording)
-                seed = idx.twin_seed(
-                    self.seed, entry.scene, entry.recording, entry.frame0, entry.ego_id
-                )
+                # The project's one twin rule (cobev.scenarios.constructive.twin_seed) on the
+                # window's own supporters: the twin `cobev evaluate` and `identify` scored.
+                seed = twin_seed(self.seed, entry.scene, entry.recording, entry.frame0,
+                                 entry.ego_id)
                 try:
+                    sc = make_scenario(rec, entry.frame0, rec.index_of(entry.ego_id),
+                                       self.window, self.seed)
                     aug = generate_augmentation(
                         rec,
                         self.map(entry.source, entry.scene),
@@ -160,8 +164,9 @@ class Catalog:
                         entry.frame0,
                         seed,
                         wcfg=self.window,
+                        scenario=sc,
                     )
-                except AugmentationError as exc:
+                except (AugmentationError, ValueError) as exc:
                     log.warning("twin of %s did not regenerate: %s", entry.label, exc)
                     aug = None
                 self._twins[entry] = aug

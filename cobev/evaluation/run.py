@@ -171,7 +171,28 @@ def run_evaluation(root, scenes, settings: PipelineSettings, ccfg: CollectConfig
         "seconds_total": time.perf_counter() - t0,
     }
     (out / "scenarios.json").write_text(json.dumps(meta, indent=2, default=str))
+    _write_index(kinds, results, out)
     return rows
+
+
+def _write_index(kinds, results, out: Path) -> None:
+    """``criticality.csv`` of exactly the scored scenarios, in the columns of ``cobev identify``:
+    ``cobev serve --results DIR`` then lists these scenarios and regenerates the same twins."""
+    import csv
+
+    cols = ["scene", "recording", "frame0", "ego_id", "augmented", "comm_ids", "n_candidates",
+            "n_collide", "n_collide_unseen", "aug_ok"]
+    with open(out / "criticality.csv", "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(cols)
+        for (kind, n_unseen), r in zip(kinds, results, strict=True):
+            sc = r.scenario
+            aug = kind == "augmented"
+            rec_name = sc.recording[: -len("+aug")] if aug and sc.recording.endswith("+aug") \
+                else sc.recording
+            w.writerow([sc.scene, rec_name, int(sc.frame0), sc.ego_id, int(aug),
+                        ";".join(sc.comm_ids), len(r.colliding), int(r.colliding.sum()),
+                        int(n_unseen), 1])
 
 
 def _safe(name: str) -> str:
