@@ -85,13 +85,14 @@ def scene_observation(
     body: tuple[int, ...] = (),
     cache: StageCache | None = None,
     unknown: tuple[int, ...] = (),
+    draw_all: bool = False,
 ) -> tuple[LidarScan, BevObservation]:
     """``agent``'s scan and raster of the scene at ``frame`` (``cobev.sensing.observe_boxes``),
     memoised by :func:`scene_key`.
 
     ``sensor_pose`` defaults to the agent's pose at ``frame``, ``grid_pose`` to the sensor pose.
     ``unknown`` agents are left out of the scene (the truth forecaster's agents the observer
-    never saw).
+    never saw); ``draw_all`` draws every remaining box OCCUPIED, hidden or not.
     ``observation_sequence`` = sensor at each frame, grid at the last; ``future_observations``
     = sensor and grid at ``frame0``, scene at each planning frame (cobev.sensing.observe).
     """
@@ -116,6 +117,7 @@ def scene_observation(
         bool(ground_truth),
         tuple(body),
         tuple(unknown),
+        bool(draw_all),
         sim,
         scene_key(recording, frame, sensor_pose, sim.lidar.range_m),
     )
@@ -126,7 +128,7 @@ def scene_observation(
             boxes = boxes.select(~np.isin(boxes.agent_index, np.asarray(unknown, np.int64)))
         return observe_boxes(
             boxes, sensor_pose, sim, agent, grid_pose=gp, ground_truth=ground_truth,
-            body=tuple(body),
+            body=tuple(body), draw_all=draw_all,
         )
 
     return (cache if cache is not None else _NoCache()).get(key, compute)
@@ -179,13 +181,15 @@ def _forecast_inputs(recording, sc: Scenario, req: ForecastRequest, settings, ca
         poses = [_state(recording, req.agent, f)[:3] for f in frames]
         jobs = [(f, p, poses[-1]) for f, p in zip(frames, poses, strict=True)]
         unknown: tuple[int, ...] = ()
+        draw_all = False
     else:
         pose = _state(recording, req.agent, t0)[:3]
         jobs = [(t0 + k, pose, None) for k in range(1, len(sc.plan_frames) + 1)]
         unknown = () if req.ground_truth else _never_seen(recording, sc, req, settings, cache)
+        draw_all = True
     return [
         scene_observation(recording, req.agent, f, sim, p, g, req.ground_truth, body, cache,
-                          unknown)[1].classes
+                          unknown, draw_all)[1].classes
         for f, p, g in jobs
     ]
 
@@ -193,10 +197,13 @@ def _forecast_inputs(recording, sc: Scenario, req: ForecastRequest, settings, ca
 def _never_seen(recording, sc: Scenario, req: ForecastRequest, settings, cache) -> tuple[int, ...]:
     """Agents that ``req.agent`` saw at none of its observation frames (ending ``lag`` early).
 
-    The truth forecaster is a perfect forecaster of what the agent observed: the true future of
-    every agent it has seen, and nothing of the ones it never saw (no forecaster can predict an
-    agent it has no evidence of). Without this, the true future observation would reveal a
-    hidden pedestrian the moment it steps out of the shadow, and the blind ego would "see" it.
+    The truth forecaster is a perfect forecaster of what the agent observed: the true future
+    occupancy of every agent it has seen (OCCUPIED wherever it goes, also behind an occluder),
+    the SHADOW the scene casts from its t = 0 pose, and nothing of the agents it never saw (no
+    forecaster can predict an agent it has no evidence of). Without this, the true future
+    observation would reveal a hidden pedestrian the moment it steps out of the shadow (the
+    blind ego would "see" it), and would lose a pedestrian a supporter saw once it walks behind
+    the ego.
     """
     t0 = _t0(recording, sc, req.lag)
     first = int(recording.frame_range[0])

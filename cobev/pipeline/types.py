@@ -43,9 +43,10 @@ class PipelineSettings:
         selection: name in ``cobev.planning.SELECTION_RULES``.
         extraction: name in ``cobev.planning.EXTRACTION_STRATEGIES``.
         forecaster: ``"cnn"`` (the trained weights), ``"cv"`` (constant-velocity extrapolation
-            of the agent's own observations), ``"truth"`` (every agent's true future
-            observation, one-hot: a diagnostic separating forecast quality from selection and
-            fusion) or ``"auto"`` (the CNN when its weights load, else the truth); ``"oracle"``
+            of the agent's own observations), ``"truth"`` (a perfect forecast of what
+            each agent observed: the true future occupancy of every agent it saw, the shadow
+            the scene casts from its t = 0 pose, nothing of agents it never saw; one-hot; a
+            diagnostic separating forecast quality from selection and fusion) or ``"auto"`` (the CNN when its weights load, else the truth); ``"oracle"``
             is accepted as an old name of ``"truth"``.
         weights: path of the forecaster weights ("" = the shipped default).
         d_max_m: SDF clip.

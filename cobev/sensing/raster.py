@@ -160,6 +160,7 @@ def observe_boxes(
     grid_pose: np.ndarray | None = None,
     ground_truth: bool = False,
     body: tuple[int, ...] = (),
+    draw_all: bool = False,
 ) -> tuple[LidarScan, BevObservation]:
     """Scan and rasterise one observation.
 
@@ -172,6 +173,9 @@ def observe_boxes(
         ground_truth: every box within range OCCUPIED, no SHADOW (the scan is still cast).
         body: agent indices of planner bodies (module docstring): occluders whose own cells
             are EMPTY.
+        draw_all: every box within range is OCCUPIED, hit by a ray or not, while SHADOW is
+            still cast (the occupancy of known agents seen through the sensor's visibility:
+            the truth forecaster's target).
 
     Returns:
         (LidarScan, BevObservation) with classes of shape ``cfg.grid.size``.
@@ -197,7 +201,10 @@ def observe_boxes(
         depth = depth_buffer(pairs, lidar.shadow_bins, lidar.range_m)
         shadow = geom.range_m > depth[geom.bin]  # Shape: (H, W)
         classes = np.where(shadow, np.uint8(BevClass.SHADOW), geom.base)
-    drawn = np.isin(boxes.agent_index, visible)
+    if draw_all and not ground_truth:
+        drawn = np.isin(boxes.agent_index, _in_range_agents(pairs, lidar.range_m))
+    else:
+        drawn = np.isin(boxes.agent_index, visible)
     blank = np.isin(boxes.agent_index, np.asarray(body, dtype=np.int64)) if len(body) else None
     if blank is not None:
         drawn &= ~blank
