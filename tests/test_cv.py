@@ -68,6 +68,14 @@ def test_shadow_of_a_box_worked_by_hand():
     assert (m == SHD).sum() > 0 and m[0, 0] == OOR
 
 
+def test_ground_truth_vision_inputs_get_no_shadow():
+    obs = np.stack([_frame([(79, 80, 98 + t, 101 + t)]) for t in range(3)])[None]
+    fc = cv_forecast(obs, OFFSETS, 3, 0.5, CvConfig(cast_shadows=False))[0]
+    assert not (fc.M == SHD).any()
+    assert _occupied(fc.M[2]) == _box_cells(79, 80, 103, 106)
+    assert fc.M[0, 79, 120] == EMP and fc.M[0, 5, 150] == OOR
+
+
 def test_stationary_scene_persists_the_last_frame():
     obs = np.stack([_frame([(40, 43, 100, 108), (120, 121, 60, 63)])] * 5)[None]
     frame = cast_classes(obs[0, -1] == OCC, obs[0, -1] == OOR, 2048)

@@ -28,6 +28,8 @@ Method, per agent:
    (nothing hidden is invented), and its shadow travels with it.
 
 ``P`` is the one-hot of ``M`` (there is no calibrated confidence), as for the truth forecaster.
+For ground-truth-vision inputs (``ego*``, no SHADOW in inputs or targets) pass
+``CvConfig(cast_shadows=False)`` (``dataclasses.replace`` of a variant).
 
 Variants (``CV_VARIANTS``): ``cv`` translates blobs (the default ``CvConfig``); ``ctrv`` also
 estimates a turn rate from the heading change between the last two frame gaps and moves each
@@ -67,6 +69,9 @@ class CvConfig:
         min_turn_speed_mps: a turn rate is only estimated above this speed in both gaps.
         max_turn_rate_rps: turn rates are clipped to +- this (radians per second).
         shadow_bins: angular bins of the depth buffer that casts the shadows.
+        cast_shadows: cast SHADOW behind the predicted occupancy (step 5); False for
+            ground-truth-vision inputs (``ego*``), whose targets hold no SHADOW: every in-range
+            cell that is not OCCUPIED is then EMPTY.
     """
 
     max_speed_mps: float = 25.0
@@ -78,6 +83,7 @@ class CvConfig:
     min_turn_speed_mps: float = 2.0
     max_turn_rate_rps: float = 1.0
     shadow_bins: int = 2048
+    cast_shadows: bool = True
 
     def __post_init__(self) -> None:
         if not 0 <= self.min_speed_mps < self.max_speed_mps:
@@ -240,12 +246,14 @@ def _polar(shape: tuple[int, int], bins: int) -> tuple[np.ndarray, np.ndarray, n
     return out
 
 
-def cast_classes(occupied: np.ndarray, out_of_range: np.ndarray, bins: int) -> np.ndarray:
-    """(H, W) uint8 classes seen from the grid centre for a predicted OCCUPIED mask (step 5)."""
+def cast_classes(occupied: np.ndarray, out_of_range: np.ndarray, bins: int,
+                 shadows: bool = True) -> np.ndarray:
+    """(H, W) uint8 classes seen from the grid centre for a predicted OCCUPIED mask (step 5);
+    without ``shadows`` nothing is SHADOW (ground-truth vision)."""
     rng, centre_bin, lo, n = _polar(occupied.shape, int(bins))
     occ = occupied & ~out_of_range
     depth = np.full(bins, np.inf)
-    idx = np.flatnonzero(occ)
+    idx = np.flatnonzero(occ) if shadows else np.zeros(0, np.int64)
     if idx.size:
         cnt = n.ravel()[idx]
         rep = np.repeat(idx, cnt)
@@ -290,7 +298,7 @@ def cv_masks(
             c2 = np.rint(cur.centroid[blob, 1] + sa * dr + ca * dc + disp[k, blob, 1])
             keep = (r2 >= 0) & (r2 < h) & (c2 >= 0) & (c2 < w)
             occ[r2[keep].astype(np.int64), c2[keep].astype(np.int64)] = True
-        out[k] = cast_classes(occ, oor, cfg.shadow_bins)
+        out[k] = cast_classes(occ, oor, cfg.shadow_bins, cfg.cast_shadows)
     return out
 
 
