@@ -15,8 +15,9 @@ walks with it, hidden behind its front; in the planning window the truck keeps g
 pedestrian steps out. So the occluder "crosses in front of" the ego, blocking its sensor.
 
 Variants (``blocks``): ``"ego"`` (the paper's reading: the truck blocks the ego) or
-``"supporter"`` (it also blocks one communication-enabled agent, so only the *right* supporter
-can warn the ego: selection matters).
+``"supporter"`` (it also blocks one communication-enabled agent, the first in a seeded order
+that some placement blinds too, so only the *right* supporter can warn the ego: selection
+matters).
 
 Construction: every combination of the discrete parameters in :class:`ConstructiveConfig` is
 placed in closed form (a few hundred placements), and each is tested analytically and
@@ -333,33 +334,41 @@ def construct_augmentation(
     ego_size = (float(recording.length[sc.ego]), float(recording.width[sc.ego]))
     ped_size = float(sim_cfg.pedestrian_size_m)
     k_steps = [k for k in ccfg.conflict_steps if 1 <= k <= len(sc.plan_frames)]
-    sensors = [ego_states[:n_obs, :2]]
-    blocked_sup = None
-    if blocks == "supporter":
-        rng_s = np.random.default_rng(np.random.SeedSequence([int(seed) & 0xFFFFFFFF, 0xB10C]))
-        blocked_sup = int(sc.comm[int(rng_s.integers(len(sc.comm)))])
-        fs, ss = recording.track(blocked_sup)
-        sensors.append(ss[np.searchsorted(fs, frames[:n_obs]), :2])
-    helpers = [int(a) for a in sc.comm if int(a) != blocked_sup]
     rng = np.random.default_rng(np.random.SeedSequence([int(seed) & 0xFFFFFFFF, int(sc.frame0),
                                                         sc.ego]))
-    geo = dict(recording=recording, roadmap=roadmap, sc=sc, local=local, frames=frames,
-               n_obs=n_obs, ego_states=ego_states, ego_size=ego_size, ped_size=ped_size,
-               k_steps=k_steps, sensors=sensors, helpers=helpers, rng=rng)
+    # Who the occluder blinds: the ego, or the ego and one supporter (tried in a seeded order,
+    # the first that some placement blinds as well).
+    blindable = [None]
+    if blocks == "supporter":
+        rng_s = np.random.default_rng(np.random.SeedSequence([int(seed) & 0xFFFFFFFF, 0xB10C]))
+        blindable = [int(a) for a in np.asarray(sc.comm)[rng_s.permutation(len(sc.comm))]]
     tried = []
-    for size in ccfg.occluder_sizes_m:  # the truck first, a smaller van where it has no room
-        size_cfg = dataclasses.replace(ccfg, occluder_size_m=tuple(size))
-        occ, ped, params, order, reason = _geometric_passes(size_cfg, **geo)
-        tried.append(reason)
-        if len(order):
-            ccfg = size_cfg
+    found = None
+    for blocked_sup in blindable:
+        sensors = [ego_states[:n_obs, :2]]
+        if blocked_sup is not None:
+            fs, ss = recording.track(blocked_sup)
+            sensors.append(ss[np.searchsorted(fs, frames[:n_obs]), :2])
+        helpers = [int(a) for a in sc.comm if int(a) != blocked_sup]
+        geo = dict(recording=recording, roadmap=roadmap, sc=sc, local=local, frames=frames,
+                   n_obs=n_obs, ego_states=ego_states, ego_size=ego_size, ped_size=ped_size,
+                   k_steps=k_steps, sensors=sensors, helpers=helpers, rng=rng)
+        for size in ccfg.occluder_sizes_m:  # the truck first, a smaller van where it has no room
+            size_cfg = dataclasses.replace(ccfg, occluder_size_m=tuple(size))
+            occ, ped, params, order, reason = _geometric_passes(size_cfg, **geo)
+            tried.append(reason)
+            if len(order):
+                found = (size_cfg, occ, ped, params, order, blocked_sup, helpers)
+                break
+        if found is not None:
             break
-    else:
+    if found is None:
         n_total = sum(next(iter(r.values())) for r in tried)
         last = next((k for k, n in tried[0].items() if n == 0), "a placement")
         raise AugmentationError(
-            f"no augmentation for {where}: of {n_total} placements ({len(tried)} occluder sizes) "
-            f"none keeps {last}")
+            f"no augmentation for {where}: of {n_total} placements ({len(tried)} occluder sizes "
+            f"and blinded sensors) none keeps {last}")
+    ccfg, occ, ped, params, order, blocked_sup, helpers = found
     occ_id, ped_id = free_ids(recording)
     failed: dict[str, int] = {}
     idx = order
