@@ -7,6 +7,7 @@ import dataclasses
 
 import numpy as np
 import pytest
+from test_augment import _road
 
 from cobev.config import SimConfig
 from cobev.geometry import box_corners
@@ -15,7 +16,6 @@ from cobev.scenarios.collisions import obb_overlap
 from cobev.scenarios.constructive import construct_augmentation, segments_hit_box, twin_seed
 from cobev.scenarios.identify import identify
 from cobev.sensing import seen_during
-from test_augment import _road
 
 
 def _scene(make_recording, supporters=((-12.0, 2.0), (18.0, 8.0))):
