@@ -49,6 +49,15 @@ def main() -> int:
     cands[..., 1] = np.linspace(-3, 3, 64)[:, None] * np.linspace(0, 1, 10)[None]
     ego, sup = np.array([0.0, 0.0, 0.0]), np.array([10.0, -8.0, 1.2])
     t_extract = median_ms(lambda: score_candidates(fc, d, cands, ego, sup, grid, 4.5, 1.8))
+    # The dashboard's hot path: the footprint is planned once per pose pair, then each new
+    # forecast is scored from it; the contact-resolving min beside the cell-centre reading.
+    from cobev.planning import candidates_in_agent_frame, footprint_scores, plan_footprint
+
+    poses = candidates_in_agent_frame(cands, ego, sup)
+    t_plan_fp = median_ms(lambda: plan_footprint(poses, grid, 4.5, 1.8), 20)
+    fp = plan_footprint(poses, grid, 4.5, 1.8)
+    t_contact = median_ms(lambda: footprint_scores(fc, d, fp, "min"))
+    t_cells = median_ms(lambda: footprint_scores(fc, d, fp, "min_cells"))
     tabs = [score_candidates(fc, d, cands, ego, ego, grid, 4.5, 1.8)] * 4
     t_fuse = median_ms(lambda: plan(tabs[0], tabs[1:], "uncertainty"), 200)
     res = {
@@ -57,6 +66,8 @@ def main() -> int:
         "sdf_10x160x160_cv2_ms": t_cv2, "sdf_10x160x160_scipy_ms": t_scipy,
         "sdf_scipy_over_cv2": t_scipy / t_cv2, "sdf_backends_max_abs_diff_m": agree,
         "extract_64x10_candidates_ms": t_extract, "fuse_uncertainty_3_supporters_ms": t_fuse,
+        "footprint_plan_ms": t_plan_fp, "footprint_scores_min_contact_ms": t_contact,
+        "footprint_scores_min_cells_ms": t_cells,
     }
     RESULTS.mkdir(exist_ok=True)
     (RESULTS / "planning.json").write_text(json.dumps(res, indent=2))
@@ -66,6 +77,8 @@ def main() -> int:
         f"| SDF (Eq. 4), 10 x 160 x 160, cv2 DIST_MASK_PRECISE | {t_cv2:.2f} ms | scipy edt {t_scipy:.2f} ms ({t_scipy / t_cv2:.1f}x slower); max diff {agree:.1e} m |",
         f"| extract 64 candidates x 10 steps (Eq. 5-10) | {t_extract:.2f} ms | - |",
         f"| plan: uncertainty fusion, ego + 3 supporters (Eq. 11-17) | {t_fuse:.3f} ms | - |",
+        f"| footprint planned once per pose pair (window to 1.5 m beyond the box) | {t_plan_fp:.2f} ms | - |",
+        f"| scores from a planned footprint, `min` (exact contact) | {t_contact:.2f} ms | `min_cells` (cell centres) {t_cells:.2f} ms ({t_contact / t_cells:.2f}x) |",
     ]
     (RESULTS / "planning.md").write_text("\n".join(md) + "\n")
     print("\n".join(md))
