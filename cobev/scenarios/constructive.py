@@ -165,13 +165,15 @@ def _placements(ego_states, k_steps, n_obs, ego_size, ped_size, ccfg):
     return occ, ped, params
 
 
-def _hidden_from(sensors, occ, ped, n_obs, ped_size, occ_size) -> np.ndarray:
+def _hidden_from(sensors, occ, ped, n_obs, ped_size, occ_size, last_only=False) -> np.ndarray:
     """(P,) bool: every sight line from every sensor (S, n_obs, 2) to the pedestrian's corners
-    crosses the truck at every observation frame. Frames are tested last first (the closest
-    view), then the rest on the placements still standing."""
+    crosses the truck at every observation frame (at t = 0 only with ``last_only``). Frames are
+    tested last first (the closest view), then the rest on the placements still standing."""
     occ_l, occ_w = occ_size
     ok = np.ones(occ.shape[0], bool)
-    for frames in (np.array([n_obs - 1]), np.arange(n_obs - 1)):
+    stages = (np.array([n_obs - 1]),) if last_only else (np.array([n_obs - 1]),
+                                                         np.arange(n_obs - 1))
+    for frames in stages:
         live = np.flatnonzero(ok)
         if not len(live) or not len(frames):
             continue
@@ -196,9 +198,16 @@ def _clear_of_agents(recording, frames, occ, ped, ego, n_obs, ped_size, ccfg) ->
     m = ccfg.margin_m
     occ_l, occ_w = ccfg.occluder_size_m
     rows = slice(recording.rows_at(int(frames[0])).start, recording.rows_at(int(frames[-1])).stop)
-    j_row = recording.frame_ids[rows] - int(frames[0])  # Shape: (R,) window frame of each row
-    xy, yaw = recording.state[rows, :2], recording.state[rows, 2]
-    agent = recording.agent_index[rows]
+    # Only rows inside the bounding box of every added box (grown by the largest reach) matter.
+    both = np.concatenate([occ[..., :2].reshape(-1, 2), ped[..., :2].reshape(-1, 2)])
+    reach = 0.5 * np.hypot(occ_l, occ_w) + m + 0.5 * float(np.hypot(
+        recording.length, recording.width).max())
+    lo, hi = both.min(axis=0) - reach, both.max(axis=0) + reach
+    row_xy = recording.state[rows, :2]
+    keep = np.flatnonzero(np.all((row_xy >= lo) & (row_xy <= hi), axis=1)) + rows.start
+    j_row = recording.frame_ids[keep] - int(frames[0])  # Shape: (R,) window frame of each row
+    xy, yaw = recording.state[keep, :2], recording.state[keep, 2]
+    agent = recording.agent_index[keep]
     r_row = 0.5 * np.hypot(recording.length[agent], recording.width[agent])
     bad = np.zeros(occ.shape[0], bool)
     for added, (al, aw), skip in (
@@ -267,7 +276,7 @@ def _geometric_passes(ccfg, recording, roadmap, sc, local, frames, n_obs, ego_st
         for a in helpers:
             h = np.repeat(recording.state_at(a, int(sc.frame0))[None, :2], n_obs, 0)
             blocked_all &= _hidden_from([h], occ[order], ped[order], n_obs, ped_size,
-                                        ccfg.occluder_size_m)
+                                        ccfg.occluder_size_m, last_only=True)
         order = np.concatenate([order[~blocked_all], order[blocked_all]])
     # Clearance is the dearest test: run it in the seeded order until enough placements pass.
     passing: list[int] = []
