@@ -43,6 +43,10 @@ def test_every_method_runs_on_one_scenario():
     noisy = evaluate_scenario(rec, sc, PipelineSettings(forecaster="truth", pose_noise_m=0.2,
                                                         pose_noise_deg=0.2, latency_ms=100))
     assert noisy.methods.keys() == res.methods.keys()
+    # The constant-velocity forecaster: the stopped car ahead stays where it is, so the ego
+    # (and the oracle) still rank a free candidate first.
+    cv = evaluate_scenario(rec, sc, PipelineSettings(forecaster="cv"))
+    assert not cv.colliding[cv.methods[("ego", 0)].ranking[0]]
 
 
 def _result(key, collides, decisions):

@@ -21,7 +21,7 @@ from cobev.forecast import (
     ground_truth_forecast,
     load_forecaster,
 )
-from cobev.forecast.cv import cv_forecast
+from cobev.forecast.cv import CvConfig, cv_forecast
 from cobev.pipeline.cache import StageCache, _NoCache
 from cobev.pipeline.types import (
     AgentForecast,
@@ -246,15 +246,17 @@ def agent_forecasts(
     if not todo:
         return out
     fcs: dict[int, Forecast] = {}
-    for source in {t[0].source for t in todo}:
-        idx = [i for i, t in enumerate(todo) if t[0].source == source]
+    # One batch per source (and, for cv, per vision: ground-truth inputs cast no shadow).
+    for source, gt in {(t[0].source, t[0].ground_truth and t[0].source == "cv") for t in todo}:
+        idx = [i for i, t in enumerate(todo)
+               if t[0].source == source and (t[0].ground_truth and source == "cv") == gt]
         batch = np.stack([np.stack(todo[i][2]) for i in idx])
         if source == "cnn":
             got = forecast(_load_model(settings.weights)[0], batch)
         elif source == "cv":
             offsets = np.asarray(_input_offsets("cv", settings))
             got = cv_forecast(batch, offsets, len(scenario.plan_frames),
-                              settings.sim.grid.resolution_m)
+                              settings.sim.grid.resolution_m, CvConfig(cast_shadows=not gt))
         else:
             got = [ground_truth_forecast(b) for b in batch]
         fcs.update(zip(idx, got, strict=True))
