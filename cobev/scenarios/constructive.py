@@ -2,7 +2,10 @@
 
 The pedestrian meets the path the ego would drive, its recorded future: at a planning step k it
 stands just ahead of the ego's recorded front bumper, overlapping the recorded box by
-``overlap_m`` across, having walked in from side sigma at a constant speed since t = 0. Every
+``overlap_m`` across, having walked in from side sigma at a constant speed since
+``t = -approach_s`` (1.5 s by default, so that a forecaster that extrapolates what it saw, the
+CNN or ``cv``, can predict the crossing from the last observed frames; ``approach_s = 0`` is the
+unforecastable dart-out, kept as a fallback), and it stops on the path's centre line. Every
 candidate that is at or near the recorded position at step k or later hits it (the keep-going
 plans the blind ego prefers on an empty road); the ones that brake before it do not, so the
 danger is avoidable by ranking (the ``avoidable`` check).
@@ -65,6 +68,8 @@ class ConstructiveConfig:
         front_gaps_m: gap between the truck's front and the pedestrian, along the path.
         hide_depths_m: how far beyond the truck's inner edge the pedestrian waits (centre).
         occluder_speeds_mps: truck speeds along its heading (0: stopped), tried in this order.
+        approach_s: how long before t = 0 the pedestrian starts walking towards the path (0:
+            it darts out at t = 0); longer approaches are preferred.
         pedestrian_speed_mps: (min, max) walking speed into the path.
         overlap_m: how far the pedestrian reaches into the recorded box at step k, across.
         min_ego_speed_mps: slower egos are not eligible (no path to threaten).
@@ -79,6 +84,7 @@ class ConstructiveConfig:
     front_gaps_m: tuple[float, ...] = (0.2, 0.8)
     hide_depths_m: tuple[float, ...] = (0.8, 1.4)
     occluder_speeds_mps: tuple[float, ...] = (3.0, 1.5, 0.0)
+    approach_s: tuple[float, ...] = (1.5, 0.0)
     pedestrian_speed_mps: tuple[float, float] = (0.8, 3.0)
     overlap_m: float = 0.3
     min_ego_speed_mps: float = 2.0
@@ -125,12 +131,12 @@ def _placements(ego_states, k_steps, n_obs, ego_size, ped_size, ccfg):
     occ_l, occ_w = ccfg.occluder_size_m
     combos = np.array(list(itertools.product(
         k_steps, (1.0, -1.0), ccfg.lateral_gaps_m, ccfg.front_gaps_m, ccfg.hide_depths_m,
-        ccfg.occluder_speeds_mps)), dtype=np.float64)
+        ccfg.occluder_speeds_mps, ccfg.approach_s)), dtype=np.float64)
     lat_k = 0.5 * W + 0.5 * ped_size - ccfg.overlap_m  # reaches overlap_m into the box
     v_all = (0.5 * W + combos[:, 2] + combos[:, 4] - lat_k) / (combos[:, 0] * DT_S)
     lo, hi = ccfg.pedestrian_speed_mps
     combos = combos[(v_all >= lo) & (v_all <= hi)]  # walking speeds within bounds only
-    k, side, gap, front, depth, u = combos.T
+    k, side, gap, front, depth, u, approach = combos.T
     ki = k.astype(np.int64)
     pose_k = ego_states[n_obs - 1 + ki]  # Shape: (P, 5) the recorded ego at step k
     e = np.stack([np.cos(pose_k[:, 2]), np.sin(pose_k[:, 2])], axis=1)
@@ -145,13 +151,20 @@ def _placements(ego_states, k_steps, n_obs, ego_size, ped_size, ccfg):
     t = np.arange(-(n_obs - 1), ego_states.shape[0] - n_obs + 1) * DT_S  # Shape: (F,)
     move = e[:, None, :] * (u[:, None] * t)[..., None]  # Shape: (P, F, 2)
     occ_xy = occ_c0[:, None] + move
-    # The pedestrian walks with the truck until t = 0, then straight towards the path, and
-    # stops on its centre line (frozen in the lane: every later candidate through it collides).
-    across = np.minimum(v_ped[:, None] * np.maximum(t, 0.0)[None], lat0[:, None])  # (P, F)
-    walk = np.where(t[None, :, None] <= 0, move, -n[:, None, :] * across[..., None])
+    # The pedestrian walks with the truck until t = -approach_s, then straight towards the
+    # path at one speed (approach_s > 0: a forecaster that extrapolates what it saw in the last
+    # observed frames can predict the crossing; 0: it darts out at t = 0). It stops on the
+    # path's centre line (frozen in the lane: every later candidate through it collides).
+    start = -approach[:, None]  # Shape: (P, 1) when it starts walking towards the path
+    across = np.minimum(v_ped[:, None] * np.maximum(t[None], start), lat0[:, None])
+    before = t[None] <= start  # still walking with the truck
+    # Shape: (P, F, 2): with the truck up to the start, then across (from where it stood).
+    walk = np.where(before[..., None], move + (-n[:, None, :] * across[..., None]),
+                    (e[:, None, :] * (u[:, None] * start)[..., None])
+                    - n[:, None, :] * across[..., None])
     ped_xy = ped_0[:, None] + walk
-    walking = (t[None] > 0) & (v_ped[:, None] * t[None] < lat0[:, None])  # Shape: (P, F)
-    ped_vel = np.where(t[None, :, None] <= 0, (e * u[:, None])[:, None],
+    walking = ~before & (across < lat0[:, None])  # Shape: (P, F)
+    ped_vel = np.where(before[..., None], (e * u[:, None])[:, None],
                        np.where(walking[..., None], (-n * v_ped[:, None])[:, None], 0.0))
     f = len(t)
     occ = np.concatenate([occ_xy, np.repeat(pose_k[:, None, 2:3], f, 1),
@@ -161,7 +174,8 @@ def _placements(ego_states, k_steps, n_obs, ego_size, ped_size, ccfg):
                        np.arctan2(-n[:, 1], -n[:, 0])[:, None])
     ped = np.concatenate([ped_xy, ped_yaw[..., None], ped_vel], axis=2)
     params = dict(conflict_step=ki, side=side, lateral_gap_m=gap, front_gap_m=front,
-                  hide_depth_m=depth, occluder_speed_mps=u, pedestrian_speed_mps=v_ped)
+                  hide_depth_m=depth, occluder_speed_mps=u, pedestrian_speed_mps=v_ped,
+                  approach=approach)
     return occ, ped, params
 
 
@@ -278,6 +292,8 @@ def _geometric_passes(ccfg, recording, roadmap, sc, local, frames, n_obs, ego_st
             blocked_all &= _hidden_from([h], occ[order], ped[order], n_obs, ped_size,
                                         ccfg.occluder_size_m, last_only=True)
         order = np.concatenate([order[~blocked_all], order[blocked_all]])
+    # Longer approaches first (stable: the order above holds within each).
+    order = order[np.argsort(-params["approach"][order], kind="stable")]
     # Clearance is the dearest test: run it in the seeded order until enough placements pass.
     passing: list[int] = []
     ego_local = local.index_of(sc.ego_id)
@@ -383,6 +399,7 @@ def construct_augmentation(
     idx = order
     for tries, p in enumerate(order[: ccfg.max_checks], start=1):
         prm = {k: (float(v[p]) if k != "conflict_step" else int(v[p])) for k, v in params.items()}
+        prm["approach_s"] = prm.pop("approach")
         prm.update(method="constructive", blocks=blocks,
                    blocked_supporter=None if blocked_sup is None
                    else str(recording.track_ids[blocked_sup]))
