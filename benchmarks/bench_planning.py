@@ -77,7 +77,7 @@ def main() -> int:
         f"| SDF (Eq. 4), 10 x 160 x 160, cv2 DIST_MASK_PRECISE | {t_cv2:.2f} ms | scipy edt {t_scipy:.2f} ms ({t_scipy / t_cv2:.1f}x slower); max diff {agree:.1e} m |",
         f"| extract 64 candidates x 10 steps (Eq. 5-10) | {t_extract:.2f} ms | - |",
         f"| plan: uncertainty fusion, ego + 3 supporters (Eq. 11-17) | {t_fuse:.3f} ms | - |",
-        f"| footprint planned once per pose pair (window to 1.5 m beyond the box) | {t_plan_fp:.2f} ms | - |",
+        f"| footprint planned once per pose pair (window to CONTACT_MARGIN_M = 1 m beyond the box) | {t_plan_fp:.2f} ms | - |",
         f"| scores from a planned footprint, `min` (exact contact) | {t_contact:.2f} ms | `min_cells` (cell centres) {t_cells:.2f} ms ({t_contact / t_cells:.2f}x) |",
     ]
     (RESULTS / "planning.md").write_text("\n".join(md) + "\n")

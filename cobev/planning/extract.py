@@ -45,7 +45,7 @@ from cobev.planning.registry import Registry
 EXTRACTION_STRATEGIES = Registry("extraction strategy")
 
 #: How far beyond the ego's box the exact contact distance is computed, metres.
-CONTACT_MARGIN_M = 1.5
+CONTACT_MARGIN_M = 1.0
 
 
 @dataclass(frozen=True)
