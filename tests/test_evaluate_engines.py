@@ -35,7 +35,9 @@ def test_tables_per_location_and_pooled(serial):
     rows = files["criticality.csv"].decode().splitlines()[1:]
     assert 0 < len(rows) <= 2 * 2  # at most 2 scenarios per location
     fig4 = files["figure4.csv"].decode().splitlines()
-    assert [r.split(",")[0] for r in fig4[1:]] == SCENES
+    assert [r.split(",")[0] for r in fig4[1:]] == [*SCENES, "pooled"]
+    pooled = fig4[-1].split(",")
+    assert int(pooled[1]) == sum(int(r.split(",")[1]) for r in fig4[1:-1])  # windows add up
 
 
 @pytest.mark.slow

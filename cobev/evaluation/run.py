@@ -156,6 +156,14 @@ def run_evaluation(root, scenes, settings: PipelineSettings, ccfg: CollectConfig
         for scene in scenes:
             k, r = per_scene.get(scene, [[], []])
             _write_table(r, k, out / _safe(scene), f"{title} {scene}".strip(), settings, ccfg)
+    if len(counts) > 1:
+        pooled = WindowCounts()
+        for c in counts.values():
+            for f in ("windows", "critical", "eligible", "augmented", "twins_critical"):
+                setattr(pooled, f, getattr(pooled, f) + getattr(c, f))
+            for k, v in c.failures.items():
+                pooled.failures[k] = pooled.failures.get(k, 0) + v
+        counts = {**counts, "pooled": pooled}
     fig4 = figure4_rows(counts)
     _write_figure4(fig4, out)
     meta = {
