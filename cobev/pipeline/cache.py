@@ -18,6 +18,7 @@ STAGE_LIMITS = {
     "obsframe": 4096,
     "frame": 256,
     "collide": 32,
+    "seen": 64,  # keyed by the recording object: bounded so edited recordings are released
 }
 
 
