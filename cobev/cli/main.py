@@ -57,7 +57,8 @@ def main(argv: list[str] | None = None) -> int:
     except (DataError, ValueError, KeyError, OSError) as exc:
         message = exc.args[0] if isinstance(exc, KeyError) and exc.args else exc
         if isinstance(exc, OSError) and not isinstance(exc, (FileNotFoundError, FileExistsError)):
-            message = f"{exc.strerror or exc} ({exc.filename})" if exc.filename else exc
+            message = (f"{exc.strerror or exc} ({exc.filename})" if exc.filename
+                       else exc.strerror or exc)
         print(f"cobev {args.command}: error: {message}", file=sys.stderr)
         return 2
     except MemoryError:

@@ -51,8 +51,8 @@ def check_members(zf: zipfile.ZipFile, where: Path) -> list[zipfile.ZipInfo]:
                 or "\x00" in name or not parts):
             raise DataError(f"member {name!r} has an absolute or parent ('..') path; refused",
                             where, column=name)
-        mode = info.external_attr >> 16
-        if mode and not (stat.S_ISREG(mode) or stat.S_ISDIR(mode)):
+        kind = stat.S_IFMT(info.external_attr >> 16)  # 0: no Unix type recorded (a file)
+        if kind not in (0, stat.S_IFREG, stat.S_IFDIR):
             raise DataError(f"member {name!r} is a link or special file; refused", where,
                             column=name)
         if info.is_dir():

@@ -11,6 +11,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import re
 from pathlib import Path
 
 _DIGESTS: dict[tuple, str] = {}
@@ -77,12 +78,27 @@ def digest(fp: dict) -> str:
     return hashlib.sha256(json.dumps(fp, sort_keys=True).encode()).hexdigest()[:16]
 
 
+def _config_difference(old: str, new: str) -> str:
+    """``config seed=0 -> seed=7`` for the ``name=value`` items of two reprs that differ."""
+    item = re.compile(r"(\w+)=('[^']*'|\[[^\]]*\]|[^,()]+)")
+    a, b = item.findall(old), item.findall(new)
+    changed = [f"{x[0]}={x[1]} -> {y[0]}={y[1]}" for x, y in zip(a, b, strict=False) if x != y]
+    if len(a) == len(b) and changed:
+        return "config " + ", ".join(changed[:4])
+    i = next((k for k, (x, y) in enumerate(zip(old, new, strict=False)) if x != y),
+             min(len(old), len(new)))
+    lo = max(0, i - 40)
+    return f"config ...{old[lo:i + 80]} -> ...{new[lo:i + 80]}"
+
+
 def differences(old: dict, new: dict) -> list[str]:
     """What differs between two fingerprints, in words (empty when they match)."""
     out = []
-    for key in ("stage", "version", "config"):
+    for key in ("stage", "version"):
         if old.get(key) != new.get(key):
             out.append(f"{key} {old.get(key)!s:.200} -> {new.get(key)!s:.200}")
+    if old.get("config") != new.get("config"):
+        out.append(_config_difference(str(old.get("config")), str(new.get("config"))))
     a, b = old.get("data", {}) or {}, new.get("data", {}) or {}
     changed = sorted(k for k in set(a) & set(b) if a[k] != b[k])
     gone, added = sorted(set(a) - set(b)), sorted(set(b) - set(a))
