@@ -292,8 +292,6 @@ def _geometric_passes(ccfg, recording, roadmap, sc, local, frames, n_obs, ego_st
             blocked_all &= _hidden_from([h], occ[order], ped[order], n_obs, ped_size,
                                         ccfg.occluder_size_m, last_only=True)
         order = np.concatenate([order[~blocked_all], order[blocked_all]])
-    # Longer approaches first (stable: the order above holds within each).
-    order = order[np.argsort(-params["approach"][order], kind="stable")]
     # Clearance is the dearest test: run it in the seeded order until enough placements pass.
     passing: list[int] = []
     ego_local = local.index_of(sc.ego_id)
@@ -378,8 +376,11 @@ def construct_augmentation(
         geo = dict(recording=recording, roadmap=roadmap, sc=sc, local=local, frames=frames,
                    n_obs=n_obs, ego_states=ego_states, ego_size=ego_size, ped_size=ped_size,
                    k_steps=k_steps, sensors=sensors, helpers=helpers, rng=rng)
-        for size in ccfg.occluder_sizes_m:  # the truck first, a smaller van where it has no room
-            size_cfg = dataclasses.replace(ccfg, occluder_size_m=tuple(size))
+        # The truck first, a smaller van where it has no room; for each, the longest approach
+        # first (the dart-out only where no approach passes).
+        for size, approach in itertools.product(ccfg.occluder_sizes_m, ccfg.approach_s):
+            size_cfg = dataclasses.replace(ccfg, occluder_size_m=tuple(size),
+                                           approach_s=(approach,))
             occ, ped, params, order, reason = _geometric_passes(size_cfg, **geo)
             tried.append(reason)
             if len(order):
@@ -391,8 +392,8 @@ def construct_augmentation(
         n_total = sum(next(iter(r.values())) for r in tried)
         last = next((k for k, n in tried[0].items() if n == 0), "a placement")
         raise AugmentationError(
-            f"no augmentation for {where}: of {n_total} placements ({len(tried)} occluder sizes "
-            f"and blinded sensors) none keeps {last}")
+            f"no augmentation for {where}: of {n_total} placements (occluder sizes, gaits and "
+            f"blinded sensors) none keeps {last}")
     ccfg, occ, ped, params, order, blocked_sup, helpers = found
     occ_id, ped_id = free_ids(recording)
     failed: dict[str, int] = {}
