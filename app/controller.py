@@ -14,18 +14,21 @@ import threading
 import time
 import traceback
 
+import numpy as np
 import viser
 
 from app.catalog import Catalog, ScenarioEntry
 from app.layers import LAYERS, Layers
+from app.link import LinkMixin
+from app.panels import clock_markdown
 from app.session import T_MAX, T_MIN, Session
-from app.view import SceneView
+from app.view import SceneView, pick_agent
 
 log = logging.getLogger("cobev.app")
 
 
 #: Actions that do not mean the user took over the view (see ``ClientApp.auto_follow``).
-_PASSIVE = ("on_load", "on_layer", "on_export_zip", "on_export_playback")
+_PASSIVE = ("on_load", "on_layer", "on_export_zip", "on_export_playback", "on_playback_speed")
 
 
 def guarded(method=None, *, exclusive: bool = True):
@@ -55,7 +58,7 @@ def guarded(method=None, *, exclusive: bool = True):
     return wrapper
 
 
-class ClientApp(SceneView):
+class ClientApp(SceneView, LinkMixin):
     """The dashboard of one client.
 
     Args:
@@ -91,10 +94,15 @@ class ClientApp(SceneView):
         self.rays_all = False
         self.auto_follow = False
         self.playing = False
+        self.speed = 1.0
+        self.user_camera = False
+        self.selected: int | None = None
         self._gizmos: dict[int, viser.TransformControlsHandle] = {}
         self._drag_pending: dict[int, tuple[float, float, float]] = {}
         self._drag_lock = threading.Lock()
         self.panels = None
+        client.camera.on_update(self._on_camera)
+        client.scene.on_click()(self._on_agent_click)  # anywhere on the canvas
         if build_gui:
             from app.panels import Panels
 
@@ -114,12 +122,16 @@ class ClientApp(SceneView):
         the index is still being built, a more critical scenario replaces it)."""
         self.auto_follow = bool(auto)
         self.session.load(entry)
+        self.selected = None
+        if self.panels is not None:
+            self.panels.story.step = None
         for g in self._gizmos.values():
             g.remove()
         self._gizmos.clear()
         self.redraw("all")
         self._refresh_panels("all")
         self.ready = True
+        self.sync_url()
 
     @guarded
     def on_step_critical(self, step: int) -> None:
@@ -136,6 +148,9 @@ class ClientApp(SceneView):
         """Move to time offset ``t`` (frames from frame0)."""
         self.session.set_time(t)
         self.redraw("frame")
+        if self.panels is not None:
+            self.panels.clock.content = clock_markdown(self.session.scenario0.frame0, self.session.t)
+        self.sync_url()
 
     @guarded
     def on_step_time(self, step: int) -> None:
@@ -178,8 +193,10 @@ class ClientApp(SceneView):
         if layer not in LAYERS:
             raise KeyError(f"unknown layer {layer!r}")
         self.layers.set_visible(layer, visible)
-        if visible and layer in ("forecast", "sdf", "labels"):
+        if visible and layer in ("forecast", "sdf", "labels", "links"):
             self.redraw("result")  # hidden layers are not kept up to date
+        if self.panels is not None:
+            self.panels.story.refresh_legend()
 
     @guarded
     def on_rays_all(self, on: bool) -> None:
@@ -249,10 +266,91 @@ class ClientApp(SceneView):
         self._refresh_panels("all")
 
     @guarded
+    def on_redo(self) -> None:
+        if not self.session.redo():
+            self.notify("Redo", "nothing to redo")
+            return
+        self.redraw("result")
+        self._refresh_panels("all")
+
+    @guarded
     def on_follow_ego(self, on: bool) -> None:
+        """Follow the ego: frame it now, then move the camera with it at every time step."""
         self.follow_ego = bool(on)
         if on:
+            self.frame_camera("ego")
+            self._follow_xy = None
             self.redraw("frame")
+
+    @guarded
+    def on_frame(self, what: str = "ego") -> None:
+        """The "Frame ego" / "Frame scene" presets (top-down, fitted beside the panels)."""
+        if what not in ("ego", "scene"):
+            raise ValueError(f"unknown framing {what!r}; ego or scene")
+        self.frame_camera(what)
+
+    @guarded
+    def on_select_at(self, x: float, y: float) -> None:
+        """Select the agent whose box holds the world point (x, y) at the current frame (the
+        nearest within 2 m otherwise; nothing when none is that close)."""
+        view = self.session.frame_view()
+        self.selected = pick_agent(view, np.array([x, y]))
+        placed = self.session.state.placed
+        n_base = self.session.base.num_agents
+        if self.panels is not None and self.selected is not None and self.selected >= n_base:
+            tid = str(self.session.recording.track_ids[self.selected])
+            opts = [f"{p.track_id} ({p.kind}, {p.origin})" for p in placed]
+            hit = [o for o in opts if o.split(" ")[0] == tid]
+            if hit:
+                self.panels.placed.value = hit[0]
+                self._refresh_panels("pose")
+        self.redraw("frame")
+        self._refresh_panels("select")
+
+    def selection_markdown(self) -> str:
+        """Id, role, speed and whether the ego saw the selected agent."""
+        a = self.selected
+        if a is None:
+            return "*nothing selected (click an agent)*"
+        s = self.session
+        view = s.frame_view()
+        where = {int(k): i for i, k in enumerate(view.agent_index)}
+        rec = s.recording
+        st = rec.state_at(a, view.frame)
+        speed = "absent at this frame" if st is None else f"{float(np.hypot(st[3], st[4])):.1f} m/s"
+        role = view.roles[where[a]] if a in where else "absent"
+        role = {"comm": "communicator (on)", "idle": "could communicate (off)"}.get(role, role)
+        seen = "no, never seen in the 3 s observed" if s.unseen()[a] else "yes"
+        if a == s.scenario0.ego:
+            seen = "- (it is the ego)"
+        return (
+            f"**selected {rec.track_ids[a]}**: {role}, {speed} at frame {view.frame}; "
+            f"seen by the ego: {seen}"
+        )
+
+    @guarded
+    def on_story_step(self, index: int) -> None:
+        """Step ``index`` of the guided sequence (``app.story.STEPS``): its mode, rays and
+        layers; the camera stays where it is."""
+        from app.story import STEPS
+
+        step = STEPS[int(index)]
+        self.session.set_mode(step.mode)
+        self.rays_all = step.rays_all
+        for layer, on in step.layers:
+            self.layers.set_visible(layer, on)
+        if self.panels is not None:
+            self.panels.story.step = int(index)
+        self.redraw("result")
+        self._refresh_panels("layers")
+        self._refresh_panels("all")
+        self.sync_url()
+
+    @guarded
+    def on_playback_speed(self, speed: float) -> None:
+        if not 0.05 <= float(speed) <= 10.0:
+            raise ValueError(f"playback speed must be within 0.05..10, got {speed}")
+        self.speed = float(speed)
 
     @guarded(exclusive=False)
     def on_play(self, on: bool) -> None:
@@ -267,7 +365,7 @@ class ClientApp(SceneView):
             while self.playing:
                 t0 = time.perf_counter()
                 self.on_step_time(+1)
-                time.sleep(max(0.0, 0.1 - (time.perf_counter() - t0)))
+                time.sleep(max(0.0, 0.1 / self.speed - (time.perf_counter() - t0)))
         finally:
             self._player = None
 

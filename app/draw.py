@@ -14,7 +14,18 @@ from __future__ import annotations
 
 import numpy as np
 
-from app.style import COMM_PALETTE, ROLE_COLORS, class_rgba, fade, scalar_rgba
+from app.style import (
+    COMM_PALETTE,
+    FORECAST_OCCUPIED_RGBA,
+    ROLE_COLORS,
+    SDF_ALPHA,
+    SHADOW_ALPHA,
+    SHADOW_EGO_RGBA,
+    class_rgba,
+    fade,
+    scalar_rgba,
+    sdf_range,
+)
 from cobev.classes import BevClass
 
 #: Draw every n-th lidar ray (720 per sensor is more than the eye needs).
@@ -42,17 +53,19 @@ def _grid_size_m(session) -> tuple[float, float]:
 
 
 def frame(layers, view, session, show: set[int] | None = None) -> None:
-    """Boxes, rays and shadow masks at the view's frame.
+    """Boxes, rays and shadow masks at the view's frame (each re-sent only when it changed).
 
     ``show``: sensors whose rays and shadow are drawn (default: all of ``view.sensors``).
     """
     sensors = view.sensors
     show = set(sensors) if show is None else set(show)
-    colors = np.array([ROLE_COLORS[r] for r in view.roles], dtype=np.uint8).reshape(-1, 3)
-    for i, a in enumerate(sensors[1:], start=1):  # each supporter in its own colour
-        colors[view.agent_index == a] = sensor_color(i)
-    layers.draw_agents(view.xy, view.yaw, view.length, view.width, colors, view.unseen)
-
+    if layers.changed("agents", view):
+        colors = np.array([ROLE_COLORS[r] for r in view.roles], dtype=np.uint8).reshape(-1, 3)
+        for i, a in enumerate(sensors[1:], start=1):  # each supporter in its own colour
+            colors[view.agent_index == a] = sensor_color(i)
+        layers.draw_agents(view.xy, view.yaw, view.length, view.width, colors, view.unseen)
+    if not layers.changed("sensors", (view, frozenset(show))):
+        return
     rng = session.base_settings.sim.lidar.range_m
     segs, cols, imgs, poses = [], [], [], []
     for i, (a, scan, ob) in enumerate(zip(sensors, view.scans, view.observations, strict=True)):
@@ -62,32 +75,62 @@ def frame(layers, view, session, show: set[int] | None = None) -> None:
         start = np.broadcast_to(scan.sensor_pose[:2], end.shape)
         segs.append(np.stack([start, end], axis=1))
         cols.append(fade(sensor_color(i), RAY_FADE))
-        shade = (90, 90, 110, 45) if i == 0 else (*sensor_color(i), 22)
-        imgs.append(_up(class_rgba(ob.classes, {BevClass.SHADOW: shade})))
+        imgs.append(_up(class_rgba(ob.classes, {BevClass.SHADOW: shadow_rgba(i)})))
         poses.append(ob.grid_pose)
     layers.draw_rays(segs, cols)
     layers.draw_rasters("shadow", imgs, poses, _grid_size_m(session))
 
 
-def labels(layers, view, res, session) -> None:
-    """Names of the ego, its communicators (linked or not) and the nearby unseen agents."""
+def shadow_rgba(i: int) -> tuple[int, int, int, int]:
+    """Shadow colour of sensor ``i`` (the ego's grey-blue, a supporter's own colour, faint)."""
+    return SHADOW_EGO_RGBA if i == 0 else (*sensor_color(i), SHADOW_ALPHA)
+
+
+def links(layers, view, res) -> None:
+    """A line from the ego to every supporter it exchanged scores with (the "talk")."""
+    where = {int(a): i for i, a in enumerate(view.agent_index)}
+    ego = res.scenario.ego
+    segs, cols = [], []
+    order = (ego, *res.scenario.comm)
+    for a in res.links:
+        if ego in where and a in where:
+            segs.append([view.xy[where[ego]], view.xy[where[a]]])
+            cols.append(sensor_color(order.index(a)))
+    key = (np.asarray(segs).round(2).tobytes(), tuple(cols))
+    if layers.changed("links", key):
+        layers.draw_links(np.asarray(segs, dtype=float).reshape(-1, 2, 2), cols)
+
+
+def labels(layers, view, res, session, selected: int | None = None) -> None:
+    """Names of the ego, its communicators (linked or not, with their concern), the added
+    agents, the selected agent and the nearby unseen agents."""
     ids = session.recording.track_ids
     where = {int(a): i for i, a in enumerate(view.agent_index)}
-    texts, xy = [], []
-    sc = res.scenario
-    if sc.ego in where:
-        texts.append(f"ego {ids[sc.ego]}")
-        xy.append(view.xy[where[sc.ego]])
-    for a in sc.comm:
-        if a in where:
-            texts.append(f"{ids[a]}: {'linked' if a in res.links else 'not linked'}")
+    texts, xy, done = [], [], set()
+
+    def put(a: int, text: str) -> None:
+        if a in where and a not in done:
+            done.add(a)
+            texts.append(text)
             xy.append(view.xy[where[a]])
+
+    sc = res.scenario
+    if selected is not None:
+        put(selected, f"selected: {ids[selected]}")
+    put(sc.ego, f"ego {ids[sc.ego]}")
+    for a in sc.comm:
+        state = "linked" if a in res.links else "not linked"
+        w = res.concern.get(a)
+        put(a, f"{ids[a]}: {state}" + (f", concern {w:.1f}" if w is not None else ""))
+    n_base = session.base.num_agents
+    for a in range(n_base, session.recording.num_agents):
+        kind = "pedestrian" if session.recording.is_pedestrian[a] else "occluder"
+        put(a, f"{ids[a]} (added {kind})")
     if sc.ego in where:
         ego_xy = view.xy[where[sc.ego]]
         for k in np.flatnonzero(view.unseen):
             if np.linalg.norm(view.xy[k] - ego_xy) <= LABEL_UNSEEN_M:
-                texts.append(f"{ids[view.agent_index[k]]}: unseen by ego")
-                xy.append(view.xy[k])
+                put(int(view.agent_index[k]), f"{ids[view.agent_index[k]]}: never seen by ego")
     key = (tuple(texts), np.asarray(xy).round(2).tobytes())
     if layers.changed("labels", key):
         layers.draw_labels(texts, np.asarray(xy).reshape(-1, 2))
@@ -113,7 +156,7 @@ def result(layers, res, session, t: int) -> None:
                 _up(
                     class_rgba(
                         af.forecast.M[k],
-                        {BevClass.OCCUPIED: (200, 30, 30, 170), BevClass.SHADOW: (*c, 50)},
+                        {BevClass.OCCUPIED: FORECAST_OCCUPIED_RGBA, BevClass.SHADOW: (*c, 50)},
                     )
                 )
             )
@@ -121,9 +164,9 @@ def result(layers, res, session, t: int) -> None:
         layers.draw_rasters("forecast", imgs, poses, size)
     if layers.visible["sdf"] and layers.changed("sdf", (res, k)):
         af = res.forecasts[agents[0]]
-        d_max = session.base_settings.d_max_m
+        lo, hi = sdf_range(session.base_settings.d_max_m)
         layers.draw_rasters(
-            "sdf", [_up(scalar_rgba(af.sdf[k], -d_max / 4, d_max, alpha=110))], [af.pose], size
+            "sdf", [_up(scalar_rgba(af.sdf[k], lo, hi, alpha=SDF_ALPHA))], [af.pose], size
         )
     if layers.changed("candidates", res):
         ego_xy = res.forecasts[agents[0]].pose[:2]

@@ -11,6 +11,30 @@ import numpy as np
 from app.state import EditState, Placed
 from cobev.geometry import se2_matrix, transform_poses
 from cobev.scenarios.augment import Augmentation
+from cobev.scenarios.collisions import obb_overlap
+
+#: Spawn offsets tried in the ego's frame (x ahead, y left, metres), nearest first: the first
+#: one whose box (inflated by ``SPAWN_GAP_M``) overlaps no agent at frame0 is used.
+SPAWN_OFFSETS = tuple(
+    (float(x), float(y)) for x in (8.0, 20.0, 32.0, -6.0) for y in (4.5, -4.5, 10.0, -10.0)
+)
+SPAWN_GAP_M = 1.5
+
+
+def free_spawn(boxes, ego_pose, size, offsets=SPAWN_OFFSETS, gap_m: float = SPAWN_GAP_M):
+    """The first pose (world x, y, yaw = the ego's heading) at one of ``offsets`` (ego frame)
+    where a ``size`` = (length, width) box plus ``gap_m`` all round overlaps none of ``boxes``
+    (an ``AgentBoxes``); None when every offset is taken."""
+    local = np.array([[x, y, 0.0] for x, y in offsets])
+    poses = transform_poses(se2_matrix(*ego_pose), local)  # Shape: (O, 3)
+    if len(boxes.xy) == 0:
+        return poses[0]
+    hit = obb_overlap(
+        poses[:, None, :2], poses[:, None, 2], size[0] + 2 * gap_m, size[1] + 2 * gap_m,
+        boxes.xy[None], boxes.yaw[None], boxes.length[None], boxes.width[None],
+    )  # Shape: (O, K)
+    free = np.flatnonzero(~hit.any(axis=1))
+    return poses[free[0]] if len(free) else None
 
 
 def placed_from_augmentation(aug: Augmentation, origin: str = "adversarial") -> tuple[Placed, ...]:
@@ -54,12 +78,20 @@ class EditsMixin:
             n += 1
         return f"{prefix}{n}"
 
+    def _spawn(self, size) -> np.ndarray:
+        sc = self.scenario0
+        ego = self.base.state_at(sc.ego, sc.frame0)[:3]
+        pose = free_spawn(self.recording.boxes_at(int(sc.frame0)), ego, size)
+        if pose is None:
+            raise ValueError("no free spot near the ego to add an agent: move or remove one")
+        return pose
+
     def add_occluder(self, pose: np.ndarray | None = None, size=(10.0, 2.5)) -> Placed:
-        """A parked truck over the whole window, by default 8 m ahead and 4 m left of the ego."""
+        """A parked truck over the whole window, by default at the first free spot of
+        ``SPAWN_OFFSETS`` (8 m ahead and 4 m left of the ego when that is free)."""
         sc = self.scenario0
         if pose is None:
-            ego = self.base.state_at(sc.ego, sc.frame0)[:3]
-            pose = transform_poses(se2_matrix(*ego), np.array([8.0, 4.0, 0.0]))
+            pose = self._spawn(size)
         frames = sc.frames
         p = Placed(
             "occluder",
@@ -72,13 +104,26 @@ class EditsMixin:
         return p
 
     def add_pedestrian(self, pose: np.ndarray | None = None, speed_mps: float = 1.4) -> Placed:
-        """A pedestrian walking across the ego's path, by default reaching it at t = 1 s."""
+        """A pedestrian walking across the ego's path from its left, by default 1.4 m left of
+        it at t = 1 s, where the ego would be after 1 s (or farther ahead when another agent
+        stands at its frame0 spot)."""
         sc = self.scenario0
         ego = self.base.state_at(sc.ego, sc.frame0)
         speed = float(np.hypot(ego[3], ego[4]))
         if pose is None:
-            local = np.array([max(speed * 1.0, 3.0), 1.4 * 1.0, -np.pi / 2])
-            pose = transform_poses(se2_matrix(*ego[:3]), local)
+            xs = max(speed * 1.0, 3.0) + 3.0 * np.arange(8)
+            # Free spot for its frame0 position (1 s before t = 1 s, speed_mps farther left).
+            start = free_spawn(
+                self.recording.boxes_at(int(sc.frame0)),
+                ego[:3],
+                (1.0, 1.0),
+                offsets=[(float(x), 1.4 + speed_mps) for x in xs],
+            )
+            if start is None:
+                raise ValueError("no free spot near the ego to add a pedestrian")
+            local0 = se2_matrix(*ego[:3])
+            x_local = float(np.linalg.solve(local0, [start[0], start[1], 1.0])[0])
+            pose = transform_poses(local0, np.array([x_local, 1.4, -np.pi / 2]))
         frames = sc.frames
         dt = (frames - sc.plan_frames[-1]) * 0.1
         heading = np.array([np.cos(pose[2]), np.sin(pose[2])])

@@ -20,9 +20,10 @@ def table1_markdown(catalog: Catalog) -> str:
     return path.read_text() if path is not None else _NO_TABLE
 
 
-def figure4_image(catalog: Catalog) -> np.ndarray | None:
+def figure4_image(catalog: Catalog, large: bool = False) -> np.ndarray | None:
     """Figure 4 as an RGB image: ``histogram.png`` of ``cobev identify``, else drawn from the
-    catalog index (None while the index is still being built)."""
+    catalog index (None while the index is still being built); ``large``: a bigger drawing
+    with larger type, for the full-size window."""
     path = catalog.output_file("histogram.png")
     if path is not None:
         import cv2
@@ -32,10 +33,10 @@ def figure4_image(catalog: Catalog) -> np.ndarray | None:
             return img[:, :, ::-1].copy()
     if not catalog.ready:
         return None
-    return histogram_image(catalog)
+    return histogram_image(catalog, large)
 
 
-def histogram_image(catalog: Catalog) -> np.ndarray:
+def histogram_image(catalog: Catalog, large: bool = False) -> np.ndarray:
     """Counts of scenarios by candidates hitting unseen agents (log scale), original vs augmented."""
     import matplotlib
 
@@ -43,16 +44,18 @@ def histogram_image(catalog: Catalog) -> np.ndarray:
     import matplotlib.pyplot as plt
 
     rows = catalog.entries()
-    fig, axes = plt.subplots(1, 2, figsize=(6.4, 2.6), dpi=100, sharey=True)
+    size, font = ((11.0, 4.2), 12) if large else ((6.4, 2.6), 9)
+    fig, axes = plt.subplots(1, 2, figsize=size, dpi=110 if large else 100, sharey=True)
     bins = np.arange(0, 66) - 0.5
     for ax, aug, title in ((axes[0], False, "original"), (axes[1], True, "augmented")):
         x = [e.n_collide_unseen for e in rows if e.augmented == aug]
         if x:
             ax.hist(x, bins=bins, color="tab:red" if aug else "tab:blue")
             ax.set_yscale("log")
-        ax.set_title(f"{title} ({len(x)})", fontsize=9)
-        ax.set_xlabel("candidates hitting unseen agents", fontsize=8)
-    axes[0].set_ylabel("scenarios", fontsize=8)
+        ax.set_title(f"{title} ({len(x)} scenarios)", fontsize=font)
+        ax.set_xlabel("candidates hitting unseen agents", fontsize=font - 1)
+        ax.tick_params(labelsize=font - 2)
+    axes[0].set_ylabel("scenarios (log)", fontsize=font - 1)
     fig.tight_layout()
     buf = io.BytesIO()
     fig.savefig(buf, format="png")

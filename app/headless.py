@@ -87,6 +87,8 @@ class HeadlessClient:
                 now = time.perf_counter()
                 rows = []
                 for m in decode_bundle(msg):
+                    if m.get("type") == "LocalStorageGetItemRequestMessage":
+                        self._answer_storage(m)
                     props = m.get("props") if isinstance(m.get("props"), dict) else {}
                     rows.append(
                         Received(
@@ -105,6 +107,16 @@ class HeadlessClient:
                     self._cond.notify_all()
         except Exception:  # noqa: BLE001 - the connection closed
             return
+
+    def _answer_storage(self, m: dict) -> None:
+        """What a browser with empty localStorage answers (the page URL has no link)."""
+        reply = {
+            "type": "LocalStorageGetItemResponseMessage",
+            "value": None,
+            "error": None,
+            "request_uuid": m.get("request_uuid", ""),
+        }
+        self.ws.send(msgspec.msgpack.encode(reply))
 
     def wait_for(self, pred, since: float, timeout_s: float = 10.0) -> Received:
         """The first message received after ``since`` that satisfies ``pred``."""
@@ -160,3 +172,135 @@ class HeadlessClient:
     def close(self) -> None:
         self.ws.close()
         self._thread.join(timeout=5)
+
+
+# ---------------------------------------------------------------------- real browser probes
+#: Debian chromium, headless with SwiftShader WebGL (DESIGN.md section 10; never
+#: --disable-software-rasterizer: WebGL needs SwiftShader).
+CHROMIUM = "/usr/bin/chromium"
+CHROMIUM_FLAGS = (
+    "--headless",
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+    "--no-first-run",
+    "--enable-unsafe-swiftshader",
+)
+
+#: Page instrumentation, installed before viser's own scripts (``page.add_init_script``):
+#: the WebGL canvas keeps its drawing buffer (so it can be read back between frames), trusted
+#: input events are time-stamped, and ``__cobevArm`` watches every animation frame for the
+#: first one whose pixels differ from a snapshot taken when armed (at half resolution).
+PROBE_JS = r"""
+(() => {
+  const getContext = HTMLCanvasElement.prototype.getContext;
+  HTMLCanvasElement.prototype.getContext = function (type, attrs) {
+    if (type === "webgl2" || type === "webgl")
+      attrs = Object.assign({}, attrs || {}, { preserveDrawingBuffer: true });
+    return getContext.call(this, type, attrs);
+  };
+  window.__cobevInput = 0;
+  for (const ev of ["pointerdown", "keydown", "pointermove"])
+    window.addEventListener(ev, (e) => { if (e.isTrusted) window.__cobevInput = performance.now(); }, true);
+  const sceneCanvas = () =>
+    (window.__viserMutable && window.__viserMutable.canvas) ||
+    [...document.querySelectorAll("canvas")].sort(
+      (a, b) => b.clientWidth * b.clientHeight - a.clientWidth * a.clientHeight)[0];
+  window.__cobevCanvas = sceneCanvas;
+  const grab = (st) => {
+    st.ctx.globalCompositeOperation = "copy";  // replace, never blend with the last grab
+    st.ctx.drawImage(st.src, 0, 0, st.w, st.h);
+    return new Uint32Array(st.ctx.getImageData(0, 0, st.w, st.h).data.buffer.slice(0));
+  };
+  // mask: null, or [cx, cy, r] in CSS pixels: changes inside the disc are ignored.
+  window.__cobevArm = (mask, minPixels) => {
+    const src = sceneCanvas();
+    const scale = 0.5;
+    const w = Math.max(1, Math.floor(src.clientWidth * scale));
+    const h = Math.max(1, Math.floor(src.clientHeight * scale));
+    const c = document.createElement("canvas");
+    c.width = w; c.height = h;
+    const st = { src, w, h, ctx: c.getContext("2d", { willReadFrequently: true }) };
+    const base = grab(st);
+    const m = mask ? mask.map((v) => v * scale) : null;
+    window.__cobevChanged = null;
+    window.__cobevLastChange = null;
+    const armed = performance.now();
+    const tick = (now) => {
+      if (performance.now() - armed > 15000) return;
+      const cur = grab(st);
+      let n = 0;
+      for (let i = 0; i < cur.length; i++) {
+        if (cur[i] === base[i]) continue;
+        if (m) { const x = i % w, y = (i / w) | 0; if ((x - m[0]) ** 2 + (y - m[1]) ** 2 < m[2] ** 2) continue; }
+        n++;
+      }
+      if (n >= (minPixels || 20)) {
+        if (window.__cobevChanged === null) window.__cobevChanged = performance.now();
+        window.__cobevLastChange = performance.now();
+      }
+      if (window.__cobevChanged === null || performance.now() - window.__cobevChanged < 3000)
+        requestAnimationFrame(tick);
+    };
+    requestAnimationFrame(tick);
+    return armed;
+  };
+  // Scene point (viser world frame) -> CSS pixels of the canvas, through the rendered camera.
+  // viser's world (z up) sits under a root rotation in three.js (y up): a top-level node with
+  // an identity pose (``ref``, default the candidates) carries that transform.
+  window.__cobevProject = (x, y, z, ref) => {
+    const m = window.__viserMutable;
+    const cam = m.camera;
+    cam.updateMatrixWorld();
+    const r0 = m.nodeRefFromName[ref || "/candidates/all"];
+    const obj = r0 && r0.current !== undefined ? r0.current : r0;
+    const v = new cam.position.constructor(x, y, z);
+    if (obj && obj.matrixWorld) { obj.updateWorldMatrix(true, false); v.applyMatrix4(obj.matrixWorld); }
+    v.project(cam);
+    const r = sceneCanvas().getBoundingClientRect();
+    return [r.left + (v.x + 1) / 2 * r.width, r.top + (1 - v.y) / 2 * r.height, v.z];
+  };
+})();
+"""
+
+
+def launch_chromium(playwright, width: int = 1400, height: int = 900):
+    """(browser, page) of Debian's headless chromium with :data:`PROBE_JS` installed."""
+    browser = playwright.chromium.launch(executable_path=CHROMIUM, args=list(CHROMIUM_FLAGS))
+    page = browser.new_page(viewport={"width": width, "height": height})
+    page.add_init_script(PROBE_JS)
+    return browser, page
+
+
+def first_changed_pixels(page, act, mask=None, timeout_s: float = 15.0) -> dict:
+    """Arm the pixel watcher, run ``act()`` (a real input through playwright), and return the
+    milliseconds from the input event to the first frame with changed pixels (``pixels_ms``)
+    and to the last change seen within 1 s of it (``settled_ms``). ``mask``: [x, y, r] CSS
+    pixels whose changes are ignored (a gizmo the browser moves by itself)."""
+    page.evaluate("([m]) => window.__cobevArm(m, 20)", [mask])
+    act()
+    page.wait_for_function("() => window.__cobevChanged !== null", timeout=timeout_s * 1000)
+    time.sleep(1.0)
+    t_in, t_px, t_last = page.evaluate(
+        "() => [window.__cobevInput, window.__cobevChanged, window.__cobevLastChange]"
+    )
+    return {"pixels_ms": t_px - t_in, "settled_ms": t_last - t_in}
+
+
+def wait_still(page, quiet_s: float = 0.8, timeout_s: float = 20.0) -> None:
+    """Wait until the canvas has not changed for ``quiet_s`` (nothing left to render)."""
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < timeout_s:
+        page.evaluate("() => window.__cobevArm(null, 1)")
+        time.sleep(quiet_s)
+        if page.evaluate("() => window.__cobevChanged === null"):
+            return
+    raise TimeoutError(f"the canvas kept changing for {timeout_s} s")
+
+
+def project(page, xyz) -> tuple[float, float]:
+    """CSS pixel of a scene point (viser's scene frame) through the browser's own camera."""
+    x, y, _ = page.evaluate("([p]) => window.__cobevProject(p[0], p[1], p[2])", [list(xyz)])
+    return float(x), float(y)

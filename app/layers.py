@@ -87,6 +87,8 @@ class Layers:
         return np.asarray(xy, dtype=np.float64) - self.origin
 
     def _segments(self, name: str, segs, colors, thickness: float, dz: float = 0.0) -> None:
+        """One line-segment node; an existing node gets its points and colours updated in
+        place (the browser keeps the node, no remount)."""
         layer = name.split("/")[1]
         if len(segs) == 0:  # viser needs at least one segment; draw a hidden dummy
             segs = np.zeros((1, 2, 2))
@@ -97,12 +99,18 @@ class Layers:
         colors = np.asarray(colors, dtype=np.uint8)
         if colors.ndim == 2:  # (N, 3) per segment -> (N, 2, 3)
             colors = np.repeat(colors[:, None], 2, axis=1)
+        points = lift(self.local(segs), Z[layer] + dz)
+        handle = self.handles.get(name)
+        if handle is not None:
+            if handle.points.shape != points.shape or not np.array_equal(handle.points, points):
+                handle.points = points
+            if handle.colors.shape != colors.shape or not np.array_equal(handle.colors, colors):
+                handle.colors = colors
+            if handle.visible != visible:
+                handle.visible = visible
+            return
         handle = self.scene.add_line_segments(
-            name,
-            lift(self.local(segs), Z[layer] + dz),
-            colors,
-            thickness=thickness,
-            visible=visible,
+            name, points, colors, thickness=thickness, visible=visible
         )
         self._put(name, handle)
 
@@ -133,21 +141,38 @@ class Layers:
             pos = np.zeros((k, 3), np.float32)
             pos[:, :2] = self.local(xy)
             scales = np.stack([length, width, np.full(k, BOX_HEIGHT_M)], -1).astype(np.float32)
-            handle = self.scene.add_batched_meshes_simple(
-                "/agents/boxes",
-                CUBE_V,
-                CUBE_F,
-                yaw_wxyz(yaw).astype(np.float32),
-                pos,
-                batched_scales=scales,
-                batched_colors=np.asarray(colors, np.uint8),
-                flat_shading=True,
-                cast_shadow=False,
-                receive_shadow=False,
-                lod="off",
-                visible=self.visible["agents"],
-            )
-            self._put("/agents/boxes", handle)
+            wxyz = yaw_wxyz(yaw).astype(np.float32)
+            cols = np.asarray(colors, np.uint8)
+            handle = self.handles.get("/agents/boxes")
+            if handle is not None and len(handle.batched_positions) == k:
+                # Same agents present: update the instances in place (a time step).
+                for prop, value in (
+                    ("batched_positions", pos),
+                    ("batched_wxyzs", wxyz),
+                    ("batched_scales", scales),
+                    ("batched_colors", cols),
+                ):
+                    if not np.array_equal(getattr(handle, prop), value):
+                        setattr(handle, prop, value)
+                handle.visible = self.visible["agents"]
+            else:
+                if handle is not None:
+                    handle.remove()
+                handle = self.scene.add_batched_meshes_simple(
+                    "/agents/boxes",
+                    CUBE_V,
+                    CUBE_F,
+                    wxyz,
+                    pos,
+                    batched_scales=scales,
+                    batched_colors=cols,
+                    flat_shading=True,
+                    cast_shadow=False,
+                    receive_shadow=False,
+                    lod="off",
+                    visible=self.visible["agents"],
+                )
+                self._put("/agents/boxes", handle)
         elif "/agents/boxes" in self.handles:
             self.handles["/agents/boxes"].visible = False
         outline = box_outline_segments(xy, yaw, length, width) if k else np.zeros((0, 5, 2, 2))
@@ -165,21 +190,33 @@ class Layers:
         self._segments("/agents/unseen", ring, _tile(UNSEEN_COLOR, len(ring)), 0.3, 0.05)
 
     def draw_labels(self, texts: Sequence[str], xy: np.ndarray) -> None:
-        """Text labels (a handful: the ego, the communicators, unseen agents) at world points."""
-        self._clear("/labels/")
-        for i, (text, p) in enumerate(zip(texts, np.asarray(xy).reshape(-1, 2), strict=True)):
+        """Text labels (a handful: the ego, the communicators, unseen and added agents) at
+        world points; existing labels are updated in place, extra ones removed."""
+        xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
+        for name in [n for n in self.handles if n.startswith("/labels/")]:
+            if int(name.rsplit("/", 1)[1]) >= len(texts):
+                self.handles.pop(name).remove()
+        for i, (text, p) in enumerate(zip(texts, xy, strict=True)):
             pos = np.zeros(3)
             pos[:2] = self.local(p)
             pos[2] = Z["labels"]
+            name = f"/labels/{i}"
+            handle = self.handles.get(name)
+            if handle is not None:
+                if handle.text != text:
+                    handle.text = text
+                if not np.allclose(handle.position, pos, atol=1e-3):
+                    handle.position = pos
+                continue
             handle = self.scene.add_label(
-                f"/labels/{i}",
+                name,
                 text,
                 position=pos,
                 font_screen_scale=0.8,
                 anchor="bottom-left",
                 visible=self.visible["labels"],
             )
-            self._put(f"/labels/{i}", handle)
+            self._put(name, handle)
 
     def draw_rays(
         self, segments: Sequence[np.ndarray], colors: Sequence[tuple[int, int, int]]
@@ -215,19 +252,32 @@ class Layers:
             pos = np.zeros(3)
             pos[:2] = self.local(np.asarray(pose[:2]))
             pos[2] = Z[layer] - 0.005 * i
+            name = f"/{layer}/{i}"
+            wxyz = yaw_wxyz(float(pose[2]))
+            handle = self.handles.get(name)
+            if handle is not None:  # one textured quad per raster, its texture replaced
+                if not np.array_equal(handle.image, img):
+                    handle.image = np.ascontiguousarray(img)
+                if not np.allclose(handle.position, pos, atol=1e-4):
+                    handle.position = pos
+                if not np.allclose(handle.wxyz, wxyz, atol=1e-7):
+                    handle.wxyz = wxyz
+                if handle.visible != self.visible[layer]:
+                    handle.visible = self.visible[layer]
+                continue
             handle = self.scene.add_image(
-                f"/{layer}/{i}",
+                name,
                 np.ascontiguousarray(img),
                 render_width=size_m[1],
                 render_height=size_m[0],
                 format="png",
-                wxyz=yaw_wxyz(float(pose[2])),
+                wxyz=wxyz,
                 position=pos,
                 cast_shadow=False,
                 receive_shadow=False,
                 visible=self.visible[layer],
             )
-            self._put(f"/{layer}/{i}", handle)
+            self._put(name, handle)
 
     def draw_candidates(
         self,
@@ -274,6 +324,11 @@ class Layers:
         self._segments("/candidates/topk", top_segs, np.repeat(colors[top], t, axis=0), 0.18, 0.08)
         best = segs[[chosen]].reshape(-1, 2, 2) if chosen is not None else np.zeros((0, 2, 2))
         self._segments("/candidates/chosen", best, _tile(CHOSEN_COLOR, len(best)), 0.38, 0.12)
+
+    def draw_links(self, segments: np.ndarray, colors) -> None:
+        """Communication links: (L, 2, 2) world segments ego -> supporter, in its colour."""
+        cols = np.asarray(colors, np.uint8).reshape(-1, 3)
+        self._segments("/links/all", np.asarray(segments).reshape(-1, 2, 2), cols, 0.5)
 
     def clear_layer(self, layer: str) -> None:
         """Remove every node of a layer (e.g. when the data for it is missing)."""

@@ -50,6 +50,7 @@ class Session(EditsMixin):
         self.lock = threading.RLock()
         self.entry: ScenarioEntry | None = None
         self.undo_stack: list[EditState] = []
+        self.redo_stack: list[EditState] = []
         self.t = 0
         self._recordings: dict[tuple, tuple[tuple[Placed, ...], Recording]] = {}
         self._last_tag: str | None = None
@@ -75,6 +76,7 @@ class Session(EditsMixin):
             placed = placed_from_augmentation(twin) if twin is not None else ()
             self.state = EditState(comm=tuple(self.scenario0.comm), placed=placed)
             self.undo_stack.clear()
+            self.redo_stack.clear()
             self.cache.clear()
             self._recordings.clear()
             self.t = 0
@@ -129,17 +131,33 @@ class Session(EditsMixin):
             self.base_settings, mode=s.mode, selection=s.selection, extraction=s.extraction
         )
 
-    def result(self, all_modes: bool = True) -> ScenarioResult:
+    def result(self, all_modes: bool = True, mode: str | None = None) -> ScenarioResult:
         """The pipeline's result for the current state (stages memoised in ``self.cache``).
 
         ``all_modes=False`` computes only the chosen mode (what the scene shows); the results
-        panel then asks for every mode, reusing the cached forecasts and scores.
+        panel then asks for every mode, reusing the cached forecasts and scores. ``mode``:
+        another mode's decision on the same state (the story banner names each mode's plan).
         """
         with self.lock:
             rec, sc = self.recording, self.scenario
             st = replace(self.settings, all_modes=all_modes)
+            if mode is not None:
+                st = replace(st, mode=mode)
             key = ("result", rec, sc.comm, st)
             return self.cache.get(key, lambda: run_scenario(rec, self.roadmap, sc, st, self.cache))
+
+    def collisions(self):
+        """``CollisionResult`` of the ego's candidates in the edited recording (which agent
+        each candidate hits, and when)."""
+        from cobev.scenarios.identify import scenario_collisions
+
+        with self.lock:
+            rec, sc = self.recording, self.scenario
+            cands = self.base_settings.candidates
+            return self.cache.get(
+                ("story-collide", rec, sc.ego, int(sc.frame0), cands),
+                lambda: scenario_collisions(rec, sc, cands),
+            )
 
     def unseen(self) -> np.ndarray:
         """(A,) bool over the edited recording: agents the ego saw at no observation frame."""
@@ -215,6 +233,7 @@ class Session(EditsMixin):
                 if tag is None or tag != self._last_tag:
                     self.undo_stack.append(self.state)
                     del self.undo_stack[:-100]
+                self.redo_stack.clear()
                 self.state = new
             self._last_tag = tag
             return self.state
@@ -228,9 +247,25 @@ class Session(EditsMixin):
         with self.lock:
             if not self.undo_stack:
                 return False
+            self.redo_stack.append(self.state)
             self.state = self.undo_stack.pop()
             self._last_tag = None
             return True
+
+    def redo(self) -> bool:
+        """Re-apply the last undone edit state; False when there is nothing to redo."""
+        with self.lock:
+            if not self.redo_stack:
+                return False
+            self.undo_stack.append(self.state)
+            self.state = self.redo_stack.pop()
+            self._last_tag = None
+            return True
+
+    def restore(self, state: EditState, t: int) -> None:
+        """Make ``state`` current at time offset ``t`` (a shared link), as one undoable edit."""
+        self._push(state)
+        self.set_time(t)
 
     def set_time(self, t: int) -> int:
         self.t = int(np.clip(int(t), T_MIN, T_MAX))

@@ -20,6 +20,7 @@ LAYERS = (
     "forecast",
     "sdf",
     "candidates",
+    "links",
 )
 
 #: Layers hidden until the user switches them on (they cover the others).
@@ -41,6 +42,21 @@ COMM_PALETTE = ((40, 110, 230), (150, 60, 200), (215, 170, 0), (30, 170, 180), (
 CHOSEN_COLOR = (0, 90, 255)
 TOPK_COLOR = (25, 25, 25)
 COLLIDE_COLOR = (200, 0, 0)
+#: Shadow (occluded, in range) of the ego, and the alpha of a supporter's shadow (its colour).
+SHADOW_EGO_RGBA = (90, 90, 110, 45)
+SHADOW_ALPHA = 22
+#: Forecast OCCUPIED cells (a forecast's SHADOW cells take the agent's colour, alpha 50).
+FORECAST_OCCUPIED_RGBA = (200, 30, 30, 170)
+FORECAST_SHADOW_ALPHA = 50
+#: Alpha of the SDF costmap raster.
+SDF_ALPHA = 110
+#: Candidate-score ramp by rank: worst, middle, best.
+SCORE_RAMP = ((215, 35, 35), (240, 170, 30), (30, 160, 60))
+
+
+def sdf_range(d_max_m: float) -> tuple[float, float]:
+    """(low, high) metres of the SDF colour scale (red at low, green at high)."""
+    return (-d_max_m / 4, d_max_m)
 
 #: Map way type -> (colour, thickness m).
 LANE_STYLE = {
@@ -64,6 +80,7 @@ Z = {
     "rays": 0.02,
     "agents": 0.0,
     "candidates": 0.4,
+    "links": 0.6,
     "labels": 1.0,
 }
 #: Boxes are flat slabs: the view is top-down, a tall box only hides its neighbours.
@@ -139,7 +156,7 @@ def score_colors(scores: np.ndarray) -> np.ndarray:
         return np.tile(np.array([[120, 120, 120]], np.uint8), (len(scores), 1))
     ranks = np.argsort(np.argsort(np.where(finite, scores, -np.inf), kind="stable"), kind="stable")
     s = ranks / max(len(scores) - 1, 1)
-    red, amber, green = np.array([215, 35, 35]), np.array([240, 170, 30]), np.array([30, 160, 60])
+    red, amber, green = (np.array(c) for c in SCORE_RAMP)
     lo = (s < 0.5)[:, None]
     u = np.where(s < 0.5, 2 * s, 2 * s - 1)[:, None]
     out = np.where(lo, red + u * (amber - red), amber + u * (green - amber))

@@ -13,21 +13,25 @@ import numpy as np
 import viser
 
 from app import draw
-from app.layers import Layers, yaw_wxyz
+from app.camera import TopDown, Viewport, fit_top_down
+from app.layers import BOX_HEIGHT_M, Layers, yaw_wxyz
 
 log = logging.getLogger("cobev.app")
 
 #: Vertical field of view assumed before the browser reports its camera.
 CAMERA_FOV_RAD = 0.9
-#: Share of the page width the scene gets (the control panel covers the right of the page).
-SCENE_SHARE = 0.72
+#: The first framing is repeated after this long (the browser's first report can win).
+REFRAME_S = 1.5
+#: Camera reports within this long after a pose was sent are its echo, not a user move.
+ECHO_S = 0.4
 #: The results panel waits for this long without a new edit (a drag) before it recomputes.
 PANEL_DEBOUNCE_S = 0.15
 
 
 class SceneView:
     """Redraw, camera and gizmo methods of ``ClientApp`` (needs ``session``, ``client``,
-    ``layers``, ``panels``, ``lock``, ``timings``, ``follow_ego``, ``rays_all``, ``_gizmos``)."""
+    ``layers``, ``panels``, ``lock``, ``timings``, ``follow_ego``, ``rays_all``, ``_gizmos``,
+    ``user_camera``, ``selected`` and ``on_select_at``)."""
 
     # ------------------------------------------------------------------ results panel
     def _refresh_panels(self, what: str = "all") -> None:
@@ -61,6 +65,7 @@ class SceneView:
                 with self.lock:
                     if self.panels is not None:
                         self.panels.refresh("result")
+                        self.sync_url()  # the address bar follows every edit
             except Exception as exc:  # noqa: BLE001 - keep the worker alive
                 log.warning("results panel refresh failed: %s", exc)
 
@@ -74,7 +79,9 @@ class SceneView:
 
     # ------------------------------------------------------------------ drawing
     def redraw(self, what: str = "all") -> None:
-        """Redraw the scene for the session's state: ``all``, ``result`` or ``frame``."""
+        """Redraw the scene for the session's state: ``all`` (a new scenario: every layer and
+        the camera), ``result`` (an edit) or ``frame`` (a time step). Layers whose content did
+        not change are not re-sent (``Layers.changed``)."""
         t0 = time.perf_counter()
         s = self.session
         with s.lock:
@@ -83,19 +90,23 @@ class SceneView:
             show = set(view.sensors) if self.rays_all else {s.scenario0.ego, *result.links}
             with self.client.atomic():
                 if what == "all" or self.layers is None:
-                    self._reset_layers(result)
+                    self._reset_layers()
                 draw.frame(self.layers, view, s, show)
                 draw.result(self.layers, result, s, view.t)
-                draw.labels(self.layers, view, result, s)
+                draw.links(self.layers, view, result)
+                draw.labels(self.layers, view, result, s, getattr(self, "selected", None))
                 if what != "frame":
                     self._sync_gizmos()
+                if what == "all":
+                    self._follow_xy = None
+                    self.frame_camera("ego")
                 if self.follow_ego and s.scenario0.ego in view.agent_index:
-                    self._camera_on(view.xy[list(view.agent_index).index(s.scenario0.ego)])
+                    self._follow(view.xy[list(view.agent_index).index(s.scenario0.ego)])
         self.timings[what] = time.perf_counter() - t0
         if what != "frame":
             self._refresh_panels("result")
 
-    def _reset_layers(self, result=None) -> None:
+    def _reset_layers(self) -> None:
         s = self.session
         visible = self.layers.visible if self.layers is not None else None
         if self.layers is not None:
@@ -107,41 +118,72 @@ class SceneView:
         if visible:
             self.layers.visible.update(visible)
         self.layers.draw_map(s.roadmap.boundaries)
-        self.frame_camera(result)
 
-    def frame_camera(self, result=None) -> None:
-        """Top-down view of the ego, its communicators and its candidates, left of the panel."""
+    def _on_agent_click(self, event) -> None:
+        """A click on the canvas: the agent where the click's ray meets the boxes' top face is
+        selected (nothing near: the selection is cleared)."""
+        if event.ray_origin is None or event.ray_direction is None or self.layers is None:
+            return
+        o, d = np.asarray(event.ray_origin, float), np.asarray(event.ray_direction, float)
+        if abs(d[2]) < 1e-9:
+            return
+        k = (BOX_HEIGHT_M - o[2]) / d[2]  # the boxes' top face
+        hit = self.layers.origin + (o + k * d)[:2]
+        self.on_select_at(float(hit[0]), float(hit[1]))
+
+    # ------------------------------------------------------------------ camera
+    def framing_points(self, what: str = "ego") -> np.ndarray:
+        """World points a preset frames: ``ego`` = the ego now, the ends of its candidates and
+        its communicators (switched on); ``scene`` = the map's bounds."""
         s = self.session
-        sc, f0 = s.scenario0, s.scenario0.frame0
-        pts = [s.base.state_at(a, f0)[:2] for a in (sc.ego, *s.state.comm)]
-        if result is not None:
-            pts += list(result.candidates_world[:, -1, :2])
-        pts = np.asarray(pts)
-        lo, hi = pts.min(axis=0) - 10.0, pts.max(axis=0) + 10.0
-        centre = 0.5 * (lo + hi)
-        aspect = float(getattr(self.client.camera, "aspect", 1.6) or 1.6)
-        half_y = max(0.5 * (hi[1] - lo[1]), 0.5 * (hi[0] - lo[0]) / (aspect * SCENE_SHARE), 22.0)
-        height = half_y / np.tan(self._fov() / 2)
-        # Put the centre in the middle of the uncovered part of the page.
-        shift = (1.0 - SCENE_SHARE) / 2 * (2 * half_y * aspect)
-        self._cam_target = (centre + [shift, 0.0], height)
-        self._camera_on(*self._cam_target)
+        if what == "scene":
+            xmin, ymin, xmax, ymax = s.roadmap.bounds
+            return np.array([[xmin, ymin], [xmax, ymax]], dtype=float)
+        sc, frame = s.scenario0, s.scenario0.frame0 + s.t
+        rec = s.recording
+        pts = []
+        for a in (sc.ego, *s.state.comm):
+            st = rec.state_at(a, int(frame))
+            st = st if st is not None else rec.state_at(a, int(sc.frame0))
+            if st is not None:
+                pts.append(st[:2])
+        pts += list(s.result(all_modes=False).candidates_world[:, -1, :2])
+        return np.asarray(pts, dtype=float)
+
+    def viewport(self) -> Viewport:
+        """The browser's canvas as last reported (a 1400 x 900 guess before the first report)."""
+        cam = self.client.camera
+        try:
+            w, h = float(cam.image_width), float(cam.image_height)
+        except (AssertionError, AttributeError):
+            w = h = 0.0
+        return Viewport(w if w > 0 else 1400.0, h if h > 0 else 900.0)
+
+    def frame_camera(self, what: str = "ego") -> TopDown:
+        """Top-down view of a preset (``ego`` or ``scene``), fitted beside the panels; the
+        user's own camera moves count again only from now on."""
+        with self.lock:
+            pts = self.layers.local(self.framing_points(what))
+            cam = fit_top_down(pts, self.viewport(), self._fov())
+            self._framing = what
+            self._put_camera(cam)
         if not getattr(self, "_framed", False):
-            # The browser's first camera report can land after this and win: frame once more
-            # (with whatever scenario is open by then).
+            # The browser's first camera report can land after this and overwrite it: frame
+            # once more unless the user has moved the camera by then.
             self._framed = True
-            timer = threading.Timer(1.5, self._reframe)
+            timer = threading.Timer(REFRAME_S, self._reframe)
             timer.daemon = True
             timer.start()
+        return cam
 
     def _reframe(self) -> None:
-        if self.panels is not None or self.ready:
-            try:
-                with self.lock:
-                    if not getattr(self, "closed", False):
-                        self._camera_on(*self._cam_target)
-            except Exception:  # noqa: BLE001 - the client may have left meanwhile
-                log.debug("re-framing a closed client skipped")
+        try:
+            with self.lock:
+                if getattr(self, "closed", False) or self.user_camera or self.layers is None:
+                    return
+                self.frame_camera(getattr(self, "_framing", "ego"))
+        except Exception:  # noqa: BLE001 - the client may have left meanwhile
+            log.debug("re-framing a closed client skipped")
 
     def _fov(self) -> float:
         try:
@@ -149,15 +191,49 @@ class SceneView:
         except (AssertionError, AttributeError):  # no camera reported yet
             return CAMERA_FOV_RAD
 
-    def _camera_on(self, xy, height: float | None = None) -> None:
-        if xy is None or self.layers is None:
+    def _put_camera(self, cam: TopDown) -> None:
+        """Send a top-down pose: position first (viser moves the look-at point with it), then
+        the look-at point, so the view ends straight down, north up."""
+        c = self.client.camera
+        look = (float(cam.look_at[0]), float(cam.look_at[1]), 0.0)
+        c.up_direction = (0.0, 1.0, 0.0)
+        c.position = tuple(float(v) for v in cam.position)
+        c.look_at = look
+        self._cam_sent = (np.array(cam.position), np.array(look), time.monotonic())
+        self.user_camera = False
+
+    def _on_camera(self, camera) -> None:
+        """A camera report from the browser: the user moved the view unless it is the echo of
+        the pose last sent."""
+        sent = getattr(self, "_cam_sent", None)
+        if sent is None:
             return
-        p = self.layers.local(np.asarray(xy))
-        cam = self.client.camera
-        h = height if height is not None else max(float(cam.position[2] - cam.look_at[2]), 10.0)
-        cam.up_direction = (0.0, 1.0, 0.0)
-        cam.look_at = (float(p[0]), float(p[1]), 0.0)
-        cam.position = (float(p[0]), float(p[1]) - 0.01, h)
+        pos, look, t = sent
+        if time.monotonic() - t < ECHO_S:
+            return
+        moved = np.linalg.norm(np.asarray(camera.position) - pos) > 0.5 or (
+            np.linalg.norm(np.asarray(camera.look_at) - look) > 0.5
+        )
+        if moved:
+            self.user_camera = True
+
+    def _follow(self, ego_xy) -> None:
+        """Keep the ego where it is on screen: move the camera by the ego's displacement
+        (the user's zoom is kept)."""
+        p = self.layers.local(np.asarray(ego_xy, dtype=float))
+        last = getattr(self, "_follow_xy", None)
+        self._follow_xy = p
+        if last is None:
+            return
+        d = p - last
+        if not np.any(np.abs(d) > 1e-6):
+            return
+        c = self.client.camera
+        pos = np.asarray(c.position, dtype=float) + [d[0], d[1], 0.0]
+        look = np.asarray(c.look_at, dtype=float) + [d[0], d[1], 0.0]
+        c.position = tuple(pos)
+        c.look_at = tuple(look)
+        self._cam_sent = (pos, look, time.monotonic())
 
     def _sync_gizmos(self) -> None:
         """One transform control per placed agent, at its frame0 pose."""
@@ -182,9 +258,12 @@ class SceneView:
                 )
                 g.on_update(functools.partial(self._on_gizmo_event, i))
                 self._gizmos[i] = g
-            else:
-                self._gizmos[i].position = pos
-                self._gizmos[i].wxyz = yaw_wxyz(pose[2])
+            else:  # only when it differs: an echo would fight the user's drag
+                g = self._gizmos[i]
+                if not np.allclose(g.position, pos, atol=1e-4):
+                    g.position = pos
+                if not np.allclose(g.wxyz, yaw_wxyz(pose[2]), atol=1e-6):
+                    g.wxyz = yaw_wxyz(pose[2])
 
     def _on_gizmo_event(self, index: int, event) -> None:
         g = event.target
@@ -194,3 +273,24 @@ class SceneView:
         w, _, _, z = (float(v) for v in g.wxyz)
         x, y = self.layers.origin + np.asarray(g.position[:2], dtype=float)
         self.on_drag_placed(index, float(x), float(y), 2.0 * np.arctan2(z, w))
+
+
+#: A click farther than this from every agent's box selects nothing.
+PICK_RADIUS_M = 2.0
+
+
+def pick_agent(view, xy: np.ndarray) -> int | None:
+    """The agent whose box (at the view's frame) contains ``xy`` (the smallest when boxes
+    overlap), else the one whose centre is nearest within ``PICK_RADIUS_M``; None otherwise."""
+    if len(view.agent_index) == 0:
+        return None
+    d = np.asarray(xy, dtype=float) - view.xy  # Shape: (K, 2)
+    c, s = np.cos(view.yaw), np.sin(view.yaw)
+    along, across = c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1]
+    inside = (np.abs(along) <= view.length / 2) & (np.abs(across) <= view.width / 2)
+    if inside.any():
+        k = np.flatnonzero(inside)[np.argmin((view.length * view.width)[inside])]
+        return int(view.agent_index[k])
+    dist = np.hypot(d[:, 0], d[:, 1])
+    k = int(np.argmin(dist))
+    return int(view.agent_index[k]) if dist[k] <= PICK_RADIUS_M else None

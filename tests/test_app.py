@@ -112,7 +112,7 @@ def test_gizmo_drag_message_moves_the_occluder(client_app):
     pos = np.asarray(app._gizmos[0].position) + [2.0, 0.0, 0.0]
     yaw = 0.3
     t = c.drag(gizmo.name, pos, (np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)), gizmo.owner)
-    c.node_received("/candidates/all", t)
+    c.node_received("/agents/boxes", t)  # the moved occluder's box, updated in place
     after = app.session.state.placed[0].pose_at(FRAME0)
     assert after[0] == pytest.approx(before[0] + 2.0, abs=1e-3)
     assert after[2] == pytest.approx(yaw, abs=1e-3)

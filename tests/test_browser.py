@@ -1,8 +1,16 @@
-"""Real-browser test: Debian chromium (headless, SwiftShader WebGL) driven by playwright.
+"""Real-browser tests: Debian chromium (headless, SwiftShader WebGL) driven by playwright,
+through the dashboard's own GUI.
 
-Loads the dashboard, waits for the scene, toggles a communicator and switches the fusion mode by
-clicking the real controls, checks the server-side state and the scene changed, and keeps a
-screenshot. Skipped when /usr/bin/chromium or playwright is missing.
+One browser and one dashboard serve the whole module (module-scoped fixture). The catalog holds
+two hand-made scenes: the story scene of ``conftest._hidden_pedestrian_tracks`` (a truck hides a
+pedestrian who steps into the ego's lane; a parked car sees it: the blind ego's plan hits the
+pedestrian, fusion avoids it) and the two-lane road of ``test_app_scene``. Checked: the opening
+scenario is chosen by outcome and framed (the ego's pixels inside the part of the canvas the
+panels leave free, after every load), the outcome banner and the legend on the canvas, the
+guided sequence, filters that never desynchronise the dropdown, numeric edits, click-to-select,
+undo / redo, follow-ego and the framing presets, and the URL that restores the view.
+
+Skipped when /usr/bin/chromium or playwright is missing.
 """
 
 from __future__ import annotations
@@ -10,23 +18,25 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
-from test_app_scene import TEST_SETTINGS, ego_entry, free_port, road_catalog
+from conftest import _hidden_pedestrian_tracks, _recording_from_tracks
+from test_app_scene import TEST_SETTINGS, free_port, road_catalog
 
-CHROMIUM = Path("/usr/bin/chromium")
-#: DESIGN.md section 10 (never --disable-software-rasterizer: WebGL needs SwiftShader).
-CHROMIUM_FLAGS = [
-    "--headless",
-    "--no-sandbox",
-    "--disable-gpu",
-    "--disable-background-networking",
-    "--disable-component-update",
-    "--disable-sync",
-    "--no-first-run",
-    "--enable-unsafe-swiftshader",
-]
+from app.camera import Viewport
+from app.catalog import Catalog, InMemorySource
+from app.headless import CHROMIUM, launch_chromium, project, wait_still
+from app.style import BOX_HEIGHT_M
+from cobev.data import LaneBoundary, Lanelet, RoadMap
+from cobev.pipeline import MODE_LABELS
 
 pytestmark = pytest.mark.browser
+STORY = "TEST_Story"
+VIEW = (1400, 900)
+
+
+def node_js(name: str) -> str:
+    return f"() => window.__viserMutable?.nodeRefFromName?.[{name!r}] !== undefined"
 
 
 def wait_until(pred, timeout_s: float = 20.0, what: str = "condition") -> None:
@@ -37,120 +47,301 @@ def wait_until(pred, timeout_s: float = 20.0, what: str = "condition") -> None:
         time.sleep(0.05)
 
 
-def node_js(name: str) -> str:
-    return f"() => window.__viserMutable?.nodeRefFromName?.[{name!r}] !== undefined"
+def story_source() -> InMemorySource:
+    rec = _recording_from_tracks(_hidden_pedestrian_tracks(), scene=STORY)
+    xs = np.array([-40.0, 60.0])
+
+    def line(y: float) -> np.ndarray:
+        return np.stack([xs, np.full(2, y)], axis=1)
+
+    rm = RoadMap(
+        STORY,
+        (
+            LaneBoundary("1", "curbstone", "low", line(-3.5)),
+            LaneBoundary("2", "line_thin", "dashed", line(1.75)),
+            LaneBoundary("3", "curbstone", "low", line(7.0)),
+        ),
+        (Lanelet("10", "road", line(1.75), line(-3.5)),),
+    )
+    return InMemorySource({STORY: (rm, {"000": rec})}, name="story")
 
 
-@pytest.fixture()
-def browser_page():
-    if not CHROMIUM.exists():
+def demo_catalog() -> Catalog:
+    return Catalog([story_source(), road_catalog().sources[0]])
+
+
+@pytest.fixture(scope="module")
+def demo():
+    """(dashboard, browser, page, app) shared by the module, on the opening scenario."""
+    if not Path(CHROMIUM).exists():
         pytest.skip(f"{CHROMIUM} not installed (apt-get install -y chromium)")
     sync_api = pytest.importorskip("playwright.sync_api")
+    from app.server import Dashboard
+
+    dash = Dashboard(demo_catalog(), port=free_port(), settings=TEST_SETTINGS)
     with sync_api.sync_playwright() as p:
-        browser = p.chromium.launch(executable_path=str(CHROMIUM), args=CHROMIUM_FLAGS)
+        browser, page = launch_chromium(p, *VIEW)
         try:
-            yield browser.new_page(viewport={"width": 1400, "height": 900})
+            app = open_page(page, dash)
+            yield dash, browser, page, app
         finally:
             browser.close()
+            dash.stop()
 
 
-def test_toggle_communicator_and_switch_mode_in_a_real_browser(browser_page, tmp_path):
-    from app.server import Dashboard
+def open_page(page, dash, query: str = ""):
+    known = set(dash.apps)
+    page.goto(f"http://127.0.0.1:{dash.port}/{query}")
+    page.wait_for_function(node_js("/candidates/all"), timeout=60_000)
+    app = dash.wait_for_new_app(known, timeout_s=60)
+    wait_until(lambda: app.session.entry is not None and app.ready, what="a loaded scenario")
+    for close in page.locator(".mantine-Notification-closeButton").all():
+        close.click()  # the "software WebGL" notice of headless chromium
+    return app
 
-    page = browser_page
-    dash = Dashboard(road_catalog(), port=free_port(), settings=TEST_SETTINGS)
+
+def camera_at_rest(app, quiet_s: float = 0.6) -> np.ndarray:
+    """The camera's look-at point once the browser's reports stop changing (the orbit
+    controls ease out after the mouse is released)."""
+    last, t0 = np.asarray(app.client.camera.look_at).copy(), time.monotonic()
+    while True:
+        time.sleep(quiet_s)
+        now = np.asarray(app.client.camera.look_at).copy()
+        if np.allclose(now, last, atol=1e-3) or time.monotonic() - t0 > 20:
+            return now
+        last = now
+
+
+def settle(page, app) -> None:
+    app.flush_panels()
+    time.sleep(0.3)
+    wait_still(page, quiet_s=0.6)
+
+
+def ego_pixels(page, app) -> tuple[np.ndarray, np.ndarray]:
+    """Where the browser's own camera draws a 5 x 3 grid of points inside the ego's box, and
+    the colour of the screen there (one screenshot)."""
+    from io import BytesIO
+
+    from PIL import Image
+
+    s = app.session
+    view = s.frame_view()
+    k = list(view.agent_index).index(s.scenario0.ego)
+    c, sn = np.cos(view.yaw[k]), np.sin(view.yaw[k])
+    pts = []
+    for u in np.linspace(-0.4, 0.4, 5):
+        for v in (-0.3, 0.0, 0.3):
+            lx, ly = u * view.length[k], v * view.width[k]
+            xy = view.xy[k] + [c * lx - sn * ly, sn * lx + c * ly]
+            p = app.layers.local(xy)
+            pts.append(project(page, (p[0], p[1], BOX_HEIGHT_M)))
+    pts = np.asarray(pts)
+    img = np.asarray(Image.open(BytesIO(page.screenshot())).convert("RGB")).astype(int)
+    h, w = img.shape[:2]
+    ij = np.clip(np.round(pts).astype(int), 0, [w - 1, h - 1])
+    return pts, img[ij[:, 1], ij[:, 0]]
+
+
+def assert_ego_framed(page, app) -> None:
+    settle(page, app)
+    pts, rgb = ego_pixels(page, app)
+    x0, y0, x1, y1 = Viewport(*VIEW).free
+    inside = (pts[:, 0] >= x0) & (pts[:, 0] <= x1) & (pts[:, 1] >= y0) & (pts[:, 1] <= y1)
+    assert inside.all(), f"ego drawn at {pts.mean(axis=0).round()}, outside the free area"
+    # The ego's box is red (ROLE_COLORS["ego"], lit): red well above green and blue (the
+    # background, lanes and shadows are white or grey); candidates and labels cover some.
+    red = (rgb[:, 0] > 150) & (rgb[:, 0] - rgb[:, 1] > 30) & (rgb[:, 0] - rgb[:, 2] > 30)
+    assert red.sum() >= 4, rgb
+
+
+def test_opening_is_chosen_by_outcome_framed_and_told(demo):
+    _, _, page, app = demo
+    e = app.session.entry
+    assert (e.scene, e.frame0, e.ego_id) == (STORY, 30, "1")  # the story scene, not road #1
+    assert_ego_framed(page, app)
+    page.wait_for_function(
+        "() => document.body.innerText.includes('collides with P1 (never seen) after 1.0 s')",
+        timeout=30_000,
+    )
+    badges = page.locator("span[data-mode]")
+    safe = {b.get_attribute("data-mode"): b.get_attribute("data-safe") for b in badges.all()}
+    assert safe == {"ego": "0", "naive": "1", "selective": "1", "uncertainty": "1", "ego*": "1"}
+    text = page.inner_text("body")
+    assert "TEST\\_Story" not in text and "TEST_Story/000 · frame 30 · ego 1" in text
+    assert "never seen by the ego: 1 agent(s) in the window; within 30 m: P1" in text
+
+
+def test_legend_on_the_canvas_names_every_colour(demo):
+    _, _, page, app = demo
+    page.get_by_role("tab", name="Legend").click()
+    legend = page.get_by_text("thick blue: the chosen plan")
+    legend.wait_for(timeout=10_000)
+    box = legend.bounding_box()
+    assert box["x"] + box["width"] < VIEW[0] - 400  # over the canvas, not in the side panel
+    text = page.inner_text("body")
+    for phrase in ("ego (the car that plans)", "ring: never seen by the ego", "ego's shadow",
+                   "dark outline: the 10 best", "red X at the end: collides", "worst", "best"):
+        assert phrase in text, phrase
+    app.on_layer("sdf", True)  # switching a raster on adds its scale
+    page.get_by_text("Costmap: signed distance to OCCUPIED").wait_for(timeout=10_000)
+    app.on_layer("sdf", False)
+    page.get_by_role("tab", name="Story").click()
+
+
+def test_guided_sequence_steps_from_blind_ego_to_fused_plan(demo):
+    _, _, page, app = demo
+    page.get_by_role("button", name="1 Blind ego").click()
+    wait_until(lambda: app.session.state.mode == "ego", what="step 1")
+    page.get_by_text("Alone, its best plan (blue) collides with P1").wait_for(timeout=10_000)
+    page.get_by_role("button", name="Next step").click()
+    page.get_by_text("its concern w (Eq. 11)").wait_for(timeout=10_000)
+    assert app.rays_all and not app.layers.visible["candidates"]
+    page.get_by_role("button", name="Next step").click()
+    page.get_by_text("exchanges candidate scores with").wait_for(timeout=10_000)
+    assert app.session.state.mode == "uncertainty" and app.layers.visible["links"]
+    assert len(app.session.result(all_modes=False).links) >= 1
+    page.get_by_role("button", name="Next step").click()
+    page.get_by_text("the ego's best plan is safe; alone it collides with P1").wait_for(
+        timeout=10_000
+    )
+    assert app.layers.visible["candidates"] and app.errors == []
+
+
+def test_filters_never_desynchronise_the_dropdown(demo):
+    _, _, page, app = demo
+    page.get_by_role("tab", name="Scenario").click()
+    story = app.session.entry
+    page.get_by_label("Scene", exact=True).click()
+    page.get_by_role("option", name="TEST_Road").click()
+    wait_until(lambda: str(app.panels.scene.value) == "TEST_Road", what="the scene filter")
+    # The dropdown still names what is loaded (the story scene, outside the filter).
+    wait_until(lambda: story.label in str(app.panels.scenario.value), what="dropdown in sync")
+    assert app.session.entry == story
+    page.get_by_label("Scenario", exact=True).click()
+    road = next(o for o in page.get_by_role("option").all() if "TEST_Road" in o.inner_text())
+    label = road.inner_text()
+    road.click()
+    wait_until(lambda: app.session.entry.scene == "TEST_Road", what="the picked scenario")
+    assert str(app.panels.scenario.value).split() == label.split()
+    assert_ego_framed(page, app)
+    page.get_by_role("button", name="Next critical").click()
+    wait_until(lambda: app.session.entry.label.split() != label.split()[1:], what="next")
+    assert app.session.entry.scene == "TEST_Road"  # next within the filter
+    assert_ego_framed(page, app)
+    page.get_by_label("Scene", exact=True).click()
+    page.get_by_role("option", name="all").click()
+    wait_until(lambda: str(app.panels.scene.value) == "all", what="the filter reset")
+    app.on_load(story)
+    assert_ego_framed(page, app)
+
+
+def test_numeric_edits_select_undo_and_redo(demo):
+    _, _, page, app = demo
+    s = app.session
+    page.get_by_role("tab", name="Edit").click()
+    page.get_by_role("button", name="Add occluder").click()
+    page.get_by_role("button", name="Add occluder").click()
+    wait_until(lambda: len(s.state.placed) == 2, what="two added occluders")
+    from cobev.scenarios.collisions import obb_overlap
+
+    boxes = s.recording.boxes_at(s.scenario0.frame0)
+    for p in s.state.placed:  # spawned apart: 1 m clear of every other box, each other included
+        pose, k = p.pose_at(s.scenario0.frame0), s.recording.index_of(p.track_id)
+        others = boxes.agent_index != k
+        assert not obb_overlap(pose[:2], pose[2], p.size[0] + 2, p.size[1] + 2,
+                               boxes.xy[others], boxes.yaw[others], boxes.length[others],
+                               boxes.width[others]).any()
+    wait_until(lambda: "A2 (added occluder)" in [h.text for n, h in app.layers.handles.items()
+                                                  if n.startswith("/labels/")], what="label")
+    x0 = float(s.state.placed[1].pose_at(s.scenario0.frame0)[0])
+    field = page.get_by_label("x (m)")
+    field.fill(f"{x0 + 3.5:.2f}")
+    field.press("Enter")
+    wait_until(lambda: abs(s.state.placed[1].pose_at(s.scenario0.frame0)[0] - (x0 + 3.5)) < 0.01,
+               what="the typed x")
+    yaw = page.get_by_label("yaw (deg)")
+    yaw.fill("30")
+    yaw.press("Enter")
+    wait_until(lambda: abs(s.state.placed[1].pose_at(s.scenario0.frame0)[2] - np.pi / 6) < 1e-3,
+               what="the typed yaw")
+    page.get_by_role("button", name="Undo").click()
+    wait_until(lambda: abs(s.state.placed[1].pose_at(s.scenario0.frame0)[2]) < 1e-6, what="undo")
+    page.get_by_role("button", name="Redo").click()
+    wait_until(lambda: abs(s.state.placed[1].pose_at(s.scenario0.frame0)[2] - np.pi / 6) < 1e-3,
+               what="redo")
+    # Click the parked car 3 on the canvas: id, role, speed and whether the ego saw it.
+    settle(page, app)
+    car = s.recording.index_of("3")
+    p = app.layers.local(s.recording.state_at(car, s.scenario0.frame0 + s.t)[:2])
+    page.mouse.click(*project(page, (p[0] - 1.2, p[1], BOX_HEIGHT_M)))
+    page.get_by_text("selected 3").wait_for(timeout=10_000)
+    text = page.inner_text("body")
+    assert "0.0 m/s" in text and "seen by the ego: yes" in text
+    for _ in range(2):
+        app.on_remove_placed(0)
+    assert app.errors == []
+
+
+def test_follow_ego_keeps_it_framed_and_user_moves_are_kept(demo):
+    _, _, page, app = demo
+    page.get_by_role("tab", name="Scenario").click()
+    page.get_by_label("Follow ego").check()
+    wait_until(lambda: app.follow_ego, what="follow ego")
+    page.mouse.click(VIEW[0] // 2, VIEW[1] - 20)  # focus the canvas (bottom-left: the viser logo)
+    for _ in range(8):  # 0.8 s at 10 m/s: the ego moves 8 m
+        page.keyboard.press("k")
+    wait_until(lambda: app.session.t == 8, what="eight time steps")
+    assert_ego_framed(page, app)
+    page.get_by_label("Follow ego").uncheck()
+    wait_until(lambda: not app.follow_ego, what="follow off")
+    # The user pans the view; a mode switch keeps their camera.
+    page.mouse.move(300, 600)
+    page.mouse.down(button="right")
+    page.mouse.move(100, 600, steps=5)
+    page.mouse.up(button="right")
+    wait_until(lambda: app.user_camera, what="the user's camera move")
+    look = camera_at_rest(app, quiet_s=1.5)
+    sent = app._cam_sent[2]
+    app.on_mode("naive")
+    settle(page, app)
+    assert app._cam_sent[2] == sent  # the server sent no camera pose
+    assert np.allclose(camera_at_rest(app, quiet_s=1.0), look, atol=0.05)
+    page.get_by_role("button", name="Frame ego").click()
+    wait_until(lambda: not app.user_camera, what="frame ego")
+    assert_ego_framed(page, app)
+    app.on_time(0)
+
+
+def test_url_encodes_the_view_and_restores_it(demo):
+    dash, browser, page, app = demo
+    s = app.session
+    app.on_add_pedestrian()
+    app.on_time(4)
+    app.on_mode("selective")
+    app.on_toggle_comm(s.comm_choices[0], s.comm_choices[0] not in s.state.comm)
+    app.flush_panels()
+    want = (s.entry, s.t, s.state.mode, s.state.comm)
+    pose = s.state.placed[0].pose_at(s.scenario0.frame0).copy()
+    wait_until(lambda: "view=" in page.evaluate("() => location.href"), what="the URL")
+    time.sleep(0.5)
+    url = page.evaluate("() => location.href")
+    other = browser.new_page(viewport={"width": VIEW[0], "height": VIEW[1]})
     try:
-        page.goto(f"http://127.0.0.1:{dash.port}/")
-        page.wait_for_function(
-            "() => !document.body.innerText.includes('Connecting...')", timeout=60_000
+        from app.headless import PROBE_JS
+
+        other.add_init_script(PROBE_JS)
+        known = set(dash.apps)
+        other.goto(url)
+        other.wait_for_function(node_js("/candidates/all"), timeout=60_000)
+        app2 = dash.wait_for_new_app(known, timeout_s=60)
+        s2 = app2.session
+        wait_until(lambda: (s2.entry, s2.t, s2.state.mode, s2.state.comm) == want, what="restore")
+        assert np.allclose(s2.state.placed[0].pose_at(s2.scenario0.frame0), pose, atol=0.01)
+        other.wait_for_function(
+            f"() => document.body.innerText.includes({MODE_LABELS['selective']!r} + ' (on)')",
+            timeout=30_000,
         )
-        page.wait_for_function(node_js("/candidates/all"), timeout=60_000)
-        app = dash.wait_for_new_app(set())
-        app.on_load(ego_entry(dash.catalog))
-        page.wait_for_function("() => document.body.innerText.includes('ego 1,')", timeout=30_000)
-        s = app.session
-        comm0, handle0 = s.state.comm, app.layers.handles["/candidates/all"]
-
-        page.get_by_role("tab", name="Talk").click()
-        agent = s.comm_choices[0]
-        page.get_by_label(f"vehicle {s.base.track_ids[agent]}").click()
-        wait_until(lambda: s.state.comm != comm0, what="the communicator toggle")
-        assert (agent in s.state.comm) is (agent not in comm0)
-
-        page.get_by_label("Fusion mode").click()
-        page.get_by_role("option", name="naive (ego + all)").click()
-        wait_until(lambda: s.state.mode == "naive", what="the fusion mode switch")
-        page.wait_for_function(
-            "() => document.body.innerText.includes('naive (ego + all) (on)')", timeout=30_000
-        )
-        assert app.layers.handles["/candidates/all"] is not handle0  # the candidates were redrawn
-        assert len(s.result().links) == len(s.state.comm)
-        page.wait_for_function(node_js("/candidates/all"), timeout=10_000)
-        assert app.errors == []
-        shot = tmp_path / "dashboard.png"
-        page.screenshot(path=str(shot))
-        assert shot.stat().st_size > 10_000
+        assert app2.errors == []
     finally:
-        dash.stop()
-
-
-def collaboration_case(catalog, settings=None, limit: int = 30):
-    """The most critical augmented scenario where the ego alone picks a colliding candidate and
-    the default mode (uncertainty-aware fusion) a safe one (else the most critical one)."""
-    from app.session import Session
-
-    rows = [e for e in catalog.entries() if e.augmented][:limit] or catalog.entries()[:1]
-    s = Session(catalog, settings)
-    for e in rows:
-        s.load(e)
-        out = s.result().outcomes
-        if out["ego"].topk_collision[1] > 0 and out[s.state.mode].topk_collision[1] == 0:
-            return e
-    return rows[0]
-
-
-def save_screenshot(
-    path: str, data_root: str | None = None, width: int = 1600, height: int = 1000
-) -> None:
-    """Write a real screenshot of the dashboard on the synthetic root (the README's picture):
-    a critical augmented scenario where talking changes the ego's choice.
-
-    Usage: ``python tests/test_browser.py docs/screenshot.png [DATA_ROOT]``.
-    """
-    from playwright.sync_api import sync_playwright
-
-    from app.catalog import Catalog
-    from app.server import Dashboard
-    from cobev.data import default_data_root
-
-    catalog = Catalog([data_root or default_data_root()])
-    entry = collaboration_case(catalog)
-    dash = Dashboard(catalog, port=free_port())
-    try:
-        with sync_playwright() as p:
-            browser = p.chromium.launch(executable_path=str(CHROMIUM), args=CHROMIUM_FLAGS)
-            page = browser.new_page(viewport={"width": width, "height": height})
-            page.goto(f"http://127.0.0.1:{dash.port}/")
-            page.wait_for_function(node_js("/candidates/all"), timeout=120_000)
-            app = dash.wait_for_new_app(set(), timeout_s=60)
-            app.on_load(entry)
-            page.wait_for_function(
-                f"() => document.body.innerText.includes('ego {entry.ego_id},')", timeout=60_000
-            )
-            page.get_by_role("tab", name="Talk").click()
-            for close in page.locator(".mantine-Notification-closeButton").all():
-                close.click()  # the "software WebGL" notice of headless chromium
-            time.sleep(2.0)
-            app.frame_camera(app.session.result(all_modes=False))  # after the client settled
-            time.sleep(3.0)
-            page.screenshot(path=path)
-            browser.close()
-    finally:
-        dash.stop()
-    print(f"{path}: {entry.label}")
-
-
-if __name__ == "__main__":
-    import sys
-
-    save_screenshot(sys.argv[1], sys.argv[2] if len(sys.argv) > 2 else None)
+        other.close()

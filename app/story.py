@@ -1,0 +1,185 @@
+"""The story on the canvas: a floating panel over the top of the scene with the title, the
+outcome of every mode, the guided sequence of the paper's Figure 1 on live data (blind ego ->
+who is concerned -> talk -> fused plan), and the legend of every colour in use.
+
+:data:`STEPS` says what each step shows; :func:`step_markdown` says it in words from the live
+result; :class:`StoryPanel` is the viser panel (it only calls ``app.on_*``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from app.legend import legend_html
+from app.results import (
+    PAPER_MODE,
+    banner_html,
+    decision,
+    md_escape,
+    plan_phrase,
+    title_markdown,
+    unseen_summary,
+)
+from cobev.pipeline import MODE_LABELS
+
+#: Width of the floating story panel, CSS pixels (the camera frames below it).
+STORY_WIDTH_PX = 900
+
+
+@dataclass(frozen=True)
+class Step:
+    """One step of the guided sequence.
+
+    Attributes:
+        key: short name.
+        label: button label.
+        mode: fusion mode shown.
+        rays_all: rays and shadows of every communicator (not only the linked ones).
+        layers: (layer, visible) pairs set when the step opens.
+    """
+
+    key: str
+    label: str
+    mode: str
+    rays_all: bool
+    layers: tuple[tuple[str, bool], ...]
+
+
+STEPS = (
+    Step("blind", "1 Blind ego", "ego", False,
+         (("shadow", True), ("rays", True), ("candidates", True), ("links", False))),
+    Step("concern", "2 Who is concerned", "ego", True,
+         (("shadow", True), ("rays", True), ("candidates", False), ("links", False))),
+    Step("talk", "3 Talk", PAPER_MODE, False,
+         (("shadow", True), ("rays", True), ("candidates", False), ("links", True))),
+    Step("fused", "4 Fused plan", PAPER_MODE, False,
+         (("shadow", True), ("rays", True), ("candidates", True), ("links", True))),
+)
+STEP_LABELS = tuple(s.label for s in STEPS)
+
+
+def step_markdown(session, index: int) -> str:
+    """The words of step ``index`` for the session's scenario."""
+    step = STEPS[index]
+    ids = session.recording.track_ids
+    sc = session.scenario0
+    if step.key == "blind":
+        d = decision(session, "ego")
+        return (
+            f"**{step.label}.** The ego (red) sees only its own lidar; grey is its shadow. "
+            f"{unseen_summary(session).capitalize()}. Alone, its best plan (blue) "
+            f"**{plan_phrase(d)}**."
+        )
+    res = session.result(all_modes=False, mode=PAPER_MODE)
+    if step.key == "concern":
+        ws = ", ".join(
+            f"{'ego' if a == sc.ego else ids[a]} {w:.1f}" for a, w in res.concern.items()
+        )
+        linked = ", ".join(str(ids[a]) for a in res.links) or "nobody"
+        return (
+            f"**{step.label}.** Every communicator forecasts its own view, scores the ego's 64 "
+            f"plans in it and broadcasts one number, its concern w (Eq. 11): {ws}. "
+            f"Rule *{session.state.selection}*: the ego talks to **{linked}**."
+        )
+    if step.key == "talk":
+        from cobev.planning import raster_bytes
+
+        grid = session.base_settings.sim.grid
+        horizon = res.forecasts[sc.ego].forecast.horizon
+        raw = len(res.links) * raster_bytes(horizon, *grid.size)
+        linked = ", ".join(str(ids[a]) for a in res.links) or "nobody"
+        return (
+            f"**{step.label}.** The ego exchanges candidate scores with **{linked}** "
+            f"({len(res.links)} link(s), **{res.bytes} B** on the channel; sending the raw "
+            f"forecast rasters instead would take {raw / 1e6:.1f} MB)."
+        )
+    d, alone = decision(session, PAPER_MODE), decision(session, "ego")
+    return (
+        f"**{step.label}.** Fusing their scores ({md_escape(MODE_LABELS[PAPER_MODE])}, "
+        f"Eq. 13-16), the "
+        f"ego's best plan is **{plan_phrase(d)}**; alone it {plan_phrase(alone)}."
+    )
+
+
+class StoryPanel:
+    """The floating panel of one client: "Story" and "Legend" tabs over the canvas."""
+
+    def __init__(self, app) -> None:
+        self.app = app
+        gui = app.client.gui
+        self.gui = gui
+        self.step: int | None = None
+        self.panel = gui.add_panel()
+        with self.panel.add_tab("Story", icon="movie"):
+            self.title = gui.add_markdown("*loading...*")
+            self.banner = gui.add_html("")
+            self.tour = gui.add_button_group("Guided tour", STEP_LABELS)
+            self.text = gui.add_markdown("")
+            self.frames = gui.add_button_group("View", ("Frame ego", "Frame scene", "Next step"))
+        with self.panel.add_tab("Legend", icon="palette"):
+            self.legend = gui.add_html("")
+        self.panel.float(x=15, y=15, width=STORY_WIDTH_PX)
+        self.tour.on_click(lambda e: app.on_story_step(STEP_LABELS.index(e.target.value)))
+        self.frames.on_click(lambda e: self._view(e.target.value))
+
+    def _view(self, value: str) -> None:
+        if value == "Next step":
+            nxt = 0 if self.step is None else (self.step + 1) % len(STEPS)
+            self.app.on_story_step(nxt)
+        else:
+            self.app.on_frame("ego" if value == "Frame ego" else "scene")
+
+    def refresh(self) -> None:
+        """Title, banner, step text and legend for the session's current state."""
+        s = self.app.session
+        if s.entry is None:
+            return
+        self.title.content = title_markdown(s)
+        self.banner.content = banner_html(s)
+        self.text.content = (
+            step_markdown(s, self.step) if self.step is not None
+            else "*Guided tour: press 1-4 or Next step to walk through the paper's Figure 1.*"
+        )
+        self.refresh_legend()
+
+    def refresh_legend(self) -> None:
+        s, layers = self.app.session, self.app.layers
+        res = s.result(all_modes=False)
+        ids = s.recording.track_ids
+        supporters = [(str(ids[a]), a in res.links) for a in res.scenario.comm]
+        visible = dict(layers.visible) if layers is not None else {}
+        self.legend.content = legend_html(supporters, visible, s.base_settings.d_max_m)
+
+
+#: How many of the most critical scenarios ``choose_opening`` runs the pipeline on.
+OPENING_CANDIDATES = 24
+_OPENINGS: dict[tuple, object] = {}
+
+
+def tells_the_story(session) -> bool:
+    """The blind ego's top plan hits an agent it never saw, and the paper's method's top plan
+    is safe."""
+    alone = decision(session, "ego")
+    return bool(alone.hit_unseen) and decision(session, PAPER_MODE).safe
+
+
+def choose_opening(catalog, settings, limit: int = OPENING_CANDIDATES):
+    """The opening scenario, chosen by outcome: the most critical entry of the (complete)
+    index that :func:`tells_the_story`; the most critical entry when none of the first
+    ``limit`` does; None for an empty index. Memoised per catalog index and settings."""
+    from app.session import Session
+
+    rows = catalog.snapshot()
+    if not rows:
+        return None
+    key = (id(catalog), catalog.version, len(rows), settings)
+    if key not in _OPENINGS:
+        s = Session(catalog, settings)
+        best = rows[0]
+        for e in rows[:limit]:
+            s.load(e)
+            if tells_the_story(s):
+                best = e
+                break
+        _OPENINGS[key] = best
+    return _OPENINGS[key]
