@@ -21,6 +21,13 @@ from app.server import Dashboard
 from cobev.cli.main import main
 
 TOKEN = "s3cret-token-for-tests"
+CHROMIUM = Path("/usr/bin/chromium")
+#: DESIGN.md section 10 (never --disable-software-rasterizer: WebGL needs SwiftShader).
+CHROMIUM_FLAGS = [
+    "--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
+    "--disable-component-update", "--disable-sync", "--no-first-run",
+    "--enable-unsafe-swiftshader",
+]
 PROTOCOL = [f"viser-v{viser.__version__}"]
 
 
@@ -119,8 +126,6 @@ class _Foreign(http.server.SimpleHTTPRequestHandler):
 def test_a_page_from_another_origin_is_refused_in_a_real_browser(guarded, tmp_path):
     """The user opened the dashboard (so the browser holds its token cookie), then visits a page
     on another origin that loads viser's client pointed at the dashboard's websocket."""
-    from test_browser import CHROMIUM, CHROMIUM_FLAGS
-
     if not CHROMIUM.exists():
         pytest.skip(f"{CHROMIUM} not installed")
     sync_api = pytest.importorskip("playwright.sync_api")
