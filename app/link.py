@@ -64,12 +64,17 @@ class LinkMixin:
         return f"?{PARAM}={encode_link(self.link_state())}"
 
     def sync_url(self) -> None:
-        """Write the current state into the address bar (no reload, no history entry)."""
+        """Write the current state into the address bar (no reload, no history entry); the
+        page's other query parameters (the access token, viser's own) are kept."""
         if self.session.entry is None or getattr(self, "closed", False):
             return
         try:
-            query = json.dumps(self.link_url_query())
-            self._run_js(f"window.history.replaceState(null, '', {query});")
+            value = json.dumps(encode_link(self.link_state()))
+            self._run_js(
+                "const q = new URLSearchParams(window.location.search);"
+                f"q.set({json.dumps(PARAM)}, {value});"
+                "window.history.replaceState(null, '', '?' + q.toString());"
+            )
         except Exception as exc:  # noqa: BLE001 - a link that cannot be written is not fatal
             log.debug("URL not updated: %s", exc)
 

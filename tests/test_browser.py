@@ -23,14 +23,18 @@ import pytest
 from conftest import _hidden_pedestrian_tracks, _recording_from_tracks
 from test_app_scene import TEST_SETTINGS, free_port, road_catalog
 
+from app import headless
 from app.camera import Viewport
 from app.catalog import Catalog, InMemorySource
-from app.headless import CHROMIUM, launch_chromium, project, wait_still
+from app.headless import launch_chromium, project, wait_still
 from app.style import BOX_HEIGHT_M
 from cobev.data import LaneBoundary, Lanelet, RoadMap
 from cobev.pipeline import MODE_LABELS
 
 pytestmark = pytest.mark.browser
+#: Debian chromium and the flags that work headless (imported by other browser tests).
+CHROMIUM = Path(headless.CHROMIUM)
+CHROMIUM_FLAGS = list(headless.CHROMIUM_FLAGS)
 STORY = "TEST_Story"
 VIEW = (1400, 900)
 
@@ -73,7 +77,7 @@ def demo_catalog() -> Catalog:
 @pytest.fixture(scope="module")
 def demo():
     """(dashboard, browser, page, app) shared by the module, on the opening scenario."""
-    if not Path(CHROMIUM).exists():
+    if not CHROMIUM.exists():
         pytest.skip(f"{CHROMIUM} not installed (apt-get install -y chromium)")
     sync_api = pytest.importorskip("playwright.sync_api")
     from app.server import Dashboard
