@@ -90,7 +90,10 @@ def test_fast_caster_equals_bruteforce(scene, pose, lidar, data):
             f"{fast.hit_index[wrong & ~ok]} {fast.ranges_m[wrong & ~ok]} vs oracle "
             f"{slow.hit_index[wrong & ~ok]} {slow.ranges_m[wrong & ~ok]}"
         )
-        assert wrong.sum() <= max(2, lidar.num_rays // 50)
+        # Rays that hit two boxes at the same range (stacked boxes) may name either box; the
+        # range must agree there. Only the other ill-conditioned rays are bounded in number.
+        tie = wrong & np.isclose(fast.ranges_m, slow.ranges_m, rtol=1e-9, atol=0.0)
+        assert (wrong & ~tie).sum() <= max(2, lidar.num_rays // 50)
 
 
 @settings(max_examples=25, deadline=None)

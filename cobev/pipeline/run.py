@@ -7,6 +7,7 @@ it: the dashboard reads the modes (``ScenarioResult.outcomes``), Table 1 the reg
 
 from __future__ import annotations
 
+import weakref
 import zlib
 from collections.abc import Sequence
 
@@ -101,12 +102,13 @@ def run_scenario(
         pose_in = recv[req.agent] if req.agent in recv else ego_pose
         fkey = ("footprint", pose_in.tobytes(), af.pose.tobytes(), ckey, size, cfg.sim)
         fp = cache.get(fkey, lambda: footprint_plan(cands, pose_in, af.pose, cfg.sim, *size))
-        # Keyed by the forecast object; the entry keeps it, so a recycled id never matches.
+        # Keyed by the forecast object's id; the entry holds a weak reference to it (so a
+        # recycled id never matches, and a table never keeps a 5 MB forecast alive).
         tkey = ("table", id(af), fkey, req.lag, cfg.extraction, cfg.d_max_m)
         hit = cache.peek(tkey)
-        if hit is None or hit[0] is not af:
+        if hit is None or hit[0]() is not af:
             fc, d = _shift(af, req.lag)
-            hit = (af, footprint_scores(fc, d, fp, cfg.extraction, cfg.d_max_m))
+            hit = (weakref.ref(af), footprint_scores(fc, d, fp, cfg.extraction, cfg.d_max_m))
             cache.put(tkey, hit)
         return hit[1]
 
