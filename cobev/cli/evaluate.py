@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from cobev.cli.common import add_data_option, open_root, prepare_out_dir
+from cobev.cli.common import Staged, add_data_option, input_paths, open_root, prepare_out_dir
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
@@ -50,7 +50,8 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--title", default="", help="title of table.md and the plot")
     p.add_argument("--out", type=Path, required=True, metavar="DIR",
                    help="output directory: table.csv, table.md, table.png, scenarios.json")
-    p.add_argument("--force", action="store_true", help="overwrite files in a non-empty DIR")
+    p.add_argument("--force", action="store_true",
+                   help="write into a non-empty DIR, replacing what an earlier evaluate wrote")
     p.add_argument("--quiet", action="store_true", help="no progress output")
     p.set_defaults(run=run)
     return p
@@ -72,7 +73,7 @@ def run(args) -> int:
     if args.workers < 1:
         raise ValueError("--workers must be >= 1")
     torch.set_num_threads(2)
-    out = prepare_out_dir(args.out, args.force)
+    out = prepare_out_dir(args.out, args.force, "evaluate", input_paths(args))
     root = open_root(args.data)
     weights = "" if args.weights is None else str(args.weights)
     if args.forecaster == "cnn":
@@ -86,9 +87,13 @@ def run(args) -> int:
     ccfg = CollectConfig(stride_frames=args.stride_frames, max_per_recording=args.max_per_recording,
                          augment_per_recording=args.augment_per_recording,
                          max_scenarios=None, seed=args.seed)
-    rows = run_evaluation(root, args.scene, settings, ccfg, out, args.title,
-                          progress=not args.quiet, workers=args.workers, engine=args.engine,
-                          max_per_location=args.max_scenarios)
+    # Written into a staging folder and moved into place together (cobev.cli.common.Staged):
+    # a failure or Ctrl-C leaves --out as it was; --force replaces what evaluate wrote there.
+    with Staged(out, "evaluate") as stage:
+        rows = run_evaluation(root, args.scene, settings, ccfg, stage.dir, args.title,
+                              progress=not args.quiet, workers=args.workers, engine=args.engine,
+                              max_per_location=args.max_scenarios)
+        stage.commit()
     print((out / "table.md").read_text())
     print((out / "figure4.md").read_text())
     return 0 if rows else 1
