@@ -106,10 +106,28 @@ def test_ctrl_c_keeps_every_finished_row(tmp_path, make_recording, monkeypatch, 
     assert _index(out) == _index(whole_out)
 
 
+def _long_root(path, make_recording):
+    """A v1.0 root 'ROAD': five cars driving east on the two-lane road for 15 s (over five hundred
+    windows), so that a real `cobev identify --augment` is still mining when interrupted."""
+    from test_augment import _road
+
+    from cobev.data.writer import write_map, write_recording
+
+    f = np.arange(1, 151)
+    t = f * 0.1
+    tracks = [{"id": str(10 + i), "type": "car", "length": 4.5, "width": 1.9, "frames": f,
+               "state": np.stack([-100 + 12 * i + 6 * t, 0 * t, 0 * t, 6 + 0 * t, 0 * t], axis=1)}
+              for i in range(5)]
+    write_recording(make_recording(tracks, scene="ROAD"), path)
+    (path / "maps").mkdir(exist_ok=True)
+    write_map(_road(), path / "maps" / "ROAD.osm_xy")
+    return path
+
+
 def test_ctrl_c_on_a_real_process_pool(tmp_path, make_recording):
     """SIGINT to a real `cobev identify --workers 2` (its process group, as a terminal's
     Ctrl-C): exit 130, the finished rows are kept, and the resume gives the uninterrupted file."""
-    root = _tiny_root(tmp_path / "root", make_recording)
+    root = _long_root(tmp_path / "root", make_recording)
     out, whole = tmp_path / "out", tmp_path / "whole"
     cmd = [sys.executable, "-m", "cobev.cli.main", "identify", "--data", str(root), "--augment",
            "--workers", "2", "--no-progress", "--stride", "1"]
@@ -119,9 +137,10 @@ def test_ctrl_c_on_a_real_process_pool(tmp_path, make_recording):
     import time
 
     t0 = time.monotonic()
-    while time.monotonic() - t0 < 120 and not (index.is_file() and index.stat().st_size > 0):
+    # Interrupt as soon as the first finished rows are in the file (header + rows).
+    while time.monotonic() - t0 < 120 and not (
+            index.is_file() and len(index.read_text().splitlines()) > 2):
         time.sleep(0.05)
-    time.sleep(1.0)
     os.killpg(proc.pid, signal.SIGINT)
     _, err = proc.communicate(timeout=120)
     assert proc.returncode == 130, err
