@@ -13,9 +13,11 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "augment",
         help="add an adversarial occluder + pedestrian around one target (paper 'Augment')",
         description=(
-            "Spawn a truck-sized occluder that crosses in front of the target during the "
-            "observation window and a pedestrian that walks in its shadow and into the target's "
-            "path during the planning window; both are checked by re-simulation. Writes "
+            "Place, by geometry, a pedestrian on the target's recorded path during the planning "
+            "window (walking towards it from 1.5 s before t = 0) and a truck (or van) beside "
+            "the path that hides it from the target's lidar through the observation window "
+            "(--blocks supporter: from one of its supporters too); checked by one "
+            "re-simulation, or an error saying which constraint left no placement. Writes "
             "DIR/augmentation.json and makes DIR a v1.0 data root holding the augmented "
             "recording and the map (read it with --data DIR). --out may not be or contain the "
             "input root; all files are written together or not at all."
@@ -28,8 +30,11 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--frame0", type=int, required=True, metavar="F",
                    help="last observed frame of the target's window")
     p.add_argument("--target", required=True, metavar="ID", help="track id of the target vehicle")
-    p.add_argument("--seed", type=int, default=0, help="seed of the adversarial draws")
-    p.add_argument("--max-attempts", type=int, default=40, help="draws tried (default 40)")
+    p.add_argument("--seed", type=int, default=0,
+                   help="orders the placements that pass the geometric tests (default 0)")
+    p.add_argument("--blocks", choices=("ego", "supporter"), default="ego",
+                   help="who the occluder blinds: the target (default), or the target and one "
+                        "of its supporters (selection then matters)")
     p.add_argument("--out", type=Path, required=True, metavar="DIR", help="output directory")
     p.add_argument("--force", action="store_true",
                    help="write into a non-empty --out, replacing what an earlier augment wrote")
@@ -42,8 +47,6 @@ def run(args: argparse.Namespace) -> int:
     from cobev.scenarios.adversary import generate_augmentation
     from cobev.scenarios.augment import write_augmented_root
 
-    if args.max_attempts < 1:
-        raise ValueError(f"--max-attempts must be >= 1, got {args.max_attempts}")
     root = open_root(args.data)
     if args.scene not in root.scenes():
         raise ValueError(f"unknown scene {args.scene!r}; scenes: {root.scenes()}")
@@ -51,7 +54,7 @@ def run(args: argparse.Namespace) -> int:
     recording = root.load(args.scene, name)
     roadmap = root.map(args.scene)
     aug = generate_augmentation(recording, roadmap, args.target, args.frame0, seed=args.seed,
-                                max_attempts=args.max_attempts)
+                                blocks=args.blocks)
     out = prepare_out_dir(args.out, args.force, "augment", input_paths(args) + [root.path])
     with Staged(out, "augment") as stage:
         write_augmented_root(recording, roadmap, aug, stage.dir)
@@ -59,6 +62,6 @@ def run(args: argparse.Namespace) -> int:
     path = out / "augmentation.json"
     hits = int(aug.checks.get("n_candidates_hit_pedestrian", 0))
     print(f"wrote {path}: occluder {aug.occluder_id} and pedestrian {aug.pedestrian_id} around "
-          f"target {aug.target_id} at frame0 {aug.frame0} (attempt {aug.attempts}); pedestrian "
+          f"target {aug.target_id} at frame0 {aug.frame0} (placement {aug.attempts} tried); pedestrian "
           f"unseen by the target, {hits} of its candidates hit it; data root: {out}")
     return 0
