@@ -29,7 +29,8 @@ observation frame must cross the truck's box (a convex occluder that cuts the li
 corners hides the whole convex pedestrian); neither added box may touch any agent (the ego
 during observation) at any frame; the truck stays on the drivable area (1 m tolerance). The
 placements that pass are tried in a seeded order with one re-simulation each
-(``check_augmentation`` plus "a supporter that is not blocked sees the pedestrian at t = 0"),
+(``check_augmentation`` plus "a supporter that is not blocked sees the pedestrian at some
+observed frame", the truth forecaster's rule for what an agent knows),
 at most ``max_checks`` times. When nothing passes, the error says which constraint removed the
 last placements.
 """
@@ -417,7 +418,7 @@ def construct_augmentation(
                                  np.int64)
         seen = bool(helpers) and any(
             visibility(rec2, local_helpers, int(f), sim_cfg.lidar)[:, ped_i].any()
-            for f in frames[n_obs - 1:n_obs - 11:-1])  # the last second observed, t = 0 first
+            for f in frames[n_obs - 1::-1])  # any observed frame (the truth forecaster's rule)
         checks["pedestrian_seen_by_supporter"] = bool(seen)
         aug = aug.with_checks(checks)
         # A supporter that sees the danger is required when the window has one to ask.
