@@ -3,8 +3,8 @@
 A real ViserServer runs the dashboard on the synthetic root (or ``--data``); clients speak
 viser's websocket protocol (``app.headless``): they send exactly what a browser sends when a
 widget changes or a gizmo is dragged, and the clock stops when the redrawn scene node arrives
-back (``/candidates/all`` for edits, ``/agents/boxes`` for a time step). Browser rendering is
-not included. Scenario: the most critical one with ego + 3 communicators.
+back (the first scene-node message of the redraw: layers are updated in place and only what
+changed is sent). Browser rendering is not included: ``bench_browser.py`` measures that. Scenario: the most critical one with ego + 3 communicators.
 
 Measured: occluder drag (every step a new pose near all four agents: their observation frames
 are re-simulated, the 4 agents re-forecast in one batched pass and re-scored from cached
@@ -72,11 +72,21 @@ def connect(dash: Dashboard, entry):
     return client, app, gizmo
 
 
+def scene_update(client, t: float, timeout_s: float = 60.0) -> float:
+    """Seconds from ``t`` to the first scene-node message back (layers are updated in place
+    and only what changed is sent, so the first one is the redraw's bundle)."""
+    r = client.wait_for(
+        lambda r: r.name.startswith("/") and "Gui" not in r.type and r.name != "/edit", t,
+        timeout_s,
+    )
+    return r.time - t
+
+
 def drag_once(client, app, gizmo, k: int) -> float:
     pos = np.asarray(app._gizmos[0].position, dtype=float) + [0.25 * ((k % 8) - 4), 0.2, 0.0]
     yaw = 0.05 * (k % 5)
     t = client.drag(gizmo.name, pos, (np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)), gizmo.owner)
-    return client.node_received("/candidates/all", t, timeout_s=60) - t
+    return scene_update(client, t)
 
 
 def single_client(dash: Dashboard, entry, repeats: int) -> dict:
@@ -91,15 +101,13 @@ def single_client(dash: Dashboard, entry, repeats: int) -> dict:
         lat = []
         for k in range(repeats):
             t = client.set_gui(label, (not on) if k % 2 == 0 else on)
-            lat.append(client.node_received("/candidates/all", t) - t)
+            lat.append(scene_update(client, t))
         out["toggle_communicator"] = ms(lat)
         first, again = [], []
         for rnd in range(max(2, repeats // 5)):
             for m in ("naive", "selective", "uncertainty", "ego", "ego*"):
                 t = client.set_gui("Fusion mode", MODE_LABELS[m])
-                (first if rnd == 0 else again).append(
-                    client.node_received("/candidates/all", t) - t
-                )
+                (first if rnd == 0 else again).append(scene_update(client, t))
         out["mode_switch_first_visit"] = ms(first)
         out["mode_switch_repeat"] = ms(again)
         out["mode_switch"] = ms(first + again)
@@ -107,7 +115,7 @@ def single_client(dash: Dashboard, entry, repeats: int) -> dict:
         for rnd in range(2):
             for tt in range(-29, 11):
                 t = client.set_gui("Time t (frames)", tt)
-                (cold if rnd == 0 else warm).append(client.node_received("/agents/boxes", t) - t)
+                (cold if rnd == 0 else warm).append(scene_update(client, t))
         out["time_scrub_first_pass"] = ms(cold)
         out["time_scrub_repeat"] = ms(warm)
         out["time_scrub"] = ms(cold + warm)

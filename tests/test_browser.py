@@ -349,3 +349,46 @@ def test_url_encodes_the_view_and_restores_it(demo):
         assert app2.errors == []
     finally:
         other.close()
+
+
+def save_screenshots(out_dir: str, data_root: str | None = None) -> None:
+    """The README's pictures from a real browser run on the synthetic root (or ``data_root``):
+    the opening scene as it loads (``screenshot.png``) and the four steps of the guided tour
+    (``tour-1.png`` .. ``tour-4.png``).
+
+    Usage: ``python tests/test_browser.py docs [DATA_ROOT]``.
+    """
+    import torch
+    from playwright.sync_api import sync_playwright
+
+    from app.server import Dashboard
+    from app.story import STEPS
+    from cobev.data import default_data_root
+
+    torch.set_num_threads(1)
+    catalog = Catalog([data_root or default_data_root()])
+    catalog.entries()
+    dash = Dashboard(catalog, port=free_port())
+    out = Path(out_dir)
+    try:
+        with sync_playwright() as p:
+            browser, page = launch_chromium(p, *VIEW)
+            app = open_page(page, dash)
+            wait_until(lambda: app.session.entry == app.opening(), 300, "the opening scenario")
+            settle(page, app)
+            page.screenshot(path=str(out / "screenshot.png"))
+            for i, step in enumerate(STEPS):
+                page.get_by_role("button", name=step.label).click()
+                wait_until(lambda i=i: app.panels.story.step == i, what=step.label)
+                settle(page, app)
+                page.screenshot(path=str(out / f"tour-{i + 1}.png"))
+            browser.close()
+    finally:
+        dash.stop()
+    print(f"{out}: {app.session.entry.label}")
+
+
+if __name__ == "__main__":
+    import sys
+
+    save_screenshots(sys.argv[1], sys.argv[2] if len(sys.argv) > 2 else None)

@@ -1,0 +1,265 @@
+"""Dashboard latency in a real browser: input event to the first changed pixels.
+
+Debian's headless chromium (SwiftShader WebGL, software rendering) opens the dashboard on the
+synthetic root, on the opening scenario it chooses by outcome (shipped CNN forecaster). A probe
+installed before viser's scripts (``app.headless.PROBE_JS``) time-stamps each trusted input
+event and watches every animation frame for the first one whose canvas pixels differ from a
+snapshot taken just before the input; the canvas keeps its drawing buffer so it can be read
+back, and the page runs at a fixed device-pixel ratio of 1 (``?fixedDpr=1``, viser's own
+switch: no adaptive resolution changing pixels by itself; the full-resolution cost).
+
+Measured through the GUI itself, like a user: fusion-mode switch (dropdown, ego only <->
+uncertainty-aware, whose plans differ in the opening scenario), communicator toggle (checkbox),
+one time step (the K hotkey), and a drag of an added occluder's gizmo (mouse down on its x
+arrow, moves of about 1 m; changes within the gizmo's own disc are ignored, since the browser
+moves the gizmo by itself; what counts is the server's redraw: box, shadow, candidates). Beside
+each: the server-side redraw time of the same action (``ClientApp.timings``) and the 1-minute
+load average.
+
+Usage: ``python benchmarks/bench_browser.py [--repeats N]``; writes
+``benchmarks/results/browser.json`` and ``browser.md``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE.parent))
+
+from app.headless import (  # noqa: E402
+    first_changed_pixels,
+    launch_chromium,
+    project,
+    wait_still,
+)
+
+BAR_MS = 300.0
+VIEWPORT = (1400, 900)
+
+
+def free_port() -> int:
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def summary(rows: list[dict], key: str = "pixels_ms") -> dict:
+    xs = [r[key] for r in rows]
+    srv = [r["server_ms"] for r in rows if r.get("server_ms") is not None]
+    return {
+        "median_ms": round(statistics.median(xs), 1),
+        "p90_ms": round(float(np.percentile(xs, 90)), 1),
+        "max_ms": round(max(xs), 1),
+        "server_median_ms": round(statistics.median(srv), 1) if srv else None,
+        "settled_median_ms": round(statistics.median(r["settled_ms"] for r in rows), 1),
+        "n": len(xs),
+        "load_1min": round(os.getloadavg()[0], 2),
+    }
+
+
+def open_dashboard(page, dash, timeout_s: float = 300.0):
+    page.goto(f"http://127.0.0.1:{dash.port}/?fixedDpr=1")
+    page.wait_for_function(
+        "() => window.__viserMutable?.nodeRefFromName?.['/candidates/all'] !== undefined",
+        timeout=timeout_s * 1000,
+    )
+    app = dash.wait_for_new_app(set(), timeout_s=timeout_s)
+    t0 = time.monotonic()
+    while app.session.entry != app.opening() and time.monotonic() - t0 < timeout_s:
+        time.sleep(0.2)
+    for close in page.locator(".mantine-Notification-closeButton").all():
+        close.click()  # the "software WebGL" notice
+    time.sleep(1.0)
+    wait_still(page)
+    return app
+
+
+def mode_switches(page, app, repeats: int) -> list[dict]:
+    from cobev.pipeline import MODE_LABELS
+
+    page.get_by_role("tab", name="Talk").click()
+    rows = []
+    for k in range(repeats):
+        mode = "ego" if k % 2 == 0 else "uncertainty"
+        page.get_by_label("Fusion mode").click()
+        time.sleep(0.3)
+        option = page.get_by_role("option", name=MODE_LABELS[mode])
+        r = first_changed_pixels(page, option.click)
+        assert app.session.state.mode == mode, (app.session.state.mode, mode)
+        r["server_ms"] = 1000 * app.timings.get("result", float("nan"))
+        rows.append(r)
+        wait_still(page)
+    return rows
+
+
+def comm_toggles(page, app, repeats: int) -> list[dict]:
+    page.get_by_role("tab", name="Talk").click()
+    s = app.session
+    agent = s.comm_choices[0]
+    box = page.get_by_label(f"vehicle {s.base.track_ids[agent]}")
+    rows = []
+    for _ in range(repeats):
+        before = agent in s.state.comm
+        r = first_changed_pixels(page, box.click)
+        assert (agent in s.state.comm) is not before
+        r["server_ms"] = 1000 * app.timings.get("result", float("nan"))
+        rows.append(r)
+        wait_still(page)
+    return rows
+
+
+def time_steps(page, app, repeats: int) -> list[dict]:
+    page.get_by_role("tab", name="Scenario").click()
+    page.mouse.click(VIEWPORT[0] // 2, VIEWPORT[1] - 20)  # focus the canvas, off the logo
+    rows = []
+    for _ in range(repeats):
+        t0 = app.session.t
+        r = first_changed_pixels(page, lambda: page.keyboard.press("k"))
+        assert app.session.t != t0
+        r["server_ms"] = 1000 * app.timings.get("frame", float("nan"))
+        rows.append(r)
+        wait_still(page)
+    return rows
+
+
+def drags(page, app, repeats: int) -> list[dict]:
+    """Press on the occluder gizmo's x arrow, then move about 1 m at a time."""
+    app.on_add_occluder()
+    time.sleep(1.0)
+    wait_still(page)
+    g = app._gizmos[0]
+    pos = np.asarray(g.position, dtype=float)
+    yaw = 2 * np.arctan2(g.wxyz[3], g.wxyz[0])
+    axis = np.array([np.cos(yaw), np.sin(yaw), 0.0])
+    cx, cy = project(page, pos)
+    ax, ay = project(page, pos + 0.7 * g.scale * axis)
+    ex, ey = project(page, pos + axis)
+    step_px = np.array([ex - cx, ey - cy])  # one metre along the arrow
+    radius = float(np.hypot(ax - cx, ay - cy)) / 0.7 * 1.2
+    page.mouse.move(ax, ay)
+    page.mouse.down()
+    rows = []
+    x, y = ax, ay
+    try:
+        for k in range(repeats):
+            sign = 1.0 if (k // 4) % 2 == 0 else -1.0
+            x, y = x + sign * step_px[0], y + sign * step_px[1]
+            before = app.session.state.placed[0].pose_at(app.session.scenario0.frame0).copy()
+            mask = [float(x - (ax - cx)), float(y - (ay - cy)), radius]  # the gizmo's disc
+
+            def move(x=x, y=y):
+                page.mouse.move(x, y, steps=1)
+
+            r = first_changed_pixels(page, move, mask=mask, timeout_s=5.0)
+            after = app.session.state.placed[0].pose_at(app.session.scenario0.frame0)
+            assert not np.allclose(before, after), "the drag did not move the occluder"
+            r["server_ms"] = 1000 * app.timings.get("result", float("nan"))
+            rows.append(r)
+            wait_still(page)
+    finally:
+        page.mouse.up()
+    return rows
+
+
+def main() -> int:
+    import torch
+    from playwright.sync_api import sync_playwright
+
+    from app.catalog import Catalog
+    from app.server import Dashboard
+    from cobev.data import default_data_root
+
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--repeats", type=int, default=10)
+    parser.add_argument("--data", default=None, help="data root (default: the synthetic root)")
+    args = parser.parse_args()
+    torch.set_num_threads(1)
+    root = args.data or str(default_data_root())
+    catalog = Catalog([root])
+    catalog.entries()
+    dash = Dashboard(catalog, port=free_port())
+    from bench_app import machine
+
+    out = {"machine": machine(), "load_avg_before": os.getloadavg(), "data": root,
+           "viewport": VIEWPORT, "bar_ms": BAR_MS, "results": {}}
+    try:
+        with sync_playwright() as p:
+            browser, page = launch_chromium(p, *VIEWPORT)
+            try:
+                app = open_dashboard(page, dash)
+                e = app.session.entry
+                out["scenario"] = [e.scene, e.recording, e.frame0, e.ego_id, e.augmented]
+                out["chromium"] = browser.version
+                for name, fn in (
+                    ("mode_switch", mode_switches),
+                    ("toggle_communicator", comm_toggles),
+                    ("time_step", time_steps),
+                    ("drag_move", drags),
+                ):
+                    try:
+                        rows = fn(page, app, args.repeats)
+                    except Exception as exc:  # noqa: BLE001 - recorded, the others still run
+                        out["results"][name] = {"error": f"{type(exc).__name__}: {exc}"[:300]}
+                        print(name, "failed:", out["results"][name]["error"], flush=True)
+                        continue
+                    out["results"][name] = {"summary": summary(rows), "rows": rows}
+                    print(name, out["results"][name]["summary"], flush=True)
+                out["errors"] = list(app.errors)
+            finally:
+                browser.close()
+    finally:
+        dash.stop()
+    out["load_avg_after"] = os.getloadavg()
+    res = HERE / "results"
+    res.mkdir(exist_ok=True)
+    (res / "browser.json").write_text(json.dumps(out, indent=1))
+    (res / "browser.md").write_text(markdown(out))
+    return 0
+
+
+def markdown(r: dict) -> str:
+    lines = [
+        "# browser: input to first changed pixels, real headless Chromium",
+        "",
+        f"Machine: {r['machine']}; Chromium {r.get('chromium', '?')} headless, SwiftShader "
+        f"(software WebGL), viewport {r['viewport'][0]} x {r['viewport'][1]}, fixedDpr=1. "
+        f"Load average before/after: {', '.join(f'{x:.2f}' for x in r['load_avg_before'])} / "
+        f"{', '.join(f'{x:.2f}' for x in r['load_avg_after'])}.",
+        f"Data: `{r['data']}`, opening scenario {r.get('scenario')} (scene, recording, frame0, "
+        "ego, augmented), shipped CNN forecaster. Pixels: from the trusted input event to the "
+        "first animation frame whose canvas differs; server: the redraw of the same action on "
+        "the server (pipeline + scene messages queued).",
+        "",
+        "| action | median | p90 | max | settled (median) | server redraw (median) | n | "
+        "load (1 min) | bar |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+    ]
+    for name, v in r["results"].items():
+        if "error" in v:
+            lines.append(f"| {name.replace('_', ' ')} | not measured: {v['error']} |"
+                         " | | | | | | |")
+            continue
+        s = v["summary"]
+        ok = "ok" if s["median_ms"] <= r["bar_ms"] else "**over**"
+        srv = f"{s['server_median_ms']:.1f} ms" if s["server_median_ms"] is not None else "-"
+        lines.append(
+            f"| {name.replace('_', ' ')} | {s['median_ms']:.0f} ms | {s['p90_ms']:.0f} ms | "
+            f"{s['max_ms']:.0f} ms | {s['settled_median_ms']:.0f} ms | {srv} | {s['n']} | "
+            f"{s['load_1min']:.2f} | <= {r['bar_ms']:.0f} ms {ok} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
+if __name__ == "__main__":
+    sys.exit(main())
