@@ -378,6 +378,7 @@ def serve(
     results: Sequence[str | Path] = (),
     block: bool = True,
     token: str | None = None,
+    weights: str | Path | None = None,
 ) -> Dashboard:
     """Start the dashboard on ``data_roots`` (default: the built-in synthetic root).
 
@@ -389,6 +390,7 @@ def serve(
             Figure 4).
         block: serve until interrupted (False: return the running dashboard).
         token: the access token (default: a new random one, printed in the URL).
+        weights: forecaster weights for every session (default: the shipped ones).
 
     Raises:
         DataError: a bad data root (nothing is bound then).
@@ -400,7 +402,14 @@ def serve(
     data_roots = check_roots(data_roots)
     catalog = Catalog(list(data_roots), results=list(results), quick_windows=idx.QUICK_WINDOWS)
     token = token or secrets.token_urlsafe(24)
-    dash = Dashboard(catalog, host=host, port=port, token=token)
+    settings = None
+    if weights is not None:
+        from cobev.forecast import load_forecaster
+        from cobev.pipeline import PipelineSettings
+
+        load_forecaster(Path(weights))  # fail at start-up, naming the file, on bad weights
+        settings = PipelineSettings(forecaster="cnn", weights=str(weights))
+    dash = Dashboard(catalog, host=host, port=port, token=token, settings=settings)
     shown = f"[{host}]" if ":" in host else host
     print(f"cobev dashboard on http://{shown}:{dash.port}/?token={token} (data: "
           f"{', '.join(map(str, data_roots))})", flush=True)

@@ -39,6 +39,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         help="output folder of 'cobev identify' or 'cobev evaluate' (scenario index, "
         "Figure 4, Table 1); repeatable",
     )
+    p.add_argument("--weights", type=Path, default=None, metavar="FILE",
+                   help="forecaster weights for every session, e.g. made by `cobev train --data` "
+                        "(default: the shipped assets/forecaster.pt)")
     p.set_defaults(run=run)
 
 
@@ -49,5 +52,5 @@ def run(args: argparse.Namespace) -> int:
     if not 0 <= args.port <= 65535:
         raise ValueError(f"--port must be in 0..65535, got {args.port}")
     roots = [resolve_data(p) for p in args.data] if args.data else None
-    serve(roots, host=args.host, port=args.port, results=args.results)
+    serve(roots, host=args.host, port=args.port, results=args.results, weights=args.weights)
     return 0
