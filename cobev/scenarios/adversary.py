@@ -87,21 +87,9 @@ _ADV = AdversaryConfig()
 
 def _segments_hit_boxes(p0, p1, centre, yaw, hl, hw) -> np.ndarray:
     """(M, S) bool: segment s (p0 (S,2) -> p1 (S,2)) meets box m (centre (M,2), yaw (M,))."""
-    c, s = np.cos(yaw)[:, None], np.sin(yaw)[:, None]
-    def local(p):
-        d = p[None] - centre[:, None]  # Shape: (M, S, 2)
-        return d[..., 0] * c + d[..., 1] * s, -d[..., 0] * s + d[..., 1] * c
-    ax, ay = local(p0)
-    bx, by = local(p1)
-    tmin, tmax = np.zeros_like(ax), np.ones_like(ax)
-    for a, b, h in ((ax, bx, hl), (ay, by, hw)):
-        d = b - a
-        safe = np.where(np.abs(d) < 1e-12, 1e-12, d)
-        t1, t2 = (-h - a) / safe, (h - a) / safe
-        lo = np.where(np.abs(d) < 1e-12, np.where(np.abs(a) <= h, -np.inf, np.inf), np.minimum(t1, t2))
-        hi = np.where(np.abs(d) < 1e-12, np.where(np.abs(a) <= h, np.inf, -np.inf), np.maximum(t1, t2))
-        tmin, tmax = np.maximum(tmin, lo), np.minimum(tmax, hi)
-    return tmin <= tmax
+    from cobev.scenarios.constructive import segments_hit_box
+
+    return segments_hit_box(p0[None], p1[None], centre[:, None], np.asarray(yaw)[:, None], hl, hw)
 
 
 def _shadow_safe(sensor_xy, box, far_m, r) -> shapely.Geometry:
