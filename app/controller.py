@@ -386,7 +386,11 @@ class ClientApp(SceneView, LinkMixin):
         return data
 
     def close(self) -> None:
-        """The client left: stop playback and stop touching its widgets."""
+        """The client left: stop playback, stop touching its widgets, and release the session's
+        stage cache (forecasts are MBs each; viser may keep the app reachable a while longer)."""
         self.playing = False
         self.closed = True
         self.panels = None
+        session = getattr(self, "session", None)
+        if session is not None:
+            session.cache.clear()
