@@ -408,12 +408,7 @@ def finalize(out_dir: str | Path) -> None:
     index = out / "criticality.csv"
     rows = {_key(r): r for r in read_index(index)}
     ordered = [rows[k] for k in sorted(rows)]
-    tmp = index.with_suffix(".csv.tmp")
-    with open(tmp, "w", newline="") as fh:
-        writer = csv.DictWriter(fh, fieldnames=COLUMNS, extrasaction="ignore")
-        writer.writeheader()
-        writer.writerows(ordered)
-    tmp.replace(index)
+    _write_rows(index, ordered)
     from cobev.scenarios.histogram import write_histogram
 
     write_histogram(ordered, out)
