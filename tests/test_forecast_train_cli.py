@@ -55,6 +55,26 @@ def test_lolo_writes_one_model_per_location(tiny_root, tmp_path):
         assert meta["num_train"] == meta["locations"][other]
 
 
+def test_evaluate_forecasts_each_location_with_the_model_that_never_saw_it(tiny_root, tmp_path,
+                                                                          capsys):
+    lolo = tmp_path / "lolo"
+    assert main(["train", "--data", str(tiny_root), "--lolo", *QUICK, "--twins-per-recording", "0",
+                 "--out", str(lolo)]) == 0
+    out = tmp_path / "t1"
+    common = ["evaluate", "--data", str(tiny_root), "--max-per-recording", "1",
+              "--augment-per-recording", "0", "--quiet"]
+    main([*common, "--lolo-weights", str(lolo), "--out", str(out)])
+    meta = json.loads((out / "scenarios.json").read_text())
+    assert meta["weights_by_scene"] == {s: str(lolo / s / "forecaster.pt") for s in SCENES}
+    # A location without its left-out model is refused, naming the file it looked for.
+    (lolo / "SYN_Merge" / "forecaster.pt").unlink()
+    capsys.readouterr()
+    assert main([*common, "--lolo-weights", str(lolo), "--out", str(tmp_path / "t2")]) == 2
+    assert "SYN_Merge/forecaster.pt" in capsys.readouterr().err
+    assert main([*common, "--lolo-weights", str(lolo), "--forecaster", "cv",
+                 "--out", str(tmp_path / "t3")]) == 2
+
+
 def test_train_refuses_bad_requests(tiny_root, tmp_path, capsys):
     cases = [
         (["--lolo"], "--lolo needs --data"),

@@ -20,6 +20,10 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     add_data_option(p)
     p.add_argument("--scene", nargs="*", default=None, metavar="NAME", help="scenes (default: all)")
     p.add_argument("--weights", type=Path, default=None, help="forecaster weights (default: assets/forecaster.pt)")
+    p.add_argument("--lolo-weights", type=Path, default=None, metavar="DIR",
+                   help="leave-one-location-out weights: each location (scene) is forecast by "
+                        "DIR/<scene>/forecaster.pt, the model trained without it (`cobev train "
+                        "--lolo --out DIR`); every evaluated scene must have one")
     p.add_argument("--max-scenarios", type=int, default=None, metavar="N",
                    help="at most N critical scenarios per location (scene), spread over its "
                         "recordings (default: all found)")
@@ -76,7 +80,19 @@ def run(args) -> int:
     out = prepare_out_dir(args.out, args.force, "evaluate", input_paths(args))
     root = open_root(args.data)
     weights = "" if args.weights is None else str(args.weights)
-    if args.forecaster == "cnn":
+    by_scene = None
+    if args.lolo_weights is not None:
+        if args.weights is not None or args.forecaster != "cnn":
+            raise ValueError("--lolo-weights is for --forecaster cnn and replaces --weights")
+        by_scene = {}
+        for scene in args.scene or root.scenes():
+            path = args.lolo_weights / scene / "forecaster.pt"
+            if not path.is_file():
+                raise ValueError(f"--lolo-weights {args.lolo_weights}: no {scene}/forecaster.pt "
+                                 f"(the model trained with {scene} left out)")
+            load_forecaster(path)
+            by_scene[scene] = str(path)
+    elif args.forecaster == "cnn":
         load_forecaster(args.weights)  # fail early, with the file named, on bad weights
     deg = args.pose_noise_m if args.pose_noise_deg is None else args.pose_noise_deg
     settings = PipelineSettings(
@@ -92,7 +108,7 @@ def run(args) -> int:
     with Staged(out, "evaluate") as stage:
         rows = run_evaluation(root, args.scene, settings, ccfg, stage.dir, args.title,
                               progress=not args.quiet, workers=args.workers, engine=args.engine,
-                              max_per_location=args.max_scenarios)
+                              max_per_location=args.max_scenarios, weights_by_scene=by_scene)
         stage.commit()
     print((out / "table.md").read_text())
     print((out / "figure4.md").read_text())

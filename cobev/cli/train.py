@@ -60,6 +60,15 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--gt-vision-share", type=float, default=0.25, metavar="X",
                    help="share of samples observed with ground-truth vision (no occlusion), inputs and "
                         "targets alike, so one model also serves ego* (default 0.25)")
+    p.add_argument("--prior", choices=("ctrv", "none"), default="ctrv",
+                   help="motion prior the net reads and corrects (default ctrv: constant speed and "
+                        "turn rate extrapolation of its own input frames; none: the first model)")
+    p.add_argument("--target", choices=("seen", "observation"), default="seen",
+                   help="what the net learns to forecast (default seen: the truth forecaster's "
+                        "future of every agent observed; observation: the future observations)")
+    p.add_argument("--twins-per-recording", type=int, default=10, metavar="N",
+                   help="also learn from N constructive twins per recording (an occluder and a "
+                        "pedestrian walking out of its shadow onto the ego's path; default 10)")
     p.add_argument("--epochs", type=int, default=6, help="passes over the training split (default 6)")
     p.add_argument("--batch-size", type=int, default=8, help="samples per step (default 8)")
     p.add_argument("--lr", type=float, default=3e-3, help="Adam learning rate, cosine-decayed (default 3e-3)")
@@ -98,8 +107,8 @@ def _check(args) -> None:
         raise ValueError("--epochs must be >= 1 and --val-fraction in (0, 1)")
     if not 0.0 <= args.gt_vision_share <= 1.0:
         raise ValueError("--gt-vision-share must be in [0, 1]")
-    if args.synthetic_seeds < 0:
-        raise ValueError("--synthetic-seeds must be >= 0")
+    if args.synthetic_seeds < 0 or args.twins_per_recording < 0:
+        raise ValueError("--synthetic-seeds and --twins-per-recording must be >= 0")
     if args.lolo and not args.data:
         raise ValueError("--lolo needs --data (its scenes are the locations left out in turn)")
     if args.lolo and args.holdout_scene:
@@ -118,10 +127,10 @@ def run(args) -> int:
 
 
 def _fit_and_save(args, train, val, out: Path, meta: dict) -> dict:
-    from cobev.forecast import ForecastConfig, save_forecaster
+    from cobev.forecast import save_forecaster
     from cobev.forecast.train import FitConfig, fit, fit_config_dict, write_report
 
-    cfg = ForecastConfig()
+    cfg = _model_config(args)
     fcfg = FitConfig(epochs=args.epochs, batch_size=args.batch_size, lr=args.lr, seed=args.seed,
                      time_limit_s=args.time_limit_s, num_threads=args.threads,
                      progress=not args.quiet)
@@ -134,12 +143,25 @@ def _fit_and_save(args, train, val, out: Path, meta: dict) -> dict:
     return {k: v for k, v in meta.items() if k != "fit"}
 
 
+def _model_config(args):
+    from cobev.forecast import ForecastConfig
+
+    return ForecastConfig(prior=args.prior)
+
+
+def _build_config(args):
+    from cobev.forecast.build import BuildConfig
+
+    return BuildConfig(scenarios_per_recording=args.scenarios_per_recording,
+                       gt_vision_share=args.gt_vision_share, seed=args.seed, target=args.target,
+                       twins_per_recording=args.twins_per_recording)
+
+
 def _run_time_blocks(args, out: Path) -> int:
     """The shipped model's recipe: synthetic training seeds, time-block held-out split."""
     import time
 
-    from cobev.forecast import ForecastConfig
-    from cobev.forecast.build import BuildConfig, samples_from_recordings, synthetic_recordings
+    from cobev.forecast.build import samples_from_recordings, synthetic_recordings
     from cobev.forecast.dataset import ForecastSamples, split_held_out
 
     if args.synthetic_seeds < 1:
@@ -150,11 +172,11 @@ def _run_time_blocks(args, out: Path) -> int:
         samples = ForecastSamples.load(cache)
         source = f"cached {cache}"
     else:
-        bcfg = BuildConfig(scenarios_per_recording=args.scenarios_per_recording,
-                           gt_vision_share=args.gt_vision_share, seed=args.seed)
+        bcfg = _build_config(args)
         recs = synthetic_recordings(range(1000, 1000 + args.synthetic_seeds), args.duration_s)
         source = f"synthetic presets, seeds 1000..{999 + args.synthetic_seeds}, {args.duration_s} s each"
-        samples = samples_from_recordings(recs, ForecastConfig(), bcfg, progress=not args.quiet)
+        samples = samples_from_recordings(recs, _model_config(args), bcfg, progress=not args.quiet)
+        samples = samples.with_prior(_model_config(args))
         samples.save(cache)
     t_build = time.perf_counter() - t0
     tr, va = split_held_out(samples.source, samples.frame0, args.val_fraction, args.seed)
@@ -213,20 +235,19 @@ def _run_locations(args, out: Path) -> int:
 
 def _location_samples(args, out: Path, locations: dict) -> dict:
     """{scene: samples}, cached per scene as DIR/samples_<scene>.npz (delete to rebuild)."""
-    from cobev.forecast import ForecastConfig
-    from cobev.forecast.build import BuildConfig, load_location, samples_from_recordings
+    from cobev.forecast.build import load_location, samples_from_recordings
     from cobev.forecast.dataset import ForecastSamples
 
-    bcfg = BuildConfig(scenarios_per_recording=args.scenarios_per_recording,
-                       gt_vision_share=args.gt_vision_share, seed=args.seed)
+    bcfg = _build_config(args)
     samples = {}
     for i, (scene, sources) in enumerate(locations.items()):
         cache = out / f"samples_{scene}.npz"
         if cache.is_file():
             s = ForecastSamples.load(cache)
         else:
-            s = samples_from_recordings(load_location(scene, sources), ForecastConfig(), bcfg,
+            s = samples_from_recordings(load_location(scene, sources), _model_config(args), bcfg,
                                         progress=not args.quiet, first_source=SOURCES_PER_LOCATION * i)
+            s = s.with_prior(_model_config(args))  # once per location, not once per fold
             s.save(cache)
         samples[scene] = s
     return samples

@@ -66,22 +66,22 @@ def run_job(job: Job, settings: PipelineSettings, ccfg: CollectConfig):
     return kinds, out, counts
 
 
-def _run_all(jobs, settings, ccfg, workers: int, engine: str, progress: bool):
+def _run_all(jobs, settings: list, ccfg, workers: int, engine: str, progress: bool):
     if engine == "ray":
         import ray
 
         if not ray.is_initialized():
             ray.init(num_cpus=max(1, workers), include_dashboard=False, log_to_driver=False)
         remote = ray.remote(run_job)
-        return ray.get([remote.remote(j, settings, ccfg) for j in jobs])
+        return ray.get([remote.remote(j, s, ccfg) for j, s in zip(jobs, settings, strict=True)])
     if workers > 1:
         from concurrent.futures import ProcessPoolExecutor
 
         with ProcessPoolExecutor(max_workers=workers) as pool:
-            return list(pool.map(run_job, jobs, [settings] * len(jobs), [ccfg] * len(jobs)))
+            return list(pool.map(run_job, jobs, settings, [ccfg] * len(jobs)))
     out = []
-    for j in jobs:
-        out.append(run_job(j, settings, ccfg))
+    for j, s in zip(jobs, settings, strict=True):
+        out.append(run_job(j, s, ccfg))
         if progress:
             print(f"  {j.scene}/{j.recording}: {len(out[-1][1])} scenarios", flush=True)
     return out
@@ -123,9 +123,14 @@ def figure4_rows(per_scene: dict[str, WindowCounts]) -> list[dict]:
 
 def run_evaluation(root, scenes, settings: PipelineSettings, ccfg: CollectConfig, out: Path,
                    title: str = "", progress: bool = True, workers: int = 1,
-                   engine: str = "process", max_per_location: int | None = None) -> list:
+                   engine: str = "process", max_per_location: int | None = None,
+                   weights_by_scene: dict[str, str] | None = None) -> list:
     """Evaluate and write ``table.{csv,md,png}`` (pooled), ``<scene>/table.*`` per location,
-    ``figure4.{csv,md}`` and ``scenarios.json``."""
+    ``figure4.{csv,md}`` and ``scenarios.json``.
+
+    ``weights_by_scene`` gives each location its own forecaster weights (leave-one-location-
+    out: the model that never trained on that location); other locations use ``settings``'.
+    """
     t0 = time.perf_counter()
     scenes = list(scenes) if scenes else root.scenes()
     jobs = []
@@ -133,7 +138,10 @@ def run_evaluation(root, scenes, settings: PipelineSettings, ccfg: CollectConfig
         recs = root.recordings(scene)
         cap = None if max_per_location is None else math.ceil(max_per_location / len(recs))
         jobs += [Job(str(root.path), scene, r, cap) for r in recs]
-    got = _run_all(jobs, settings, ccfg, workers, engine, progress)
+    by_scene = weights_by_scene or {}
+    job_settings = [dataclasses.replace(settings, weights=by_scene[j.scene]) if j.scene in by_scene
+                    else settings for j in jobs]
+    got = _run_all(jobs, job_settings, ccfg, workers, engine, progress)
     per_scene: dict[str, list] = {}
     counts: dict[str, WindowCounts] = {}
     for job, (kinds, res, cnt) in zip(jobs, got, strict=True):
@@ -173,6 +181,7 @@ def run_evaluation(root, scenes, settings: PipelineSettings, ccfg: CollectConfig
             for (k, n), r in zip(kinds, results, strict=True)
         ],
         "settings": {k: v for k, v in asdict(settings).items() if k not in ("sim", "candidates")},
+        "weights_by_scene": dict(by_scene),
         "collect_config": asdict(ccfg),
         "figure4": fig4,
         "engine": engine, "workers": workers,

@@ -32,6 +32,13 @@ class BuildConfig:
         include_supporters: also learn from the supporters' views (not only the ego's).
         gt_vision_share: share of samples observed with ground-truth vision (``scenario_samples``).
         seed: sampling seed.
+        target: ``"seen"`` or ``"observation"`` (``cobev.forecast.dataset``).
+        twins_per_recording: also learn from this many constructive twins per recording
+            (``cobev.scenarios.constructive``): eligible windows (moving ego, a supporter) given
+            an occluder and a pedestrian walking out of its shadow onto the ego's path,
+            alternately hiding it from the ego alone and from one supporter too. Real traffic
+            holds few such crossings; the supporters' forecasts of them are what collaboration
+            rests on. Needs the recording's map (a recording without one gets none).
     """
 
     scenarios_per_recording: int = 150
@@ -39,6 +46,8 @@ class BuildConfig:
     include_supporters: bool = True
     gt_vision_share: float = 0.0
     seed: int = 0
+    target: str = "seen"
+    twins_per_recording: int = 0
 
 
 def samples_from_recordings(
@@ -47,14 +56,17 @@ def samples_from_recordings(
 ) -> ForecastSamples:
     """Samples of a seeded subset of each recording's scenarios.
 
-    ``source`` = ``first_source`` + the recording's position in ``recordings``; it also seeds
-    the recording's scenario draw, so give recordings of different sets distinct sources.
+    ``recordings`` yields Recordings or (Recording, RoadMap) pairs (the map is needed for
+    ``bcfg.twins_per_recording``). ``source`` = ``first_source`` + the recording's position in
+    ``recordings``; it also seeds the recording's scenario draw, so give recordings of
+    different sets distinct sources.
     """
     from cobev.scenarios.windows import WindowConfig, make_scenarios
 
     sim = sim or SimConfig()
     parts = []
-    for source, rec in enumerate(recordings, start=first_source):
+    for source, item in enumerate(recordings, start=first_source):
+        rec, roadmap = item if isinstance(item, tuple) else (item, None)
         scen = make_scenarios(rec, WindowConfig(stride_frames=bcfg.stride_frames), seed=bcfg.seed)
         rng = np.random.default_rng(np.random.SeedSequence([bcfg.seed, source]))
         pick = rng.permutation(len(scen))[: bcfg.scenarios_per_recording]
@@ -63,10 +75,16 @@ def samples_from_recordings(
             import dataclasses
 
             chosen = [dataclasses.replace(s, comm=(), comm_ids=()) for s in chosen]
-        part = scenario_samples(rec, chosen, cfg, sim, source, bcfg.gt_vision_share, bcfg.seed)
+        part = scenario_samples(rec, chosen, cfg, sim, source, bcfg.gt_vision_share, bcfg.seed,
+                                bcfg.target)
         parts.append(part)
+        twins = twin_samples(rec, roadmap, scen, cfg, bcfg, sim, source) \
+            if bcfg.twins_per_recording > 0 and roadmap is not None else []
+        parts += twins
         if progress:
-            print(f"  {rec.scene}/{rec.name}: {len(part)} samples from {len(chosen)} scenarios", flush=True)
+            n_twin = sum(len(t) for t in twins)
+            print(f"  {rec.scene}/{rec.name}: {len(part)} samples from {len(chosen)} scenarios"
+                  f" + {n_twin} from {len(twins)} twins", flush=True)
     if not parts:
         h, w = sim.grid.size
         return ForecastSamples(
@@ -74,6 +92,39 @@ def samples_from_recordings(
             np.zeros(0, np.int64), np.zeros(0, np.int64),
         )
     return ForecastSamples.concatenate(parts)
+
+
+def twin_samples(rec, roadmap, scen, cfg: ForecastConfig, bcfg: BuildConfig, sim: SimConfig,
+                 source: int) -> list[ForecastSamples]:
+    """Samples of up to ``bcfg.twins_per_recording`` constructive twins of ``rec``'s windows.
+
+    Eligible windows (moving ego, a supporter) are tried in a seeded order; twin i hides the
+    pedestrian from the ego alone (even i) or from one supporter too (odd i). Seeds come from
+    the training seed and the source, never from the evaluation's ``twin_seed`` rule; a window
+    where no placement fits is skipped. The twin's samples share the source and t = 0 of the
+    window they augment (so a time-block split keeps them on its side).
+    """
+    from cobev.scenarios.augment import AugmentationError, apply_augmentation
+    from cobev.scenarios.constructive import ConstructiveConfig, construct_augmentation
+
+    min_speed = ConstructiveConfig().min_ego_speed_mps
+    rng = np.random.default_rng(np.random.SeedSequence([bcfg.seed, source, 0x7A1]))
+    out: list[ForecastSamples] = []
+    for i in rng.permutation(len(scen)):
+        if len(out) >= bcfg.twins_per_recording:
+            break
+        sc = scen[i]
+        st = rec.state_at(sc.ego, sc.frame0)
+        if not sc.comm or st is None or np.hypot(st[3], st[4]) < min_speed:
+            continue
+        blocks = "supporter" if len(out) % 2 else "ego"
+        try:
+            aug = construct_augmentation(rec, roadmap, sc, blocks, int(rng.integers(2**31)), sim)
+        except AugmentationError:
+            continue
+        out.append(scenario_samples(apply_augmentation(rec, aug), [sc], cfg, sim, source,
+                                    bcfg.gt_vision_share, bcfg.seed + 1 + len(out), bcfg.target))
+    return out
 
 
 def synthetic_recordings(seeds: Iterable[int], duration_s: float, presets=SYNTHETIC_PRESETS):
@@ -84,8 +135,7 @@ def synthetic_recordings(seeds: Iterable[int], duration_s: float, presets=SYNTHE
         if seed == 0:
             raise ValueError("seed 0 is the evaluation root's; train on other seeds")
         for name in presets:
-            rec, _ = generate_scene(name, seed=seed, duration_s=duration_s)
-            yield rec
+            yield generate_scene(name, seed=seed, duration_s=duration_s)  # (recording, map)
 
 
 def root_recordings(root, scenes=None):
@@ -115,13 +165,17 @@ def synthetic_locations(seeds: Iterable[int], duration_s: float) -> dict[str, li
 
 
 def load_location(scene: str, sources: list):
-    """Recordings of one location: DataRoots (every recording of ``scene``) or synthetic
-    (seed, duration_s) pairs."""
+    """(Recording, RoadMap or None) pairs of one location: DataRoots (every recording of
+    ``scene``) or synthetic (seed, duration_s) pairs."""
     from cobev.data.synthetic import generate_scene
 
     for src in sources:
         if isinstance(src, tuple):
-            yield generate_scene(scene, seed=src[0], duration_s=src[1])[0]
+            yield generate_scene(scene, seed=src[0], duration_s=src[1])
         else:
+            try:
+                roadmap = src.map(scene)
+            except Exception:  # noqa: BLE001 - a location without a usable map gets no twins
+                roadmap = None
             for name in src.recordings(scene):
-                yield src.load(scene, name)
+                yield src.load(scene, name), roadmap

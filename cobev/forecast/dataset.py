@@ -1,9 +1,22 @@
 """Training samples for the forecaster: inputs, targets, and a leak-free held-out split.
 
 A sample is one agent in one scenario: inputs ``x`` are its aligned observations at the
-``ForecastConfig.input_frames`` (``observation_sequence``), targets ``y`` the true future
-observations at the scenario's plan frames with the sensor held at the t = 0 pose
-(``future_observations``; DESIGN.md section 4). Everything is uint8 and cached as ``.npz``.
+``ForecastConfig.input_frames``, targets ``y`` its future at the scenario's plan frames, in
+its t = 0 grid. Two targets (``TARGETS``):
+
+- ``"seen"`` (the default since the motion-prior model): exactly what the pipeline's truth
+  forecaster gives the planner (``cobev.pipeline.forecasts``): the true future occupancy of
+  every agent the observer saw in its observation window, also where it walks behind an
+  occluder, the SHADOW the scene casts from the t = 0 pose, nothing of agents it never saw.
+  Inputs are built by the pipeline's own code too (a supporter observes with the ego as a
+  planner body), so the net learns on exactly the rasters it meets in Table 1, and the truth
+  forecaster is the perfect version of it.
+- ``"observation"``: the true future observations with the sensor held at the t = 0 pose
+  (``future_observations``; DESIGN.md section 4): agents vanish behind occluders and agents
+  never seen appear, neither of which a forecaster can know (the first shipped model's target).
+
+Everything is uint8 and cached as ``.npz``; ``prior`` (optional) holds the motion prior of
+each sample's inputs (``model.prior_masks``), computed once before a fit.
 """
 
 from __future__ import annotations
@@ -18,6 +31,8 @@ from cobev.forecast.model import ForecastConfig
 
 #: Frames a scenario spans (30 observed + 10 planned); windows closer than this overlap.
 WINDOW_FRAMES = 40
+#: What a sample's target is (module docstring).
+TARGETS = ("seen", "observation")
 
 
 @dataclass(frozen=True)
@@ -29,12 +44,14 @@ class ForecastSamples:
         y: (S, T, H, W) uint8 target classes at t = 1..T.
         source: (S,) int, which recording (scene + recording) each sample comes from.
         frame0: (S,) int, the sample's t = 0 frame in that recording.
+        prior: (S, T, H, W) uint8 motion prior of each sample's inputs, or None.
     """
 
     x: np.ndarray
     y: np.ndarray
     source: np.ndarray
     frame0: np.ndarray
+    prior: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         s = self.x.shape[0]
@@ -44,29 +61,48 @@ class ForecastSamples:
             raise ValueError("samples must be uint8 class rasters")
         if self.source.shape != (s,) or self.frame0.shape != (s,):
             raise ValueError("source and frame0 must be (S,)")
+        if self.prior is not None and (self.prior.shape != self.y.shape or self.prior.dtype != np.uint8):
+            raise ValueError(f"prior {self.prior.shape} must be uint8 shaped like y {self.y.shape}")
 
     def __len__(self) -> int:
         return int(self.x.shape[0])
 
     def subset(self, idx: np.ndarray) -> ForecastSamples:
-        return ForecastSamples(self.x[idx], self.y[idx], self.source[idx], self.frame0[idx])
+        prior = None if self.prior is None else self.prior[idx]
+        return ForecastSamples(self.x[idx], self.y[idx], self.source[idx], self.frame0[idx], prior)
+
+    def with_prior(self, cfg: ForecastConfig, batch: int = 64) -> ForecastSamples:
+        """These samples with ``prior`` computed for ``cfg`` (unchanged if it reads none)."""
+        from cobev.forecast.model import prior_masks
+
+        if cfg.prior == "none" or self.prior is not None:
+            return self
+        prior = np.empty(self.y.shape, np.uint8)
+        for i in range(0, len(self), batch):
+            prior[i : i + batch] = prior_masks(self.x[i : i + batch], cfg)
+        return ForecastSamples(self.x, self.y, self.source, self.frame0, prior)
 
     def save(self, path: str | Path) -> Path:
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
         tmp = path.with_suffix(".tmp.npz")
-        np.savez_compressed(tmp, x=self.x, y=self.y, source=self.source, frame0=self.frame0)
+        extra = {} if self.prior is None else {"prior": self.prior}
+        np.savez_compressed(tmp, x=self.x, y=self.y, source=self.source, frame0=self.frame0, **extra)
         tmp.replace(path)
         return path
 
     @classmethod
     def load(cls, path: str | Path) -> ForecastSamples:
         with np.load(Path(path), allow_pickle=False) as z:
-            return cls(z["x"], z["y"], z["source"], z["frame0"])
+            prior = z["prior"] if "prior" in z.files else None
+            return cls(z["x"], z["y"], z["source"], z["frame0"], prior)
 
     @classmethod
     def concatenate(cls, parts: list[ForecastSamples]) -> ForecastSamples:
-        return cls(*(np.concatenate([getattr(p, k) for p in parts]) for k in ("x", "y", "source", "frame0")))
+        cols = [np.concatenate([getattr(p, k) for p in parts]) for k in ("x", "y", "source", "frame0")]
+        priors = [p.prior for p in parts]
+        prior = np.concatenate(priors) if priors and all(q is not None for q in priors) else None
+        return cls(*cols, prior)
 
 
 def split_held_out(
@@ -146,7 +182,8 @@ def toy_samples(
 
 
 def scenario_samples(recording, scenarios, cfg: ForecastConfig, sim_cfg, source: int,
-                     gt_vision_share: float = 0.0, seed: int = 0) -> ForecastSamples:
+                     gt_vision_share: float = 0.0, seed: int = 0, target: str = "seen"
+                     ) -> ForecastSamples:
     """Samples for the ego and every communicator of each scenario of one recording.
 
     Args:
@@ -159,7 +196,10 @@ def scenario_samples(recording, scenarios, cfg: ForecastConfig, sim_cfg, source:
             vision, inputs and target alike (no occlusion, no SHADOW), so that the same model
             also serves the ``ego*`` row instead of meeting shadow-free input only at test time.
         seed: seeds that draw (with ``source``).
+        target: ``"seen"`` or ``"observation"`` (module docstring).
     """
+    if target not in TARGETS:
+        raise ValueError(f"target must be one of {TARGETS}, got {target!r}")
     rng = np.random.default_rng(np.random.SeedSequence([int(seed), int(source), 0x67F]))
     from cobev.sensing import future_observations, observation_sequence
 
@@ -169,9 +209,14 @@ def scenario_samples(recording, scenarios, cfg: ForecastConfig, sim_cfg, source:
         plan_frames = np.asarray(sc.plan_frames)[: cfg.horizon]
         for agent in (sc.ego, *sc.comm):
             gt = bool(gt_vision_share > 0 and rng.random() < gt_vision_share)
-            xs.append(observation_sequence(recording, agent, obs_frames, sim_cfg, ground_truth=gt))
-            ys.append(future_observations(recording, agent, sc.frame0, plan_frames, sim_cfg,
-                                          ground_truth=gt))
+            if target == "seen":
+                x, y = _pipeline_pair(recording, sc, agent, gt, cfg, sim_cfg)
+            else:
+                x = observation_sequence(recording, agent, obs_frames, sim_cfg, ground_truth=gt)
+                y = future_observations(recording, agent, sc.frame0, plan_frames, sim_cfg,
+                                        ground_truth=gt)
+            xs.append(x)
+            ys.append(y)
             f0.append(sc.frame0)
     h, w = sim_cfg.grid.size
     if not xs:
@@ -183,3 +228,24 @@ def scenario_samples(recording, scenarios, cfg: ForecastConfig, sim_cfg, source:
         np.stack(xs).astype(np.uint8), np.stack(ys).astype(np.uint8),
         np.full(len(xs), source, dtype=np.int64), np.asarray(f0, dtype=np.int64),
     )
+
+
+def _pipeline_pair(recording, sc, agent: int, gt: bool, cfg: ForecastConfig, sim_cfg):
+    """(inputs, target) of one agent as the pipeline builds them: the CNN's input rasters and
+    the truth forecaster's future (``cobev.pipeline.forecasts``)."""
+    import dataclasses
+
+    from cobev.pipeline.cache import StageCache
+    from cobev.pipeline.forecasts import ForecastRequest, _forecast_inputs
+    from cobev.pipeline.types import PipelineSettings
+
+    if len(sc.plan_frames) < cfg.horizon:
+        raise ValueError(f"scenario at frame {sc.frame0} plans {len(sc.plan_frames)} frames, "
+                         f"fewer than the horizon {cfg.horizon}")
+    sc = dataclasses.replace(sc, plan_frames=tuple(sc.plan_frames)[: cfg.horizon])
+    settings = PipelineSettings(sim=sim_cfg)
+    cache = StageCache()
+    x = _forecast_inputs(recording, sc, ForecastRequest(agent, gt, "cnn"), settings, cache,
+                         offsets=cfg.input_frames)
+    y = _forecast_inputs(recording, sc, ForecastRequest(agent, gt, "truth"), settings, cache)
+    return np.stack(x), np.stack(y)

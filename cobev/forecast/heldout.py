@@ -136,10 +136,11 @@ def occupied_table(sets: dict[str, dict], names: list[str]) -> str:
     return "\n".join(lines)
 
 
-def _samples(recordings, scenarios_per_recording: int, cfg, seed: int) -> ForecastSamples:
+def _samples(recordings, scenarios_per_recording: int, cfg, seed: int, target: str = "seen"
+             ) -> ForecastSamples:
     from cobev.forecast.build import BuildConfig, samples_from_recordings
 
-    bcfg = BuildConfig(scenarios_per_recording=scenarios_per_recording, seed=seed)
+    bcfg = BuildConfig(scenarios_per_recording=scenarios_per_recording, seed=seed, target=target)
     return samples_from_recordings(recordings, cfg, bcfg, progress=False)
 
 
@@ -203,6 +204,10 @@ def main(argv: list[str] | None = None) -> int:
                    help="NAME=FILE.npz cached samples to score as well (e.g. the training run's val "
                         "split; inputs at the --weights model's frames)")
     p.add_argument("--predictors", nargs="*", default=list(PREDICTORS), choices=PREDICTORS)
+    p.add_argument("--target", choices=("seen", "observation"), default="seen",
+                   help="what forecasts are scored against (cobev.forecast.dataset): seen = the "
+                        "truth forecaster's future of every agent observed (default), "
+                        "observation = the future observations from the t = 0 pose")
     p.add_argument("--scenarios-per-recording", type=int, default=60)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--threads", type=int, default=1)
@@ -232,7 +237,7 @@ def main(argv: list[str] | None = None) -> int:
         t0 = time.perf_counter()
         s = _samples(recordings(), args.scenarios_per_recording,
                      ForecastConfig(input_frames=frames, horizon=cfg.horizon, grid=cfg.grid),
-                     args.seed)
+                     args.seed, args.target)
         cms = score_set(s, frames, models, predictors, cv_frames)
         results[name] = {"num_samples": len(s), "confusions": cms}
         print(f"{name}: {len(s)} samples scored in {time.perf_counter() - t0:.0f} s", flush=True)
@@ -249,13 +254,15 @@ def main(argv: list[str] | None = None) -> int:
     table = occupied_table(results, names)
     out = {"weights": str(args.weights or "default"), "lolo_weights": str(args.lolo_weights),
            "cv_frames": list(cv_frames), "scenarios_per_recording": args.scenarios_per_recording,
+           "target": args.target,
            "seed": args.seed,
            "sets": {k: {"num_samples": v["num_samples"], **report(v["confusions"])}
                     for k, v in results.items()}}
     args.out.parent.mkdir(parents=True, exist_ok=True)
     _write_atomic(args.out, json.dumps(out, indent=2))
     _write_atomic(args.out.with_suffix(".md"),
-                  "OCCUPIED IoU at the 1 s step / over all steps\n\n" + table + "\n")
+                  f"OCCUPIED IoU at the 1 s step / over all steps (target: {args.target})\n\n"
+                  + table + "\n")
     print(table)
     return 0
 

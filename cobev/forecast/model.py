@@ -11,7 +11,7 @@ OUT_OF_RANGE disc, near shadows) stays sharp at cell level.
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 
 import numpy as np
 import torch
@@ -19,6 +19,11 @@ import torch.nn.functional as F
 from torch import nn
 
 from cobev.classes import NUM_CLASSES, BevClass
+
+#: Motion priors the net can read (``ForecastConfig.prior``).
+PRIORS = ("none", "ctrv")
+#: Logit scale the prior skip starts with: a fresh net forecasts the prior at about 95%.
+PRIOR_GAIN = 3.0
 
 
 @dataclass(frozen=True)
@@ -31,12 +36,16 @@ class ForecastConfig:
         horizon: T+, number of future steps forecast (t = 1..horizon).
         grid: (rows, cols) of the BEV raster; both divisible by 8.
         channels: encoder widths at 1/2, 1/4 and 1/8 resolution.
+        prior: ``"none"`` or ``"ctrv"``: the motion prior the net reads (module docstring).
+        resolution_m: metres per cell of the grid (the prior's speeds).
     """
 
     input_frames: tuple[int, ...] = (-20, -15, -10, -5, 0)
     horizon: int = 10
     grid: tuple[int, int] = (160, 160)
     channels: tuple[int, int, int] = (16, 32, 64)
+    prior: str = "none"
+    resolution_m: float = 0.5
 
     def __post_init__(self) -> None:
         fr = tuple(int(f) for f in self.input_frames)
@@ -48,6 +57,10 @@ class ForecastConfig:
             raise ValueError(f"grid {self.grid} must be divisible by 8")
         if len(self.channels) != 3:
             raise ValueError("channels must hold three widths")
+        if self.prior not in PRIORS:
+            raise ValueError(f"prior must be one of {PRIORS}, got {self.prior!r}")
+        if not self.resolution_m > 0:
+            raise ValueError("resolution_m must be > 0")
         object.__setattr__(self, "input_frames", fr)
         object.__setattr__(self, "grid", tuple(int(g) for g in self.grid))
         object.__setattr__(self, "channels", tuple(int(c) for c in self.channels))
@@ -65,9 +78,11 @@ class ForecastConfig:
 
     @classmethod
     def from_dict(cls, d: dict) -> ForecastConfig:
+        # Weights saved before the prior existed read as prior "none".
         return cls(
             input_frames=tuple(d["input_frames"]), horizon=int(d["horizon"]),
             grid=tuple(d["grid"]), channels=tuple(d["channels"]),
+            prior=str(d.get("prior", "none")), resolution_m=float(d.get("resolution_m", 0.5)),
         )
 
 
@@ -82,7 +97,9 @@ def _block(cin: int, cout: int, stride: int = 1, dilation: int = 1) -> nn.Sequen
 class ForecastNet(nn.Module):
     """Eq. (1): P^{1:T+} = Phi(X^{T-:0}) as logits.
 
-    Input: (B, F, H, W) uint8 class rasters or (B, F*4, H, W) float one-hot.
+    Input: (B, F, H, W) uint8 class rasters or (B, F*4, H, W) float one-hot; with a prior,
+    optionally ``prior`` (B, T, H, W) uint8 classes of the prior forecast (computed from the
+    inputs when not given: ``prior_masks``).
     Output: (B, T, 4, H, W) float logits.
     """
 
@@ -92,6 +109,12 @@ class ForecastNet(nn.Module):
         c1, c2, c3 = cfg.channels
         cin = cfg.num_inputs * NUM_CLASSES
         out = cfg.horizon * NUM_CLASSES
+        if cfg.prior != "none":
+            cin += out
+            self.prior_skip = nn.Conv2d(NUM_CLASSES, NUM_CLASSES, 1)
+            with torch.no_grad():
+                self.prior_skip.weight.copy_(PRIOR_GAIN * torch.eye(NUM_CLASSES)[:, :, None, None])
+                self.prior_skip.bias.zero_()
         self.enc1 = _block(cin, c1, stride=2)  # 1/2
         self.enc2 = _block(c1, c2, stride=2)  # 1/4
         self.enc3 = nn.Sequential(  # 1/8, dilated context
@@ -102,18 +125,58 @@ class ForecastNet(nn.Module):
         self.head = nn.Conv2d(c1, out, 1)
         self.skip = nn.Conv2d(NUM_CLASSES, out, 1)
 
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
+    def forward(self, x: torch.Tensor, prior: torch.Tensor | None = None) -> torch.Tensor:
+        p = None
+        if self.cfg.prior != "none":
+            if prior is None:
+                classes = x if x.dtype == torch.uint8 else _classes_of(x)
+                prior = torch.from_numpy(prior_masks(classes.numpy(), self.cfg))
+            p = one_hot_inputs(prior)  # Shape: (B, T*4, H, W)
         if x.dtype == torch.uint8:
             x = one_hot_inputs(x)
         b, _, h, w = x.shape
+        skip = self.skip(x[:, -NUM_CLASSES:])
+        if p is not None:
+            x = torch.cat([x, p], 1)
         e1 = self.enc1(x)
         e2 = self.enc2(e1)
         e3 = self.enc3(e2)
         d2 = self.dec2(torch.cat([_up(e3, e2), e2], 1))
         d1 = self.dec1(torch.cat([_up(d2, e1), e1], 1))
         logits = F.interpolate(self.head(d1), size=(h, w), mode="bilinear", align_corners=False)
-        logits = logits + self.skip(x[:, -NUM_CLASSES:])
+        logits = logits + skip
+        if p is not None:
+            t = self.cfg.horizon
+            logits = logits + self.prior_skip(p.view(b * t, NUM_CLASSES, h, w)).view(b, t * NUM_CLASSES, h, w)
         return logits.view(b, self.cfg.horizon, NUM_CLASSES, h, w)
+
+
+def _classes_of(one_hot: torch.Tensor) -> torch.Tensor:
+    """(B, F*4, H, W) one-hot -> (B, F, H, W) uint8 classes."""
+    b, fc, h, w = one_hot.shape
+    return one_hot.view(b, fc // NUM_CLASSES, NUM_CLASSES, h, w).argmax(2).to(torch.uint8)
+
+
+def prior_masks(x: np.ndarray, cfg: ForecastConfig) -> np.ndarray:
+    """(B, F, H, W) uint8 inputs -> (B, T, H, W) uint8 classes of the net's motion prior.
+
+    ``ctrv`` (``cobev.forecast.cv``) of each row. A row without any SHADOW in its last frame
+    was observed with ground-truth vision (occluded vision always shadows what it sees): its
+    prior casts no shadow either, as its targets hold none.
+    """
+    from cobev.forecast.cv import CV_VARIANTS, cv_masks
+
+    if cfg.prior == "none":
+        raise ValueError("this forecaster reads no prior")
+    x = np.asarray(x, dtype=np.uint8)
+    offsets = np.asarray(cfg.input_frames)
+    base = CV_VARIANTS[cfg.prior]
+    shadowless = replace(base, cast_shadows=False)
+    out = np.empty((x.shape[0], cfg.horizon) + x.shape[2:], np.uint8)
+    for i, row in enumerate(x):
+        vcfg = base if (row[-1] == BevClass.SHADOW).any() else shadowless
+        out[i] = cv_masks(row, offsets, cfg.horizon, cfg.resolution_m, vcfg)
+    return out
 
 
 def _up(x: torch.Tensor, like: torch.Tensor) -> torch.Tensor:
@@ -211,6 +274,6 @@ def num_parameters(model: nn.Module) -> int:
 
 
 __all__ = [
-    "BevClass", "Forecast", "ForecastConfig", "ForecastNet", "forecast", "ground_truth_forecast",
-    "num_parameters", "one_hot_inputs", "semantic_masks",
+    "BevClass", "Forecast", "ForecastConfig", "ForecastNet", "PRIORS", "forecast",
+    "ground_truth_forecast", "num_parameters", "one_hot_inputs", "prior_masks", "semantic_masks",
 ]

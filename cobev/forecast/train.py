@@ -112,13 +112,19 @@ def loss_fn(logits: torch.Tensor, y: torch.Tensor, weights: torch.Tensor) -> tor
 def evaluate(model: ForecastNet, samples: ForecastSamples, batch_size: int = 16) -> SegMetrics:
     """Held-out metrics of argmax forecasts against the targets."""
     model.eval()
+    samples = samples.with_prior(model.cfg)
     cm = np.zeros((NUM_CLASSES, NUM_CLASSES), dtype=np.int64)
     with torch.inference_mode():
         for i in range(0, len(samples), batch_size):
-            logits = model(torch.from_numpy(samples.x[i : i + batch_size]))
+            logits = model(torch.from_numpy(samples.x[i : i + batch_size]),
+                           _prior_batch(samples, slice(i, i + batch_size)))
             pred = logits.permute(0, 1, 3, 4, 2).argmax(-1).numpy()
             cm += confusion(pred, samples.y[i : i + batch_size])
     return SegMetrics.from_confusion(cm)
+
+
+def _prior_batch(samples: ForecastSamples, idx) -> torch.Tensor | None:
+    return None if samples.prior is None else torch.from_numpy(samples.prior[idx])
 
 
 def fit(
@@ -131,6 +137,9 @@ def fit(
     torch.set_num_threads(cfg.num_threads)
     rng = np.random.default_rng(cfg.seed)
     model = model or ForecastNet(model_cfg)
+    train_set = train_set.with_prior(model.cfg)  # the motion prior, once (not per epoch)
+    if val_set is not None:
+        val_set = val_set.with_prior(model.cfg)
     weights_np = class_weights(train_set.y, cfg.class_weight_power, cfg.max_class_weight)
     weights = torch.from_numpy(weights_np)
     opt = torch.optim.Adam(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
@@ -156,9 +165,11 @@ def fit(
             idx = np.sort(order[s * cfg.batch_size : (s + 1) * cfg.batch_size])
             x = torch.from_numpy(train_set.x[idx])
             y = torch.from_numpy(train_set.y[idx])
+            prior = _prior_batch(train_set, idx)
             if cfg.flip and rng.random() < 0.5:
                 x, y = x.flip(-2), y.flip(-2)
-            loss = loss_fn(model(x), y, weights)
+                prior = None if prior is None else prior.flip(-2)
+            loss = loss_fn(model(x, prior), y, weights)
             opt.zero_grad(set_to_none=True)
             loss.backward()
             opt.step()

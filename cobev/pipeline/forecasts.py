@@ -170,14 +170,19 @@ def _state(recording: Recording, agent: int, frame: int) -> np.ndarray:
     return st
 
 
-def _forecast_inputs(recording, sc: Scenario, req: ForecastRequest, settings, cache):
-    """One agent's rasters: the forecaster input (cnn, cv) or the true future (truth)."""
+def _forecast_inputs(recording, sc: Scenario, req: ForecastRequest, settings, cache,
+                     offsets: Sequence[int] | None = None):
+    """One agent's rasters: the forecaster input (cnn, cv) or the true future (truth).
+
+    ``offsets`` overrides the input frames (relative to t = 0) of cnn / cv.
+    """
     sim = settings.sim
     body = () if req.agent == sc.ego else (sc.ego,)
     t0 = _t0(recording, sc, req.lag)
     if req.source in ("cnn", "cv"):
         first = int(recording.frame_range[0])
-        frames = [max(t0 + int(o), first) for o in _input_offsets(req.source, settings)]
+        offsets = _input_offsets(req.source, settings) if offsets is None else offsets
+        frames = [max(t0 + int(o), first) for o in offsets]
         poses = [_state(recording, req.agent, f)[:3] for f in frames]
         jobs = [(f, p, poses[-1]) for f, p in zip(frames, poses, strict=True)]
         unknown: tuple[int, ...] = ()
