@@ -1,4 +1,4 @@
-"""``python -m app``: the same as ``cobev serve``."""
+"""``python -m cobev_app``: the same as ``cobev serve``."""
 
 from __future__ import annotations
 

@@ -5,9 +5,12 @@ A :class:`Catalog` is shared by every client of a server and never changes what 
 scenarios by criticality (``Criticality.n_collide_unseen``, the x axis of Figure 4). It is read
 from an identify output (``criticality.csv`` in a results folder, the root, or under
 ``<root>/identify/``) when present; else a data root gets a quick index mined on the fly with
-augmented twins (:mod:`app.index`, cached under the cache dir) and an in-memory source has every
+augmented twins (:mod:`cobev_app.index`, cached under the cache dir) and an in-memory source has every
 window identified. Rows stream in while the index is built (``snapshot``, ``wait_change``).
 An augmented twin is regenerated when opened (``twin``) from the seed ``cobev identify`` used.
+A root exported by the dashboard (``scenario.json``, :mod:`cobev_app.reopen`) is pinned: its index is
+that one scenario, and the tracks its ``augmentation.json`` added are placed agents again
+(``opened``), never data (no supporter candidate or ego among them).
 """
 
 from __future__ import annotations
@@ -16,15 +19,18 @@ import logging
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
-from app import index as idx
-from cobev.data import DataRoot, Recording, RoadMap
+from cobev.data import DataError, DataRoot, Recording, RoadMap
 from cobev.scenarios import Augmentation, AugmentationError, generate_augmentation
+from cobev.scenarios.augment import apply_augmentation
 from cobev.scenarios.constructive import twin_seed
 from cobev.scenarios.identify import identify
 from cobev.scenarios.windows import WindowConfig, make_scenario, make_scenarios
+from cobev_app import index as idx
+from cobev_app import reopen
+from cobev_app.edits import placed_from_augmentation
 
 log = logging.getLogger("cobev.app")
 
@@ -122,6 +128,7 @@ class Catalog:
         self._recordings: dict[tuple[int, str, str], Recording] = {}
         self._maps: dict[tuple[int, str], RoadMap] = {}
         self._twins: dict[ScenarioEntry, Augmentation | None] = {}
+        self._exported: dict[int, tuple[reopen.Pinned | None, list[Augmentation]]] = {}
         self._entries: list[ScenarioEntry] | None = None
         self._partial: list[ScenarioEntry] = []
         self._index_dirs: list[Path] = []
@@ -171,6 +178,34 @@ class Catalog:
                     aug = None
                 self._twins[entry] = aug
             return self._twins[entry]
+
+    def exported(self, source: int) -> tuple[reopen.Pinned | None, list[Augmentation]]:
+        """(``scenario.json``, ``augmentation.json``) of a data root (None, [] when absent;
+        read once)."""
+        with self._lock:
+            if source not in self._exported:
+                path = getattr(self.sources[source], "path", None)
+                self._exported[source] = ((reopen.read_pinned(path),
+                                           reopen.read_augmentations(path))
+                                          if path is not None else (None, []))
+            return self._exported[source]
+
+    def pinned(self, entry: ScenarioEntry) -> reopen.Pinned | None:
+        """What ``scenario.json`` pins when ``entry`` is the scenario it names, else None."""
+        pin = self.exported(entry.source)[0]
+        key = (entry.scene, entry.recording, int(entry.frame0), entry.ego_id)
+        return pin if pin is not None and pin.key == key else None
+
+    def opened(self, entry: ScenarioEntry):
+        """(base recording, placed agents) to open ``entry`` with: an exported root's added
+        tracks stripped and placed again (``cobev_app.reopen.split_exported``), an augmented twin's
+        regenerated ones placed, else the recording as stored and nothing placed."""
+        rec = self.load(entry.source, entry.scene, entry.recording)
+        pin, augs = self.exported(entry.source)
+        if augs:
+            return reopen.split_exported(rec, augs, pin)
+        twin = self.twin(entry)
+        return rec, (placed_from_augmentation(twin) if twin is not None else ())
 
     def is_augmented(self, source: int) -> bool:
         path = getattr(self.sources[source], "path", None)
@@ -232,6 +267,8 @@ class Catalog:
             return self.version
 
     def _publish(self, rows: list[ScenarioEntry], progress: float, cb) -> None:
+        added = {(e.source, t) for e in rows for t in reopen.added_ids(self.exported(e.source)[1])}
+        rows = [e for e in rows if (e.source, e.ego_id) not in added]  # an added truck: no ego
         with self._changed:
             self._partial = sorted(self._partial + rows, key=rank_key)
             self.progress = progress
@@ -245,7 +282,9 @@ class Catalog:
         jobs = []
         for i, src in enumerate(self.sources):
             files = self.index_files(i)
-            if files:
+            if self.exported(i)[0] is not None:
+                self._publish([self._pinned_entry(i)], 0.0, None)
+            elif files:
                 rows = idx.read_rows(files[0])
                 self._publish(_entries(rows, i, self.is_augmented(i), set(src.scenes())), 0.0, None)
             elif getattr(src, "path", None) is not None:
@@ -278,6 +317,25 @@ class Catalog:
             self.version += 1
             self._changed.notify_all()
         log.info("scenario index: %d rows in %.1f s", len(self._entries), time.monotonic() - t0)
+
+    def _pinned_entry(self, i: int) -> ScenarioEntry:
+        """The one row of a pinned root: its scenario, scored on the recording it holds."""
+        pin, augs = self.exported(i)
+        base, placed = reopen.split_exported(self.load(i, pin.scene, pin.recording), augs, pin)
+        try:
+            sc = make_scenario(base, pin.frame0, base.index_of(pin.ego_id), self.window, self.seed)
+            on = tuple(sorted(base.index_of(c) for c in pin.comm_ids))
+        except (KeyError, ValueError) as exc:
+            raise DataError(f"the pinned scenario ({pin.scene}/{pin.recording} frame0 "
+                            f"{pin.frame0} ego {pin.ego_id}) is not in the data: {exc}",
+                            Path(self.sources[i].path) / "scenario.json") from None
+        rec = base
+        for p in placed:  # the session's recording: base agents first, then the added ones
+            rec = apply_augmentation(rec, p.augmentation(pin.ego_id, pin.frame0))
+        c = identify(rec, replace(sc, comm=on, comm_ids=tuple(str(base.track_ids[a]) for a in on)))
+        return ScenarioEntry(i, pin.scene, pin.recording, int(pin.frame0), pin.ego_id,
+                             sc.comm_ids, c.n_collide_unseen, c.n_collide, bool(augs),
+                             len({k for v in c.resolvable_by.values() for k in v}))
 
     def _quick_index(self, i: int, src, progress) -> None:
         """Read the cached quick index of a data root, or mine it (streaming) and cache it."""

@@ -17,12 +17,13 @@ import traceback
 import numpy as np
 import viser
 
-from app.catalog import Catalog, ScenarioEntry
-from app.layers import LAYERS, Layers
-from app.link import LinkMixin
-from app.panels import clock_markdown
-from app.session import T_MAX, T_MIN, Session
-from app.view import SceneView, pick_agent
+from cobev_app.catalog import Catalog, ScenarioEntry
+from cobev_app.edits import no_augmentation_sentence
+from cobev_app.layers import LAYERS, Layers
+from cobev_app.link import LinkMixin
+from cobev_app.panels import clock_markdown
+from cobev_app.session import T_MAX, T_MIN, Session
+from cobev_app.view import SceneView, pick_agent
 
 log = logging.getLogger("cobev.app")
 
@@ -104,7 +105,7 @@ class ClientApp(SceneView, LinkMixin):
         client.camera.on_update(self._on_camera)
         client.scene.on_click()(self._on_agent_click)  # anywhere on the canvas
         if build_gui:
-            from app.panels import Panels
+            from cobev_app.panels import Panels
 
             self.panels = Panels(self)
 
@@ -246,16 +247,26 @@ class ClientApp(SceneView, LinkMixin):
                 self._drag_lock.release()
 
     @guarded
-    def on_generate_adversarial(self, seed: int = 0) -> None:
-        aug = self.session.generate_adversarial(seed)
+    def on_generate_adversarial(self, seed: int = 0) -> bool:
+        """An occluder + pedestrian from the constructive generator (``generate_augmentation``);
+        when none fits, one sentence says why (``no_augmentation_sentence``). True on success."""
+        from cobev.scenarios.augment import AugmentationError
+
+        try:
+            aug = self.session.generate_adversarial(seed)
+        except AugmentationError as exc:
+            log.info("no adversarial augmentation: %s", exc)
+            self.notify("No adversarial augmentation", no_augmentation_sentence(exc),
+                        color="yellow")
+            return False
         self.redraw("result")
         self._refresh_panels("edit")
         self.notify(
             "Adversarial augmentation",
-            f"occluder {aug.occluder_id}, pedestrian {aug.pedestrian_id} after "
-            f"{aug.attempts} draw(s)",
+            f"added occluder {aug.occluder_id} hiding pedestrian {aug.pedestrian_id}",
             color="green",
         )
+        return True
 
     @guarded
     def on_undo(self) -> None:
@@ -330,9 +341,9 @@ class ClientApp(SceneView, LinkMixin):
 
     @guarded
     def on_story_step(self, index: int) -> None:
-        """Step ``index`` of the guided sequence (``app.story.STEPS``): its mode, rays and
+        """Step ``index`` of the guided sequence (``cobev_app.story.STEPS``): its mode, rays and
         layers; the camera stays where it is."""
-        from app.story import STEPS
+        from cobev_app.story import STEPS
 
         step = STEPS[int(index)]
         self.session.set_mode(step.mode)
@@ -371,7 +382,7 @@ class ClientApp(SceneView, LinkMixin):
 
     @guarded
     def on_export_zip(self) -> bytes:
-        from app.export import scenario_zip
+        from cobev_app.export import scenario_zip
 
         data, name = scenario_zip(self.session)
         self.client.send_file_download(name, data)
@@ -379,7 +390,7 @@ class ClientApp(SceneView, LinkMixin):
 
     @guarded
     def on_export_playback(self, fmt: str = "html") -> bytes:
-        from app.export import playback
+        from cobev_app.export import playback
 
         data, name = playback(self.session, fmt)
         self.client.send_file_download(name, data)

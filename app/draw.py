@@ -1,4 +1,4 @@
-"""Turn a session's :class:`~app.session.FrameView` and pipeline result into layer drawings.
+"""Turn a session's :class:`~cobev_app.session.FrameView` and pipeline result into layer drawings.
 
 Drawing only: colours, subsampling, raster styling. Each call passes a content key to
 ``Layers.changed`` so unchanged layers are not re-sent (a time scrub re-sends only the boxes,
@@ -14,7 +14,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from app.style import (
+from cobev.classes import BevClass
+from cobev_app.style import (
     COMM_PALETTE,
     FORECAST_OCCUPIED_RGBA,
     ROLE_COLORS,
@@ -26,7 +27,6 @@ from app.style import (
     scalar_rgba,
     sdf_range,
 )
-from cobev.classes import BevClass
 
 #: Draw every n-th lidar ray (720 per sensor is more than the eye needs).
 RAY_STRIDE = 12

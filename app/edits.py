@@ -1,4 +1,4 @@
-"""Placement edits of a session (mixed into :class:`app.session.Session`): add an occluder or a
+"""Placement edits of a session (mixed into :class:`cobev_app.session.Session`): add an occluder or a
 pedestrian, move or remove one, or generate an adversarial pair. Each pushes a new
 ``EditState``; none touches the base recording."""
 
@@ -8,10 +8,10 @@ from dataclasses import replace
 
 import numpy as np
 
-from app.state import EditState, Placed
 from cobev.geometry import se2_matrix, transform_poses
 from cobev.scenarios.augment import Augmentation
 from cobev.scenarios.collisions import obb_overlap
+from cobev_app.state import EditState, Placed
 
 #: Spawn offsets tried in the ego's frame (x ahead, y left, metres), nearest first: the first
 #: one whose box (inflated by ``SPAWN_GAP_M``) overlaps no agent at frame0 is used.
@@ -35,6 +35,54 @@ def free_spawn(boxes, ego_pose, size, offsets=SPAWN_OFFSETS, gap_m: float = SPAW
     )  # Shape: (O, K)
     free = np.flatnonzero(~hit.any(axis=1))
     return poses[free[0]] if len(free) else None
+
+
+#: Why a re-simulated check fails, as the end of a sentence (``AugmentationError.constraint``
+#: ``check:<name>``).
+_CHECK_WORDS = {
+    "pedestrian_unseen_by_target": "the ego's lidar would still see the pedestrian",
+    "pedestrian_collides": "none of the ego's plans would run into the pedestrian",
+    "spawn_clear": "the pedestrian would start inside another road user",
+    "occluder_clear_of_target": "the truck would touch the ego",
+    "occluder_on_drivable_area": "the truck would leave the road",
+    "occluder_clear_all_frames": "the truck would run into another road user",
+    "avoidable": "no plan of the ego could avoid the pedestrian",
+    "pedestrian_seen_by_supporter": "no supporter would see the pedestrian, so talking could "
+                                    "not help",
+}
+#: What no placement keeps (``geometry:<test>``), as the end of a sentence.
+_GEOMETRY_WORDS = {
+    "walking_speed": "the pedestrian at a plausible walking speed",
+    "hidden": "the pedestrian hidden from the ego for the whole 3 s it observes",
+    "drivable": "the truck on the road",
+    "clearance": "the truck and the pedestrian clear of every other road user",
+}
+
+
+def no_augmentation_sentence(exc: Exception) -> str:
+    """One sentence for the user saying why no adversarial occluder + pedestrian fits, from
+    what the generator's error names (``AugmentationError.constraint`` and ``numbers``)."""
+    kind = getattr(exc, "constraint", None) or ""
+    num = getattr(exc, "numbers", {}) or {}
+    head = "No adversarial augmentation fits this scenario"
+    if kind == "ego_leaves":
+        return f"{head}: the ego leaves the recording before its 4 s window ends."
+    if kind == "ego_too_slow":
+        return (f"{head}: the ego drives {num.get('speed_mps', 0.0):.1f} m/s at t = 0, below "
+                f"{num.get('min_speed_mps', 0.0):.1f} m/s, so it has no path ahead to hide a "
+                "pedestrian on.")
+    if kind == "two_supporters":
+        return f"{head}: blinding a supporter too needs two supporters in range."
+    if kind.startswith("geometry:"):
+        what = _GEOMETRY_WORDS.get(kind.split(":", 1)[1], "the occluder and pedestrian apart")
+        n = int(num.get("placements", 0))
+        return f"{head}: none of the {n} placements tried keeps {what}."
+    if kind.startswith("check:"):
+        why = _CHECK_WORDS.get(kind.split(":", 1)[1], "a required check fails")
+        n, k = int(num.get("placements", 0)), int(num.get("tried", 0))
+        return (f"{head}: {n} placements fit geometrically, but re-simulated, {why} in all {k} "
+                "tried.")
+    return f"{head}: the ego is not a vehicle present over the whole window."
 
 
 def placed_from_augmentation(aug: Augmentation, origin: str = "adversarial") -> tuple[Placed, ...]:

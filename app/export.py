@@ -1,7 +1,9 @@
 """Share what a session built: a zip data root, or a standalone playback of the scenario.
 
 - :func:`scenario_zip`: an INTERACTION v1.0 data root (the edited recording + the map) with
-  ``augmentation.json`` and ``scenario.json``; run ``cobev serve --data X.zip`` (or unzip it).
+  ``augmentation.json`` (the added tracks) and ``scenario.json`` (the scenario, supporters,
+  mode and added agents as the user left them); ``cobev serve --data X.zip`` (or the unzipped
+  folder) reopens on that scenario with the same added agents (:mod:`cobev_app.reopen`).
   Every data-derived name (scene, recording, ego id, track ids in file names) is encoded
   (:func:`cobev.data.names.file_name`), every file is written inside the temporary folder
   (checked after resolving), and the zip's members are checked as ``--data X.zip`` checks them
@@ -19,13 +21,14 @@ import tempfile
 import zipfile
 from pathlib import Path
 
-from app import draw
-from app.layers import Layers
-from app.session import T_MAX, T_MIN
 from cobev.data import write_map, write_recording
 from cobev.data.archive import check_members
 from cobev.data.names import file_name, inside
 from cobev.scenarios.augment import Augmentation
+from cobev_app import draw
+from cobev_app.layers import Layers
+from cobev_app.reopen import SCENARIO_FORMAT, SCENARIO_VERSION
+from cobev_app.session import T_MAX, T_MIN
 
 
 def merged_augmentation(session) -> Augmentation | list[Augmentation] | None:
@@ -68,17 +71,7 @@ def scenario_zip(session) -> tuple[bytes, str]:
         else:
             text = aug.to_json() if aug is not None else json.dumps({"augmentations": []})
         (root / "augmentation.json").write_text(text)
-        meta = {
-            "scene": sc.scene,
-            "recording": sc.recording,
-            "frame0": int(sc.frame0),
-            "ego_id": sc.ego_id,
-            "comm_ids": list(sc.comm_ids),
-            "mode": session.state.mode,
-            "selection": session.state.selection,
-            "extraction": session.state.extraction,
-        }
-        (root / "scenario.json").write_text(json.dumps(meta, indent=1))
+        (root / "scenario.json").write_text(json.dumps(scenario_meta(session), indent=1))
         buf = io.BytesIO()
         with zipfile.ZipFile(buf, "w", zipfile.ZIP_DEFLATED) as zf:
             for f in sorted(root.rglob("*")):
@@ -86,6 +79,27 @@ def scenario_zip(session) -> tuple[bytes, str]:
                     zf.write(f, member_name(f, Path(tmp)))
         check_members(zipfile.ZipFile(io.BytesIO(buf.getvalue())), Path(f"{root.name}.zip"))
     return buf.getvalue(), f"{root.name}.zip"
+
+
+def scenario_meta(session) -> dict:
+    """``scenario.json``: what pins the exported root to the session's scenario as the user
+    left it (read back by :func:`cobev_app.reopen.read_pinned`)."""
+    sc, st = session.scenario, session.state
+    return {
+        "format": SCENARIO_FORMAT,
+        "version": SCENARIO_VERSION,
+        "scene": sc.scene,
+        "recording": sc.recording,
+        "frame0": int(sc.frame0),
+        "ego_id": sc.ego_id,
+        "comm_ids": list(sc.comm_ids),
+        "mode": st.mode,
+        "selection": st.selection,
+        "extraction": st.extraction,
+        "t": int(session.t),
+        "placed": [{"track_id": p.track_id, "kind": p.kind, "origin": p.origin}
+                   for p in st.placed],
+    }
 
 
 def export_name(sc) -> str:

@@ -6,7 +6,7 @@ import io
 
 import numpy as np
 
-from app.catalog import Catalog
+from cobev_app.catalog import Catalog
 
 _NO_TABLE = (
     "**Table 1** appears here once `cobev evaluate --out DIR` has run; start the dashboard "

@@ -1,6 +1,6 @@
 """Scene layers: one batched viser node per layer, drawn from numpy arrays.
 
-Everything here is drawing only (colours and helpers live in :mod:`app.style`). World
+Everything here is drawing only (colours and helpers live in :mod:`cobev_app.style`). World
 coordinates (values near 1000 m) are shifted by an ``origin`` before they reach viser, so
 float32/float16 buffers keep centimetre precision. A :class:`Layers` object owns the nodes of one
 client's scene; ``draw_*`` methods replace a layer's node (same name) and keep its visibility.
@@ -13,7 +13,7 @@ from collections.abc import Sequence
 import numpy as np
 import viser
 
-from app.style import (  # noqa: F401 - re-exported for app.draw, app.panels and the tests
+from cobev_app.style import (  # noqa: F401 - re-exported for cobev_app.draw, cobev_app.panels and the tests
     BOX_HEIGHT_M,
     CHOSEN_COLOR,
     COLLIDE_COLOR,

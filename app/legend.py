@@ -1,11 +1,11 @@
 """The on-canvas legend: every colour the scene uses, built from the same constants the layers
-draw with (:mod:`app.style`), so the legend cannot drift from the picture."""
+draw with (:mod:`cobev_app.style`), so the legend cannot drift from the picture."""
 
 from __future__ import annotations
 
 from html import escape
 
-from app.style import (
+from cobev_app.style import (
     CHOSEN_COLOR,
     COLLIDE_COLOR,
     COMM_PALETTE,

@@ -1,6 +1,6 @@
-"""The page URL as a shareable link (mixed into :class:`app.controller.ClientApp`).
+"""The page URL as a shareable link (mixed into :class:`cobev_app.controller.ClientApp`).
 
-The browser's address bar holds ``?view=<text>`` (:func:`app.state.encode_link`: scenario,
+The browser's address bar holds ``?view=<text>`` (:func:`cobev_app.state.encode_link`: scenario,
 time, mode, communicators and placed agents). viser gives the server no access to the page URL,
 so two of its own messages carry it: a ``RunJavascriptMessage`` copies ``location.search`` into
 the page's localStorage, which the server reads back with ``client.local_storage``; after each
@@ -16,7 +16,7 @@ from urllib.parse import parse_qs
 
 from viser import _messages
 
-from app.state import EditState, LinkState, decode_link, encode_link
+from cobev_app.state import EditState, LinkState, decode_link, encode_link
 
 log = logging.getLogger("cobev.app")
 
@@ -138,8 +138,8 @@ class LinkMixin:
         self.sync_url()
 
     def opening(self):
-        """The scenario to open on (chosen by outcome, see ``app.story.choose_opening``)."""
-        from app.story import choose_opening
+        """The scenario to open on (chosen by outcome, see ``cobev_app.story.choose_opening``)."""
+        from cobev_app.story import choose_opening
 
         return choose_opening(self.catalog, self.session.base_settings)
 

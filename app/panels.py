@@ -1,6 +1,6 @@
 """The GUI of one client: tabs of controls wired to the named callbacks of ``ClientApp``.
 
-Widgets only call ``app.on_*``; a programmatic ``handle.value = ...`` (``event.client is None``)
+Widgets only call ``cobev_app.on_*``; a programmatic ``handle.value = ...`` (``event.client is None``)
 is ignored so refreshing a widget never re-triggers an action.
 """
 
@@ -11,12 +11,12 @@ import time
 
 import numpy as np
 
-from app.layers import DEFAULT_HIDDEN, LAYERS
-from app.results import results_markdown
-from app.session import T_MAX, T_MIN
-from app.story import StoryPanel
 from cobev.pipeline import MODE_LABELS, MODES
 from cobev.planning import EXTRACTION_STRATEGIES, SELECTION_RULES
+from cobev_app.layers import DEFAULT_HIDDEN, LAYERS
+from cobev_app.results import results_markdown
+from cobev_app.session import T_MAX, T_MIN
+from cobev_app.story import StoryPanel
 
 MAX_LIST = 300
 #: Playback speeds offered (1x = 10 frames per second, the recording's rate).
@@ -186,7 +186,7 @@ class Panels:
             self.gui.add_markdown("The legend is on the canvas (Legend tab of the story panel).")
 
     def _figures_tab(self, tab) -> None:
-        from app import figures
+        from cobev_app import figures
 
         with tab:
             self.gui.add_markdown(figures.table1_markdown(self.app.catalog))
@@ -197,7 +197,7 @@ class Panels:
         self._figure4()
 
     def _figure4(self) -> None:
-        from app import figures
+        from cobev_app import figures
 
         if self._fig4 is not None:
             return
@@ -210,7 +210,7 @@ class Panels:
 
     def _paper_modal(self) -> None:
         """Table 1 and Figure 4 in a wide modal window (the side panel is too narrow)."""
-        from app import figures
+        from cobev_app import figures
 
         with self.gui.add_modal("Table 1 and Figure 4", size="xl") as modal:
             self.gui.add_markdown(figures.table1_markdown(self.app.catalog))
@@ -252,7 +252,7 @@ class Panels:
     def _follow_index(self) -> None:
         """Open what the link in the page's URL names, else the first scenario as soon as there
         is one; once the index is complete, move (once, and only while the user has not touched
-        anything) to the opening scenario chosen by outcome (``app.opening``)."""
+        anything) to the opening scenario chosen by outcome (``cobev_app.opening``)."""
         cat, app = self.app.catalog, self.app
         self.progress.visible = not cat.ready
         link = app.read_link()

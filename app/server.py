@@ -1,6 +1,6 @@
 """Entry point of the dashboard: ``serve(data_roots, host, port)``.
 
-Every browser that connects gets its own :class:`~app.controller.ClientApp` (own session, own
+Every browser that connects gets its own :class:`~cobev_app.controller.ClientApp` (own session, own
 scene nodes, own GUI) built in ``on_client_connect``; the data catalog is shared and read-only.
 
 The door (:class:`Door`): viser 1.1.1 serves its websocket with no ``origins=`` check, so any web
@@ -18,7 +18,7 @@ cannot omit it).
 
 Start-up: :func:`serve` checks every data root (layout, scenes, maps, recording lists) before it
 binds; a bad root raises :class:`cobev.data.DataError` (the CLI prints one line, exit 2). A bad
-recording found while the index is mined in the background is skipped (:mod:`app.index`) and
+recording found while the index is mined in the background is skipped (:mod:`cobev_app.index`) and
 every browser gets a notification naming it (:attr:`Dashboard.notices`).
 """
 
@@ -38,9 +38,9 @@ from urllib.parse import parse_qs, urlsplit
 import viser
 import websockets.asyncio.server as _ws_server
 
-from app import index as idx
-from app.catalog import Catalog
-from app.controller import ClientApp
+from cobev_app import index as idx
+from cobev_app.catalog import Catalog
+from cobev_app.controller import ClientApp
 
 log = logging.getLogger("cobev.app")
 
@@ -218,6 +218,8 @@ class Dashboard:
             show_share_button=False,
             brand_color=(40, 110, 230),
         )
+        # Only until a scenario is loaded: each client's "Reset View" then frames its ego
+        # (``SceneView._put_reset_view``).
         self.server.initial_camera.up = (0.0, 1.0, 0.0)
         self.server.initial_camera.position = (0.0, -0.01, 120.0)
         self.server.initial_camera.look_at = (0.0, 0.0, 0.0)
@@ -332,7 +334,7 @@ def _notify(client, title: str, body: str) -> None:
 
 
 class _NoticeHandler(logging.Handler):
-    """Forwards the ``cobev_skipped`` log records of :mod:`app.index` about this dashboard's
+    """Forwards the ``cobev_skipped`` log records of :mod:`cobev_app.index` about this dashboard's
     roots to its browsers."""
 
     def __init__(self, dash: Dashboard) -> None:
@@ -347,20 +349,29 @@ class _NoticeHandler(logging.Handler):
 
 def check_roots(data_roots: Sequence[str | Path]) -> list[Path]:
     """Refuse a bad data root before anything binds: its layout, scenes, maps and recording
-    lists are read (the recordings themselves are read by the background index).
+    lists are read, and an exported root's ``scenario.json`` and ``augmentation.json`` (the
+    recordings themselves are read by the background index).
 
     Raises:
         DataError: naming the root, file and line.
     """
     from cobev.data import DataError, DataRoot
+    from cobev_app.reopen import read_augmentations, read_pinned
 
     out = []
     for path in data_roots:
         root = DataRoot(path)
-        for scene in root.require_scenes():
+        scenes = root.require_scenes()
+        for scene in scenes:
             root.map(scene)
             if not root.recordings(scene):
                 raise DataError(f"scene {scene!r} has no recordings", root.path)
+        read_augmentations(root.path)
+        pin = read_pinned(root.path)  # an exported scenario: it must name one of the root's
+        if pin is not None and (pin.scene not in scenes
+                                or pin.recording not in root.recordings(pin.scene)):
+            raise DataError(f"scenario.json names {pin.scene}/{pin.recording}, which this root "
+                            "does not hold", root.path / "scenario.json")
         out.append(root.path)
     return out
 

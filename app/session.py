@@ -16,9 +16,6 @@ from dataclasses import replace
 
 import numpy as np
 
-from app.catalog import Catalog, ScenarioEntry
-from app.edits import EditsMixin, placed_from_augmentation
-from app.state import EditState, FrameView, Placed
 from cobev.data import Recording, RoadMap
 from cobev.pipeline import (
     MODES,
@@ -31,6 +28,9 @@ from cobev.pipeline import (
 from cobev.scenarios.augment import apply_augmentation
 from cobev.scenarios.windows import Scenario, eligible_vehicles, make_scenario
 from cobev.sensing import seen_during
+from cobev_app.catalog import Catalog, ScenarioEntry
+from cobev_app.edits import EditsMixin
+from cobev_app.state import EditState, FrameView, Placed
 
 #: Time offsets relative to frame0 the slider covers (observation and planning window).
 T_MIN, T_MAX = -29, 10
@@ -40,7 +40,7 @@ MAX_COMM_CHOICES = 8
 class Session(EditsMixin):
     """One client's state and the calls into ``cobev`` (thread-safe: one lock per session).
 
-    The placement edits (add, move, remove, generate) come from :class:`app.edits.EditsMixin`.
+    The placement edits (add, move, remove, generate) come from :class:`cobev_app.edits.EditsMixin`.
     """
 
     def __init__(self, catalog: Catalog, settings: PipelineSettings | None = None) -> None:
@@ -60,11 +60,12 @@ class Session(EditsMixin):
         """Open a scenario of the index (clears edits and the undo stack).
 
         An augmented twin of a mined index is regenerated (``Catalog.twin``) and its occluder
-        and pedestrian become placed agents: the user can drag them like their own.
+        and pedestrian become placed agents: the user can drag them like their own; so do the
+        agents an exported root added (``Catalog.opened``). The scenario an exported root pins
+        opens with its supporters, mode, rule, strategy and time (``Catalog.pinned``).
         """
         with self.lock:
-            twin = self.catalog.twin(entry)
-            rec = self.catalog.load(entry.source, entry.scene, entry.recording)
+            rec, placed = self.catalog.opened(entry)
             self.base = rec
             self.roadmap: RoadMap = self.catalog.map(entry.source, entry.scene)
             ego = rec.index_of(entry.ego_id)
@@ -73,13 +74,17 @@ class Session(EditsMixin):
             )
             self.entry = entry
             self.comm_choices = self._comm_choices()
-            placed = placed_from_augmentation(twin) if twin is not None else ()
             self.state = EditState(comm=tuple(self.scenario0.comm), placed=placed)
+            self.t = 0
+            pin = self.catalog.pinned(entry)
+            if pin is not None:  # an exported scenario: as the user left it
+                comm = tuple(sorted(rec.index_of(c) for c in pin.comm_ids))
+                self.state = EditState(comm, pin.mode, pin.selection, pin.extraction, placed)
+                self.set_time(pin.t)
             self.undo_stack.clear()
             self.redo_stack.clear()
             self.cache.clear()
             self._recordings.clear()
-            self.t = 0
 
     def _comm_choices(self) -> tuple[int, ...]:
         """Vehicles that may be switched on as supporters: present over the whole window, within

@@ -3,15 +3,16 @@ outcome of every mode, the guided sequence of the paper's Figure 1 on live data 
 who is concerned -> talk -> fused plan), and the legend of every colour in use.
 
 :data:`STEPS` says what each step shows; :func:`step_markdown` says it in words from the live
-result; :class:`StoryPanel` is the viser panel (it only calls ``app.on_*``).
+result; :class:`StoryPanel` is the viser panel (it only calls ``cobev_app.on_*``).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
-from app.legend import legend_html
-from app.results import (
+from cobev.pipeline import MODE_LABELS
+from cobev_app.legend import legend_html
+from cobev_app.results import (
     PAPER_MODE,
     banner_html,
     decision,
@@ -20,7 +21,6 @@ from app.results import (
     title_markdown,
     unseen_summary,
 )
-from cobev.pipeline import MODE_LABELS
 
 #: Width of the floating story panel, CSS pixels (the camera frames below it).
 STORY_WIDTH_PX = 900
@@ -164,14 +164,17 @@ def tells_the_story(session) -> bool:
 
 
 def choose_opening(catalog, settings, limit: int = OPENING_CANDIDATES):
-    """The opening scenario, chosen by outcome: the most critical entry of the (complete)
-    index that :func:`tells_the_story`; the most critical entry when none of the first
+    """The opening scenario: the one an exported root pins (``Catalog.pinned``), else chosen
+    by outcome: the most critical entry of the (complete) index that :func:`tells_the_story`; the most critical entry when none of the first
     ``limit`` does; None for an empty index. Memoised per catalog index and settings."""
-    from app.session import Session
+    from cobev_app.session import Session
 
     rows = catalog.snapshot()
     if not rows:
         return None
+    pinned = [e for e in rows if catalog.pinned(e) is not None]
+    if pinned:  # an exported scenario opens as the user left it
+        return pinned[0]
     key = (id(catalog), catalog.version, len(rows), settings)
     if key not in _OPENINGS:
         s = Session(catalog, settings)

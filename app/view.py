@@ -1,4 +1,4 @@
-"""The drawing side of one client (mixed into :class:`app.controller.ClientApp`): redraw the
+"""The drawing side of one client (mixed into :class:`cobev_app.controller.ClientApp`): redraw the
 scene for the session's state, frame the camera, keep one gizmo per placed agent, and refresh
 the results panel off the event-to-scene path."""
 
@@ -11,10 +11,11 @@ import time
 
 import numpy as np
 import viser
+from viser import _messages
 
-from app import draw
-from app.camera import TopDown, Viewport, fit_top_down
-from app.layers import BOX_HEIGHT_M, Layers, yaw_wxyz
+from cobev_app import draw
+from cobev_app.camera import TopDown, Viewport, fit_top_down
+from cobev_app.layers import BOX_HEIGHT_M, Layers, yaw_wxyz
 
 log = logging.getLogger("cobev.app")
 
@@ -102,6 +103,8 @@ class SceneView:
                     self.frame_camera("ego")
                 if self.follow_ego and s.scenario0.ego in view.agent_index:
                     self._follow(view.xy[list(view.agent_index).index(s.scenario0.ego)])
+                if what != "all":  # "all" framed the ego, which set the reset view too
+                    self._put_reset_view(self._fit("ego"))
         self.timings[what] = time.perf_counter() - t0
         if what != "frame":
             self._refresh_panels("result")
@@ -163,10 +166,10 @@ class SceneView:
         """Top-down view of a preset (``ego`` or ``scene``), fitted beside the panels; the
         user's own camera moves count again only from now on."""
         with self.lock:
-            pts = self.layers.local(self.framing_points(what))
-            cam = fit_top_down(pts, self.viewport(), self._fov())
+            cam = self._fit(what)
             self._framing = what
             self._put_camera(cam)
+            self._put_reset_view(cam if what == "ego" else self._fit("ego"))
         if not getattr(self, "_framed", False):
             # The browser's first camera report can land after this and overwrite it: frame
             # once more unless the user has moved the camera by then.
@@ -175,6 +178,27 @@ class SceneView:
             timer.daemon = True
             timer.start()
         return cam
+
+    def _fit(self, what: str) -> TopDown:
+        """The top-down pose of a preset for the browser's canvas (``fit_top_down``)."""
+        pts = self.layers.local(self.framing_points(what))
+        return fit_top_down(pts, self.viewport(), self._fov())
+
+    def _put_reset_view(self, cam: TopDown) -> None:
+        """Make viser's "Reset View" button (its control panel) frame ``cam`` for this client:
+        the ``initial`` camera messages ``server.initial_camera`` broadcasts, sent to this
+        client only (viser 1.1.1 has no per-client API for them); they move no camera, only
+        the pose "Reset View" returns to. Not re-sent while the pose stays within 0.5 m."""
+        look = (float(cam.look_at[0]), float(cam.look_at[1]), 0.0)
+        pos = tuple(float(v) for v in cam.position)
+        last = getattr(self, "_reset_sent", None)
+        if last is not None and np.allclose(last, pos + look, atol=0.5):
+            return
+        conn = self.client._websock_connection
+        conn.queue_message(_messages.SetCameraUpDirectionMessage((0.0, 1.0, 0.0), initial=True))
+        conn.queue_message(_messages.SetCameraPositionMessage(pos, initial=True))
+        conn.queue_message(_messages.SetCameraLookAtMessage(look, initial=True))
+        self._reset_sent = pos + look
 
     def _reframe(self) -> None:
         try:

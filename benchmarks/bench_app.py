@@ -1,7 +1,7 @@
 """Dashboard latency: from a user event to the updated scene arriving at the client.
 
 A real ViserServer runs the dashboard on the synthetic root (or ``--data``); clients speak
-viser's websocket protocol (``app.headless``): they send exactly what a browser sends when a
+viser's websocket protocol (``cobev_app.headless``): they send exactly what a browser sends when a
 widget changes or a gizmo is dragged, and the clock stops when the redrawn scene node arrives
 back (the first scene-node message of the redraw: layers are updated in place and only what
 changed is sent). Browser rendering is not included: ``bench_browser.py`` measures that. Scenario: the most critical one with ego + 3 communicators.
@@ -14,7 +14,7 @@ oracle forecaster and with the CNN (same architecture as the shipped model; rand
 none are shipped, same cost). The 1-minute load average is recorded beside every figure.
 
 Usage: ``python benchmarks/bench_app.py [--data ROOT] [--repeats N]``; writes
-``benchmarks/results/app.json`` and ``app.md``.
+``benchmarks/results/app.json`` and ``cobev_app.md``.
 """
 
 from __future__ import annotations
@@ -35,11 +35,11 @@ import numpy as np
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parent))
 
-from app.catalog import Catalog  # noqa: E402
-from app.headless import HeadlessClient  # noqa: E402
-from app.server import Dashboard  # noqa: E402
 from cobev.forecast import DEFAULT_WEIGHTS  # noqa: E402
 from cobev.pipeline import MODE_LABELS, PipelineSettings  # noqa: E402
+from cobev_app.catalog import Catalog  # noqa: E402
+from cobev_app.headless import HeadlessClient  # noqa: E402
+from cobev_app.server import Dashboard  # noqa: E402
 
 BARS_MS = {"edit": 100.0, "scrub": 50.0}
 

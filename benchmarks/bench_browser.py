@@ -2,7 +2,7 @@
 
 Debian's headless chromium (SwiftShader WebGL, software rendering) opens the dashboard on the
 synthetic root, on the opening scenario it chooses by outcome (shipped CNN forecaster). A probe
-installed before viser's scripts (``app.headless.PROBE_JS``) time-stamps each trusted input
+installed before viser's scripts (``cobev_app.headless.PROBE_JS``) time-stamps each trusted input
 event and watches every animation frame for the first one whose canvas pixels differ from a
 snapshot taken just before the input; the canvas keeps its drawing buffer so it can be read
 back, and the page runs at a fixed device-pixel ratio of 1 (``?fixedDpr=1``, viser's own
@@ -35,7 +35,7 @@ import numpy as np
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parent))
 
-from app.headless import (  # noqa: E402
+from cobev_app.headless import (  # noqa: E402
     first_changed_pixels,
     launch_chromium,
     project,
@@ -176,9 +176,9 @@ def main() -> int:
     import torch
     from playwright.sync_api import sync_playwright
 
-    from app.catalog import Catalog
-    from app.server import Dashboard
     from cobev.data import default_data_root
+    from cobev_app.catalog import Catalog
+    from cobev_app.server import Dashboard
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=10)

@@ -1,5 +1,5 @@
 """Browser-free dashboard tests: a real ViserServer on a free port, clients that speak viser's
-websocket protocol (app.headless), and the same named callbacks the GUI widgets call."""
+websocket protocol (cobev_app.headless), and the same named callbacks the GUI widgets call."""
 
 from __future__ import annotations
 
@@ -11,9 +11,9 @@ import numpy as np
 import pytest
 from test_app_scene import FRAME0, TEST_SETTINGS, ego_entry, free_port, road_catalog
 
-from app.headless import HeadlessClient
-from app.server import Dashboard
 from cobev.classes import BevClass
+from cobev_app.headless import HeadlessClient
+from cobev_app.server import Dashboard
 
 
 @pytest.fixture(scope="module")
@@ -150,6 +150,22 @@ def test_failed_action_notifies_and_server_survives(client_app):
     app.on_generate_adversarial(0)  # may fail on this tiny road; must not raise either way
     app.on_time(2)
     assert app.session.t == 2
+
+
+def test_generate_adversarial_says_in_one_sentence_why_nothing_fits(client_app, monkeypatch):
+    c, app = client_app
+    told = []
+    monkeypatch.setattr(app, "notify", lambda title, body, color=None: told.append((title, body)))
+    app.on_load(next(e for e in app.catalog.entries() if e.ego_id == "4"))  # the parked truck
+    assert app.on_generate_adversarial(0) is False and app.errors == []
+    assert told == [("No adversarial augmentation", "No adversarial augmentation fits this "
+                     "scenario: the ego drives 0.0 m/s at t = 0, below 2.0 m/s, so it has no "
+                     "path ahead to hide a pedestrian on.")]
+    assert app.session.state.placed == ()
+    app.on_load(next(e for e in app.catalog.entries() if e.ego_id == "1"))
+    assert app.on_generate_adversarial(0) is True and app.errors == []
+    assert [p.kind for p in app.session.state.placed] == ["occluder", "pedestrian"]
+    assert told[-1][0] == "Adversarial augmentation"
 
 
 def test_time_scrub_moves_boxes_and_keeps_forecast_until_its_step_changes(client_app):

@@ -114,8 +114,8 @@ def test_stage_cache_bounds_each_stage():
 
 
 def test_quick_index_is_cached_outside_the_root_and_twins_regenerate(tmp_path, monkeypatch):
-    from app.catalog import Catalog
     from cobev.data import default_data_root
+    from cobev_app.catalog import Catalog
 
     root = default_data_root()
     before = sorted(p.name for p in root.rglob("*"))
@@ -123,7 +123,7 @@ def test_quick_index_is_cached_outside_the_root_and_twins_regenerate(tmp_path, m
     cat = Catalog([root], quick_windows=3)
     rows = cat.entries()
     assert (
-        rows and cat.ready and rows == sorted(rows, key=__import__("app.catalog").catalog.rank_key)
+        rows and cat.ready and rows == sorted(rows, key=__import__("cobev_app.catalog").catalog.rank_key)
     )
     assert list(tmp_path.glob("dashboard-index/*/criticality.csv"))  # cached in the cache dir
     assert sorted(p.name for p in root.rglob("*")) == before  # nothing written into the root

@@ -18,9 +18,9 @@ import socket
 
 import numpy as np
 
-from app.catalog import Catalog, InMemorySource
 from cobev.data import LaneBoundary, Lanelet, Recording, RoadMap
 from cobev.pipeline import PipelineSettings
+from cobev_app.catalog import Catalog, InMemorySource
 
 FRAMES = np.arange(1, 61)
 FRAME0 = 40

@@ -23,13 +23,13 @@ import pytest
 from conftest import _hidden_pedestrian_tracks, _recording_from_tracks
 from test_app_scene import TEST_SETTINGS, free_port, road_catalog
 
-from app import headless
-from app.camera import Viewport
-from app.catalog import Catalog, InMemorySource
-from app.headless import launch_chromium, project, wait_still
-from app.style import BOX_HEIGHT_M
 from cobev.data import LaneBoundary, Lanelet, RoadMap
 from cobev.pipeline import MODE_LABELS
+from cobev_app import headless
+from cobev_app.camera import Viewport
+from cobev_app.catalog import Catalog, InMemorySource
+from cobev_app.headless import launch_chromium, project, wait_still
+from cobev_app.style import BOX_HEIGHT_M
 
 pytestmark = pytest.mark.browser
 #: Debian chromium and the flags that work headless (imported by other browser tests).
@@ -65,7 +65,9 @@ def story_source() -> InMemorySource:
             LaneBoundary("2", "line_thin", "dashed", line(1.75)),
             LaneBoundary("3", "curbstone", "low", line(7.0)),
         ),
-        (Lanelet("10", "road", line(1.75), line(-3.5)),),
+        # The second lanelet holds the parked truck and car, so the scene is also a valid data
+        # root once exported (the map must cover the vehicles' tracks).
+        (Lanelet("10", "road", line(1.75), line(-3.5)), Lanelet("11", "road", line(10.0), line(1.75))),
     )
     return InMemorySource({STORY: (rm, {"000": rec})}, name="story")
 
@@ -80,7 +82,7 @@ def demo():
     if not CHROMIUM.exists():
         pytest.skip(f"{CHROMIUM} not installed (apt-get install -y chromium)")
     sync_api = pytest.importorskip("playwright.sync_api")
-    from app.server import Dashboard
+    from cobev_app.server import Dashboard
 
     dash = Dashboard(demo_catalog(), port=free_port(), settings=TEST_SETTINGS)
     with sync_api.sync_playwright() as p:
@@ -99,8 +101,10 @@ def open_page(page, dash, query: str = ""):
     page.wait_for_function(node_js("/candidates/all"), timeout=60_000)
     app = dash.wait_for_new_app(known, timeout_s=60)
     wait_until(lambda: app.session.entry is not None and app.ready, what="a loaded scenario")
+    # The "software WebGL" notice of headless chromium (force: no wait for a still frame,
+    # many seconds under SwiftShader on a busy machine).
     for close in page.locator(".mantine-Notification-closeButton").all():
-        close.click()  # the "software WebGL" notice of headless chromium
+        close.click(force=True)
     return app
 
 
@@ -287,6 +291,28 @@ def test_numeric_edits_select_undo_and_redo(demo):
     assert app.errors == []
 
 
+def test_generate_adversarial_adds_an_occluder_and_a_pedestrian(demo):
+    """The Edit tab's button on the story scene (the constructive generator finds a pair)."""
+    _, _, page, app = demo
+    s = app.session
+    page.get_by_role("tab", name="Edit").click()
+    page.get_by_role("button", name="Generate adversarial augmentation").click(force=True)
+    wait_until(lambda: len(s.state.placed) == 2, what="the generated pair")
+    assert [(p.kind, p.origin) for p in s.state.placed] == [("occluder", "adversarial"),
+                                                           ("pedestrian", "adversarial")]
+    occ, ped = (p.track_id for p in s.state.placed)
+    page.get_by_text(f"added occluder {occ} hiding pedestrian {ped}").wait_for(timeout=10_000)
+    added = page.get_by_label("Added agents", exact=True)
+    wait_until(lambda: added.input_value() == f"{ped} (pedestrian, adversarial)",
+               what="the pair listed")
+    wait_until(lambda: {f"{occ} (added occluder)", f"{ped} (added pedestrian)"} <= {
+        h.text for n, h in app.layers.handles.items() if n.startswith("/labels/")},
+        what="the pair labelled on the canvas")
+    page.get_by_role("button", name="Undo").click(force=True)
+    wait_until(lambda: s.state.placed == (), what="undo")
+    assert app.errors == []
+
+
 def test_follow_ego_keeps_it_framed_and_user_moves_are_kept(demo):
     _, _, page, app = demo
     page.get_by_role("tab", name="Scenario").click()
@@ -317,6 +343,37 @@ def test_follow_ego_keeps_it_framed_and_user_moves_are_kept(demo):
     app.on_time(0)
 
 
+def test_reset_view_and_frame_scene_presets(demo):
+    """viser's own "Reset View" (its configuration panel) frames the ego, not a fixed view of
+    the map centre; "Frame scene" fits the whole map."""
+    _, _, page, app = demo
+    page.mouse.move(300, 600)  # the user pans the view away
+    page.mouse.down(button="right")
+    page.mouse.move(60, 300, steps=5)
+    page.mouse.up(button="right")
+    wait_until(lambda: app.user_camera, what="the user's camera move")
+    # force: no wait for a still frame (seconds under SwiftShader on a busy machine).
+    page.locator("svg.tabler-icon-adjustments").first.click(force=True)
+    page.get_by_role("button", name="Reset View").click(force=True)
+    page.locator("svg.tabler-icon-arrow-back").first.click(force=True)  # back to the GUI
+    want = app._fit("ego")  # the dashboard's own "Frame ego" pose, not the map centre
+    look = camera_at_rest(app)
+    assert np.allclose(look[:2], want.look_at, atol=0.6), (look, want)
+    assert abs(app.client.camera.position[2] - want.height_m) < 0.05 * want.height_m
+    assert_ego_framed(page, app)
+    page.get_by_role("button", name="Frame scene").click(force=True)
+    wait_until(lambda: getattr(app, "_framing", None) == "scene", what="frame scene")
+    camera_at_rest(app)
+    xmin, ymin, xmax, ymax = app.session.roadmap.bounds
+    corners = [app.layers.local(np.array([x, y])) for x in (xmin, xmax) for y in (ymin, ymax)]
+    px = np.array([project(page, (c[0], c[1], 0.0)) for c in corners])
+    x0, y0, x1, y1 = Viewport(*VIEW).free
+    assert (px[:, 0] >= x0 - 1).all() and (px[:, 0] <= x1 + 1).all(), px
+    assert (px[:, 1] >= y0 - 1).all() and (px[:, 1] <= y1 + 1).all(), px
+    app.on_frame("ego")
+    assert app.errors == []
+
+
 def test_url_encodes_the_view_and_restores_it(demo):
     dash, browser, page, app = demo
     s = app.session
@@ -332,7 +389,7 @@ def test_url_encodes_the_view_and_restores_it(demo):
     url = page.evaluate("() => location.href")
     other = browser.new_page(viewport={"width": VIEW[0], "height": VIEW[1]})
     try:
-        from app.headless import PROBE_JS
+        from cobev_app.headless import PROBE_JS
 
         other.add_init_script(PROBE_JS)
         known = set(dash.apps)
@@ -351,6 +408,76 @@ def test_url_encodes_the_view_and_restores_it(demo):
         other.close()
 
 
+def story_entry(dash):
+    return next(e for e in dash.catalog.entries() if (e.scene, e.frame0, e.ego_id) == (STORY, 30, "1"))
+
+
+def badges(page) -> dict:
+    return {b.get_attribute("data-mode"): b.get_attribute("data-safe")
+            for b in page.locator("span[data-mode]").all()}
+
+
+def test_exported_zip_reopens_the_scenario_in_the_browser(demo, tmp_path, monkeypatch):
+    """Download the edited scenario with the Edit tab's button, serve the zip as ``cobev serve
+    --data X.zip`` does, open it in a second tab: the same scenario, supporters, mode, added
+    occluder (an added agent, not a supporter) and the same plan in every mode."""
+    from test_app_export import outcomes
+
+    from cobev.cli.common import resolve_data
+    from cobev_app.server import Dashboard, check_roots
+
+    dash, browser, page, app = demo
+    app.on_load(story_entry(dash))  # as it opened: no edits left by the tests before
+    s = app.session
+    page.get_by_role("tab", name="Edit").click()
+    page.get_by_role("button", name="Add occluder").click()
+    wait_until(lambda: len(s.state.placed) == 1, what="the added occluder")
+    app.on_mode("naive")
+    want = outcomes(s)
+    want_badges = {m: str(int(not hits)) for m, (_, hits, *_) in want.items()}
+    page.get_by_role("button", name="Download scenario (.zip)").click()
+    link = page.get_by_role("button", name="TEST_Story_000_f30_ego1.zip")  # viser's notification
+    with page.expect_download(timeout=30_000) as dl:
+        link.click(timeout=30_000)
+    z = tmp_path / dl.value.suggested_filename
+    dl.value.save_as(z)
+    assert z.name == "TEST_Story_000_f30_ego1.zip"
+    monkeypatch.setenv("COBEV_CACHE", str(tmp_path / "cache"))
+    dash2 = Dashboard(Catalog(check_roots([resolve_data(z)])), port=free_port(),
+                      settings=TEST_SETTINGS)
+    page2 = browser.new_page(viewport={"width": VIEW[0], "height": VIEW[1]})
+    try:
+        from cobev_app.headless import PROBE_JS
+
+        page2.add_init_script(PROBE_JS)
+        page2.bring_to_front()
+        app2 = open_page(page2, dash2)
+        s2 = app2.session
+        e = s2.entry
+        assert (e.scene, e.recording, e.frame0, e.ego_id) == (STORY, "000", 30, "1")
+        assert s2.scenario.comm_ids == s.scenario.comm_ids and s2.state.mode == "naive"
+        occ = s.state.placed[0]
+        assert [(p.track_id, p.kind) for p in s2.state.placed] == [(occ.track_id, "occluder")]
+        assert np.allclose(s2.state.placed[0].poses, occ.poses)
+        assert occ.track_id not in {str(s2.base.track_ids[a]) for a in s2.comm_choices}
+        assert outcomes(s2) == want
+        page2.wait_for_function(
+            "() => document.body.innerText.includes('TEST_Story/000 · frame 30 · ego 1')",
+            timeout=30_000)
+        wait_until(lambda: badges(page2) == want_badges, what="the same outcome badges")
+        page2.get_by_role("tab", name="Edit").click()
+        added = page2.get_by_label("Added agents", exact=True)
+        wait_until(lambda: added.input_value() == f"{occ.track_id} (occluder, manual)",
+                   what="the added occluder listed")
+        assert app2.errors == []
+    finally:
+        page2.close()
+        dash2.stop()
+        app.on_remove_placed(0)
+        app.on_mode("uncertainty")
+    assert app.errors == []
+
+
 def save_screenshots(out_dir: str, data_root: str | None = None) -> None:
     """The README's pictures from a real browser run on the synthetic root (or ``data_root``):
     the opening scene as it loads (``screenshot.png``) and the four steps of the guided tour
@@ -361,9 +488,9 @@ def save_screenshots(out_dir: str, data_root: str | None = None) -> None:
     import torch
     from playwright.sync_api import sync_playwright
 
-    from app.server import Dashboard
-    from app.story import STEPS
     from cobev.data import default_data_root
+    from cobev_app.server import Dashboard
+    from cobev_app.story import STEPS
 
     torch.set_num_threads(1)
     catalog = Catalog([data_root or default_data_root()])

@@ -54,10 +54,10 @@ def test_ray_gives_identical_outputs(serial, tmp_path):
 
 
 def test_the_dashboard_lists_exactly_the_scored_scenarios_with_the_same_twins(serial):
-    from app.catalog import Catalog
     from cobev.scenarios import apply_augmentation
     from cobev.scenarios.identify import identify
     from cobev.scenarios.windows import WindowConfig, make_scenario
+    from cobev_app.catalog import Catalog
 
     out, files = serial
     scored = []

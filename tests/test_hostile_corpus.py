@@ -71,8 +71,8 @@ def sandbox(tmp_path_factory):
     """A sandbox folder (cwd and $COBEV_CACHE inside it) and the base root's outputs."""
     import torch
 
-    from app import index as idx
-    from app import server
+    from cobev_app import index as idx
+    from cobev_app import server
 
     torch.set_num_threads(1)
     box = tmp_path_factory.mktemp("corpus")
@@ -106,8 +106,8 @@ def run(cmd: str, root: Path, out: Path, capsys) -> tuple[int, str, dict | None]
 
 
 def served_index(root: Path) -> bytes:
-    from app import index as idx
     from cobev.scenarios.windows import WindowConfig
+    from cobev_app import index as idx
 
     cfg = idx.quick_config(WindowConfig(), 0, idx.QUICK_WINDOWS)
     return (idx.quick_index_dir(root, cfg) / "criticality.csv").read_bytes()

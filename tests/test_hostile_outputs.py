@@ -263,12 +263,12 @@ def test_data_accepts_an_exported_zip_and_refuses_hostile_members(tmp_path, make
 def test_export_encodes_data_derived_names(tmp_path, monkeypatch):
     from test_app_scene import TEST_SETTINGS, road_map, road_recording
 
-    from app.catalog import Catalog, InMemorySource
-    from app.export import scenario_zip
-    from app.session import Session
     from cobev.data import Recording
     from cobev.data.archive import unpack_root
     from cobev.data.root import DataRoot
+    from cobev_app.catalog import Catalog, InMemorySource
+    from cobev_app.export import scenario_zip
+    from cobev_app.session import Session
 
     monkeypatch.setenv("COBEV_CACHE", str(tmp_path / "cache"))
     rec = road_recording()
@@ -294,8 +294,8 @@ def test_export_encodes_data_derived_names(tmp_path, monkeypatch):
 
 
 def test_index_cache_follows_the_data_in_place(tmp_path, make_recording, monkeypatch):
-    from app import index as idx
     from cobev.scenarios.windows import WindowConfig
+    from cobev_app import index as idx
 
     monkeypatch.setenv("COBEV_CACHE", str(tmp_path / "cache"))
     root = _tiny_root(tmp_path / "root", make_recording)

@@ -16,9 +16,9 @@ from test_app_scene import TEST_SETTINGS, ego_entry, free_port, road_catalog
 from websockets.exceptions import InvalidStatus
 from websockets.sync.client import connect
 
-from app.headless import HeadlessClient
-from app.server import Dashboard
 from cobev.cli.main import main
+from cobev_app.headless import HeadlessClient
+from cobev_app.server import Dashboard
 
 TOKEN = "s3cret-token-for-tests"
 CHROMIUM = Path("/usr/bin/chromium")
@@ -224,8 +224,8 @@ def test_bad_recording_in_the_background_is_skipped_and_notified(tmp_path, monke
     """Two recordings; one has a NaN: the index holds the other, every browser is told."""
     from test_hostile_cases import VEH, build_base, set_cell
 
-    from app import index as idx
-    from app.catalog import Catalog
+    from cobev_app import index as idx
+    from cobev_app.catalog import Catalog
 
     monkeypatch.setenv("COBEV_CACHE", str(tmp_path / "cache"))
     root = build_base(tmp_path / "root")

@@ -33,7 +33,21 @@ REQUIRED_CHECKS = (
 
 
 class AugmentationError(ValueError):
-    """An augmentation request that cannot be met (message names the target and the reason)."""
+    """An augmentation request that cannot be met (message names the target and the reason).
+
+    Attributes:
+        constraint: which requirement left nothing, when the generator knows (``ego_leaves``,
+            ``ego_too_slow``, ``two_supporters``, ``geometry:<test>`` with ``<test>`` one of
+            ``walking_speed``, ``hidden``, ``drivable``, ``clearance``, or ``check:<name>``
+            with a check of ``REQUIRED_CHECKS`` or ``pedestrian_seen_by_supporter``); None
+            otherwise.
+        numbers: the figures the message quotes (e.g. ``speed_mps``, ``placements``, ``tried``).
+    """
+
+    def __init__(self, message: str, constraint: str | None = None, **numbers: float) -> None:
+        super().__init__(message)
+        self.constraint = constraint
+        self.numbers = dict(numbers)
 
 
 @dataclass(frozen=True, eq=False)

@@ -266,6 +266,16 @@ def window_recording(recording: Recording, first: int, last: int) -> Recording:
     )
 
 
+#: The geometric tests of ``_geometric_passes`` (its reason keys) -> ``AugmentationError``
+#: constraint names.
+_TEST_KEYS = {
+    "a walking speed within bounds": "walking_speed",
+    "hidden from the blocked sensors at every observed frame": "hidden",
+    "the truck on the drivable area": "drivable",
+    "clear of every agent at every frame": "clearance",
+}
+
+
 def _geometric_passes(ccfg, recording, roadmap, sc, local, frames, n_obs, ego_states, ego_size,
                       ped_size, k_steps, sensors, helpers, rng):
     """Placements of one occluder size that pass every geometric test, in the seeded order
@@ -343,18 +353,21 @@ def construct_augmentation(
     fr_t, st_t = recording.track(sc.ego)
     pos = np.searchsorted(fr_t, frames)
     if np.any(pos >= len(fr_t)) or not np.array_equal(fr_t[np.minimum(pos, len(fr_t) - 1)], frames):
-        raise AugmentationError(f"no augmentation for {where}: the ego leaves the window")
+        raise AugmentationError(f"no augmentation for {where}: the ego leaves the window",
+                                "ego_leaves")
     ego_states = st_t[pos]  # Shape: (F, 5)
     local = window_recording(recording, int(frames[0]), int(frames[-1]))  # re-simulated window
     speed0 = float(np.hypot(*ego_states[n_obs - 1, 3:5]))
     if speed0 < ccfg.min_ego_speed_mps:
         raise AugmentationError(
             f"no augmentation for {where}: the ego drives {speed0:.1f} m/s, below "
-            f"{ccfg.min_ego_speed_mps:.1f} m/s, so there is no path ahead to put a pedestrian on")
+            f"{ccfg.min_ego_speed_mps:.1f} m/s, so there is no path ahead to put a pedestrian on",
+            "ego_too_slow", speed_mps=speed0, min_speed_mps=float(ccfg.min_ego_speed_mps))
     if blocks == "supporter" and len(sc.comm) < 2:
         raise AugmentationError(
             f"no augmentation for {where}: the 'supporter' variant needs two supporters (one "
-            f"blocked, one that sees the danger); this window has {len(sc.comm)}")
+            f"blocked, one that sees the danger); this window has {len(sc.comm)}",
+            "two_supporters", supporters=len(sc.comm))
     ego_size = (float(recording.length[sc.ego]), float(recording.width[sc.ego]))
     ped_size = float(sim_cfg.pedestrian_size_m)
     k_steps = [k for k in ccfg.conflict_steps if 1 <= k <= len(sc.plan_frames)]
@@ -394,7 +407,8 @@ def construct_augmentation(
         last = next((k for k, n in tried[0].items() if n == 0), "a placement")
         raise AugmentationError(
             f"no augmentation for {where}: of {n_total} placements (occluder sizes, gaits and "
-            f"blinded sensors) none keeps {last}")
+            f"blinded sensors) none keeps {last}", f"geometry:{_TEST_KEYS.get(last, 'placement')}",
+            placements=n_total)
     ccfg, occ, ped, params, order, blocked_sup, helpers = found
     occ_id, ped_id = free_ids(recording)
     failed: dict[str, int] = {}
@@ -431,4 +445,5 @@ def construct_augmentation(
     top = max(failed, key=failed.get)
     raise AugmentationError(
         f"no augmentation for {where}: {len(idx)} placements pass the geometry, but the "
-        f"re-simulated check '{top}' failed on the {min(len(idx), ccfg.max_checks)} tried")
+        f"re-simulated check '{top}' failed on the {min(len(idx), ccfg.max_checks)} tried",
+        f"check:{top}", placements=len(idx), tried=min(len(idx), ccfg.max_checks))

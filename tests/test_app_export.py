@@ -1,0 +1,128 @@
+"""The exported scenario round trip, browser-free: a session's edits exported as a zip data
+root (``cobev_app.export.scenario_zip``), the zip opened as ``cobev serve --data X.zip`` opens it
+(``resolve_data`` unpacks it into the cache, ``check_roots`` checks it), and the reopened session
+compared with the one that exported it: the same scenario, ego, supporters switched on, mode,
+added agents (an added occluder stays an added agent, never a supporter candidate) and the same
+top plan and collisions in every fusion mode.
+
+The scene is the story scene of the browser tests (a truck hides a pedestrian; a parked car
+sees it), whose pedestrian track sits between vehicle tracks: the exported CSVs reorder the
+agents (vehicles first), so this also checks that nothing depends on the agent order."""
+
+from __future__ import annotations
+
+import io
+import json
+import zipfile
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from test_app_scene import TEST_SETTINGS
+from test_browser import STORY, story_source
+
+from cobev.cli.common import resolve_data
+from cobev.data import DataError
+from cobev.pipeline import MODES
+from cobev_app.catalog import Catalog
+from cobev_app.export import scenario_zip
+from cobev_app.reopen import read_pinned, without_tracks
+from cobev_app.results import decision
+from cobev_app.server import check_roots
+from cobev_app.session import Session
+
+
+def story_session() -> Session:
+    cat = Catalog([story_source()])
+    s = Session(cat, TEST_SETTINGS)
+    s.load(next(e for e in cat.entries() if (e.scene, e.frame0, e.ego_id) == (STORY, 30, "1")))
+    return s
+
+
+def outcomes(s: Session) -> dict:
+    """Per mode: the top candidate, what it hits (track ids), links and bytes on the channel."""
+    out = {}
+    for m in MODES:
+        d = decision(s, m)
+        out[m] = (d.candidate, d.hits, d.hit_unseen, d.links, d.bytes)
+    return out
+
+
+def reopen_zip(data: bytes, name: str, tmp_path, monkeypatch) -> Session:
+    """The zip as ``cobev serve --data X.zip`` opens it, and a session on its opening row."""
+    monkeypatch.setenv("COBEV_CACHE", str(tmp_path / "cache"))
+    z = tmp_path / name
+    z.write_bytes(data)
+    roots = check_roots([resolve_data(z)])
+    cat = Catalog(roots)
+    (entry,) = cat.entries()  # a pinned root lists its one scenario
+    s = Session(cat, TEST_SETTINGS)
+    s.load(entry)
+    return s
+
+
+def test_exported_zip_reopens_as_the_selected_scenario(tmp_path, monkeypatch):
+    s = story_session()
+    occ = s.add_occluder()
+    ped = s.add_pedestrian()
+    car3 = s.base.index_of("3")
+    s.set_comm(car3, car3 not in s.state.comm)  # switch the parked car's supporter state
+    s.set_mode("selective")
+    s.set_time(-7)
+    want = outcomes(s)
+    comm_ids = s.scenario.comm_ids
+    data, name = scenario_zip(s)
+    members = zipfile.ZipFile(io.BytesIO(data)).namelist()
+    assert any(m.endswith("/scenario.json") for m in members)
+
+    s2 = reopen_zip(data, name, tmp_path, monkeypatch)
+    e = s2.entry
+    assert (e.scene, e.recording, e.frame0, e.ego_id) == (STORY, "000", 30, "1")
+    assert s2.scenario.comm_ids == comm_ids and s2.state.mode == "selective" and s2.t == -7
+    assert [(p.track_id, p.kind, p.origin) for p in s2.state.placed] == [
+        (occ.track_id, "occluder", "manual"), (ped.track_id, "pedestrian", "manual")]
+    for a, b in zip(s.state.placed, s2.state.placed, strict=True):
+        assert np.array_equal(a.frames, b.frames) and np.allclose(a.poses, b.poses, atol=1e-9)
+    # The added tracks are not data: no supporter candidate, not in the base recording.
+    assert occ.track_id not in s2.base.track_ids.tolist()
+    assert occ.track_id not in {str(s2.base.track_ids[a]) for a in s2.comm_choices}
+    assert {occ.track_id, ped.track_id} <= set(s2.recording.track_ids.tolist())
+    assert outcomes(s2) == want
+    # Every mode once more, with the modes' own settings switched (same top plans).
+    s.set_mode("uncertainty")
+    s2.set_mode("uncertainty")
+    assert outcomes(s2) == outcomes(s)
+
+
+def test_reopened_twin_keeps_the_adversarial_origin(tmp_path, monkeypatch):
+    s = story_session()
+    s.add_occluder()
+    p = replace(s.state.placed[0], origin="adversarial")
+    s._push(replace(s.state, placed=(p,)))
+    data, name = scenario_zip(s)
+    s2 = reopen_zip(data, name, tmp_path, monkeypatch)
+    assert [(q.track_id, q.origin) for q in s2.state.placed] == [(p.track_id, "adversarial")]
+
+
+def test_a_bad_scenario_file_is_refused_at_start_up(tmp_path):
+    s = story_session()
+    data, _ = scenario_zip(s)
+    zipfile.ZipFile(io.BytesIO(data)).extractall(tmp_path)
+    (root,) = [d for d in tmp_path.iterdir() if d.is_dir()]
+    meta = json.loads((root / "scenario.json").read_text())
+    assert read_pinned(root).key == (STORY, "000", 30, "1")
+    (root / "scenario.json").write_text(json.dumps({**meta, "recording": "999"}))
+    with pytest.raises(DataError, match="does not hold"):
+        check_roots([root])
+    (root / "scenario.json").write_text(json.dumps({**meta, "frame0": "30"}))
+    with pytest.raises(DataError, match="'frame0' must be int"):
+        check_roots([root])
+
+
+def test_without_tracks_keeps_the_others_in_order():
+    rec = story_source().load(STORY, "000")
+    out = without_tracks(rec, {"P1"})
+    assert out.track_ids.tolist() == [t for t in rec.track_ids.tolist() if t != "P1"]
+    k = out.index_of("3")
+    assert np.array_equal(out.track(k)[1], rec.track(rec.index_of("3"))[1])
+    assert without_tracks(rec, {"nope"}) is rec
