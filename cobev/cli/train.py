@@ -70,6 +70,10 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                    help="also learn from N constructive twins per recording (an occluder and a "
                         "pedestrian walking out of its shadow onto the ego's path; default 10)")
     p.add_argument("--epochs", type=int, default=6, help="passes over the training split (default 6)")
+    p.add_argument("--class-weight-power", type=float, default=0.0, metavar="X",
+                   help="cross-entropy class weights = frequency^-X (default 0: plain cross-entropy, "
+                        "so argmax and P stay calibrated on top of the motion prior; 0.5 weighs the "
+                        "rare OCCUPIED up, which the first model needed and which over-predicts it)")
     p.add_argument("--batch-size", type=int, default=8, help="samples per step (default 8)")
     p.add_argument("--lr", type=float, default=3e-3, help="Adam learning rate, cosine-decayed (default 3e-3)")
     p.add_argument("--val-fraction", type=float, default=0.15,
@@ -132,6 +136,7 @@ def _fit_and_save(args, train, val, out: Path, meta: dict) -> dict:
 
     cfg = _model_config(args)
     fcfg = FitConfig(epochs=args.epochs, batch_size=args.batch_size, lr=args.lr, seed=args.seed,
+                     class_weight_power=args.class_weight_power,
                      time_limit_s=args.time_limit_s, num_threads=args.threads,
                      progress=not args.quiet)
     out.mkdir(parents=True, exist_ok=True)

@@ -192,7 +192,12 @@ def fit(
     if bar is not None:
         bar.close()
     model.eval()
-    metrics = evaluate(model, val_set).as_dict() if val_set is not None and len(val_set) else {}
+    metrics = {}
+    if val_set is not None and len(val_set):
+        # The last epoch's entry already scored this very model (nothing trains after it).
+        last = history[-1] if history else {}
+        metrics = {k: v for k, v in last.items() if k not in ("epoch", "train_loss", "seconds")} \
+            if "pixel_accuracy" in last else evaluate(model, val_set).as_dict()
     return TrainResult(
         model=model, history=history, metrics=metrics, class_weights=weights_np,
         num_train=len(train_set), num_val=0 if val_set is None else len(val_set),
