@@ -6,7 +6,9 @@ scenarios by criticality (``Criticality.n_collide_unseen``, the x axis of Figure
 from an identify output (``criticality.csv`` in a results folder, the root, or under
 ``<root>/identify/``) when present; else a data root gets a quick index mined on the fly with
 augmented twins (:mod:`cobev_app.index`, cached under the cache dir) and an in-memory source has every
-window identified. Rows stream in while the index is built (``snapshot``, ``wait_change``).
+window identified. Rows stream in while the index is built (``snapshot``, ``wait_change``;
+``first_batch_ready`` once the first ``first_batch`` rows are in): they only ever extend the
+index, so what a client has open never changes under it.
 An augmented twin is regenerated when opened (``twin``) from the seed ``cobev identify`` used.
 A root exported by the dashboard (``scenario.json``, :mod:`cobev_app.reopen`) is pinned: its index is
 that one scenario, and the tracks its ``augmentation.json`` added are placed agents again
@@ -33,6 +35,9 @@ from cobev_app import reopen
 from cobev_app.edits import placed_from_augmentation
 
 log = logging.getLogger("cobev.app")
+
+#: Rows of an index still being built after which the dashboard picks its opening scenario.
+FIRST_BATCH = 24
 
 
 @dataclass(frozen=True)
@@ -105,6 +110,8 @@ class Catalog:
         results: folders written by ``cobev identify --out`` / ``cobev evaluate --out``
             (``criticality.csv``, ``histogram.png``, ``table.md``), searched before the roots.
         quick_windows: windows per recording of a quick index.
+        first_batch: rows after which the index is usable while it is still being built
+            (:attr:`first_batch_ready`: the opening scenario is chosen from them, once).
     """
 
     def __init__(
@@ -114,6 +121,7 @@ class Catalog:
         seed: int = 0,
         results=(),
         quick_windows: int = idx.QUICK_WINDOWS,
+        first_batch: int = FIRST_BATCH,
     ) -> None:
         self.sources = [DataRoot(s) if isinstance(s, (str, Path)) else s for s in sources]
         if not self.sources:
@@ -122,6 +130,7 @@ class Catalog:
         self.results = [Path(r) for r in results]
         self.seed = seed
         self.quick_windows = quick_windows
+        self.first_batch = max(1, int(first_batch))
         self._lock = threading.RLock()
         self._build_lock = threading.Lock()
         self._changed = threading.Condition()
@@ -245,6 +254,12 @@ class Catalog:
     def ready(self) -> bool:
         return self._entries is not None
 
+    @property
+    def first_batch_ready(self) -> bool:
+        """The index is complete, or holds at least ``first_batch`` rows already."""
+        with self._changed:
+            return self._entries is not None or len(self._partial) >= self.first_batch
+
     def entries(self, progress: Callable[[float], None] | None = None) -> list[ScenarioEntry]:
         """The ranked index (built once, by the first caller; the others wait for it)."""
         if self._entries is None:
@@ -338,7 +353,9 @@ class Catalog:
                              len({k for v in c.resolvable_by.values() for k in v}))
 
     def _quick_index(self, i: int, src, progress) -> None:
-        """Read the cached quick index of a data root, or mine it (streaming) and cache it."""
+        """Read the cached quick index of a data root, or mine it (streaming: rows are published
+        as each window is mined) and cache it once it is complete (written atomically, so an
+        interrupted build leaves no index that a later start would trust)."""
         cfg = idx.quick_config(self.window, self.seed, self.quick_windows)
         out = idx.quick_index_dir(src.path, cfg)
         scenes = set(src.scenes())
@@ -349,7 +366,10 @@ class Catalog:
             )
             return
         rows_all: list[dict] = []
-        for rows, frac in idx.quick_rows(src, str(Path(src.path).resolve()), cfg):
+        mined = idx.quick_rows(src, str(Path(src.path).resolve()), cfg,
+                               load=lambda scene, rec: self.load(i, scene, rec),
+                               load_map=lambda scene: self.map(i, scene))
+        for rows, frac in mined:
             rows_all += rows
             self._publish(_entries(rows, i, False, scenes), frac, progress)
         if idx.save_rows(rows_all, out) is not None:

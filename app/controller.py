@@ -44,7 +44,7 @@ def guarded(method=None, *, exclusive: bool = True):
     @functools.wraps(method)
     def wrapper(self: ClientApp, *args, **kwargs):
         if method.__name__ not in _PASSIVE:
-            self.auto_follow = False  # the user took over: stop jumping to better scenarios
+            self.auto_follow = False  # the user took over the opened scenario
         try:
             if not exclusive:
                 return method(self, *args, **kwargs)
@@ -68,6 +68,8 @@ class ClientApp(SceneView, LinkMixin):
         catalog: the shared data catalog.
         build_gui: build the panels (tests may drive a headless app without them).
         settings: ``PipelineSettings`` of the session (default: the pipeline's defaults).
+        table1: the dashboard's background Table 1 (``cobev_app.paper.LiveTable1``) that the
+            Paper tab shows, or None.
     """
 
     def __init__(
@@ -77,8 +79,10 @@ class ClientApp(SceneView, LinkMixin):
         catalog: Catalog,
         build_gui: bool = True,
         settings=None,
+        table1=None,
     ) -> None:
         self.server = server
+        self.table1 = table1
         self.client = client
         self.catalog = catalog
         self.session = Session(catalog, settings)
@@ -119,8 +123,8 @@ class ClientApp(SceneView, LinkMixin):
     # ------------------------------------------------------------------ actions (named callbacks)
     @guarded
     def on_load(self, entry: ScenarioEntry, auto: bool = False) -> None:
-        """Open a scenario from the index (``auto``: opened for the user, not by them; while
-        the index is still being built, a more critical scenario replaces it)."""
+        """Open a scenario from the index (``auto``: opened for the user, not by them; kept as
+        ``auto_follow`` until the user acts; nothing replaces it while the index grows)."""
         self.auto_follow = bool(auto)
         self.session.load(entry)
         self.selected = None

@@ -1,4 +1,5 @@
-"""The "Paper" tab: Table 1 from ``cobev evaluate`` output, Figure 4 from the identify index."""
+"""The "Paper" tab: Table 1 from ``cobev evaluate`` output (else computed in the background on
+the loaded data, :mod:`cobev_app.paper`), Figure 4 from the identify index."""
 
 from __future__ import annotations
 
@@ -14,10 +15,13 @@ _NO_TABLE = (
 )
 
 
-def table1_markdown(catalog: Catalog) -> str:
-    """``table.md`` written by ``cobev evaluate``, or a hint where it would come from."""
+def table1_markdown(catalog: Catalog, live=None) -> str:
+    """``table.md`` written by ``cobev evaluate``, else the table computed in the background
+    (``live``, a :class:`cobev_app.paper.LiveTable1`), else a hint where it would come from."""
     path = catalog.output_file("table.md")
-    return path.read_text() if path is not None else _NO_TABLE
+    if path is not None:
+        return path.read_text()
+    return live.markdown() if live is not None else _NO_TABLE
 
 
 def figure4_image(catalog: Catalog, large: bool = False) -> np.ndarray | None:
@@ -44,8 +48,13 @@ def histogram_image(catalog: Catalog, large: bool = False) -> np.ndarray:
     import matplotlib.pyplot as plt
 
     rows = catalog.entries()
-    size, font = ((11.0, 4.2), 12) if large else ((6.4, 2.6), 9)
-    fig, axes = plt.subplots(1, 2, figsize=size, dpi=110 if large else 100, sharey=True)
+    # Side panel: the two histograms stacked at the panel's full width with large type (a
+    # side-by-side pair is unreadable there); the full-size window: side by side.
+    font = 12
+    if large:
+        fig, axes = plt.subplots(1, 2, figsize=(11.0, 4.2), dpi=110, sharey=True)
+    else:
+        fig, axes = plt.subplots(2, 1, figsize=(5.0, 5.6), dpi=110, sharex=True)
     bins = np.arange(0, 66) - 0.5
     for ax, aug, title in ((axes[0], False, "original"), (axes[1], True, "augmented")):
         x = [e.n_collide_unseen for e in rows if e.augmented == aug]
@@ -55,7 +64,8 @@ def histogram_image(catalog: Catalog, large: bool = False) -> np.ndarray:
         ax.set_title(f"{title} ({len(x)} scenarios)", fontsize=font)
         ax.set_xlabel("candidates hitting unseen agents", fontsize=font - 1)
         ax.tick_params(labelsize=font - 2)
-    axes[0].set_ylabel("scenarios (log)", fontsize=font - 1)
+    for ax in axes if not large else axes[:1]:
+        ax.set_ylabel("scenarios (log)", fontsize=font - 1)
     fig.tight_layout()
     buf = io.BytesIO()
     fig.savefig(buf, format="png")

@@ -2,8 +2,9 @@
 
 ``cobev identify`` writes ``criticality.csv`` (one row per window and per augmented twin). A root
 without one gets a quick index: :func:`quick_rows` mines a few evenly spaced windows per
-recording with their augmented twins (``cobev.scenarios.mining.run_task``, the same rows as
-``cobev identify --augment --max-windows N``), streaming rows as they come; the finished index is
+recording with their augmented twins (``cobev.scenarios.mining.window_rows``, the same rows as
+``cobev identify --augment --max-windows N``), streaming rows as they come (one recording
+loaded at a time, so the first rows come within seconds on a new root); the finished index is
 written under the cache dir (``$COBEV_CACHE`` or ``~/.cache/cobev``, beside the synthetic root),
 never into the data root, so the next start reads it at once. The cache folder's name holds the
 fingerprint of the inputs (every map and track file's SHA-256): data changed in place is mined
@@ -20,13 +21,13 @@ import logging
 import os
 import shutil
 import tempfile
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 from cobev.data.errors import DataError
 from cobev.data.names import file_name
 from cobev.scenarios.augment import REQUIRED_CHECKS
-from cobev.scenarios.mining import COLUMNS, MiningConfig, finalize, recording_windows, run_task
+from cobev.scenarios.mining import COLUMNS, MiningConfig, finalize, recording_windows, window_rows
 from cobev.scenarios.windows import WindowConfig, scenario_rng
 
 log = logging.getLogger("cobev.app")
@@ -82,44 +83,74 @@ def twin_seed(seed: int, scene: str, recording: str, frame0: int, ego_id: str) -
 _SKIPPED: dict[Path, list] = {}
 
 
-def quick_rows(root, root_path: str, cfg: MiningConfig) -> Iterator[tuple[list[dict], float]]:
-    """Yield (rows of one window, fraction done); windows interleaved across recordings so
-    every scene shows up early. A recording that does not load (a ``DataError``) or whose
-    window fails is skipped with a ``cobev_skipped`` warning; the rest stays usable."""
+def quick_rows(
+    root,
+    root_path: str,
+    cfg: MiningConfig,
+    load: Callable[[str, str], object] | None = None,
+    load_map: Callable[[str], object] | None = None,
+) -> Iterator[tuple[list[dict], float]]:
+    """Yield (rows of one window, fraction done) as they are mined, progressively: a recording
+    is loaded only when its first window is due (the first rows come after one recording, not
+    after all of them), and windows are interleaved across recordings (round k mines the k-th
+    window of each), so every scene shows up early. The rows are those of ``cobev identify
+    --augment --max-windows N`` (``cobev.scenarios.mining.window_rows``). ``load`` /
+    ``load_map`` (default: ``root.load`` / ``root.map``) read a recording and a scene's map,
+    so a catalog can share its own cache. A recording that does not load (a ``DataError``) or
+    whose window fails is skipped with a ``cobev_skipped`` warning; the rest stays usable.
+    The fraction done counts ``cfg.max_windows`` windows for each recording not loaded yet."""
+    load = load or root.load
+    load_map = load_map or root.map
     skipped = _SKIPPED.setdefault(quick_index_dir(root_path, cfg), [])
     skipped.clear()
-    per_rec = []
+    names: list[tuple[str, str]] = []
     for scene in root.scenes():
         try:
-            names = root.recordings(scene)
+            names += [(scene, r) for r in root.recordings(scene)]
         except DataError as exc:
             _skip(root_path, f"{scene}/*", exc, skipped)
-            continue
-        for rec_name in names:
-            try:
-                rec = root.load(scene, rec_name)
-            except DataError as exc:
-                _skip(root_path, f"{scene}/{rec_name}", exc, skipped)
-                continue
-            wins = [(f0, str(rec.track_ids[e])) for f0, e in recording_windows(rec, cfg)]
-            per_rec.append((scene, rec_name, wins))
-    order = [
-        (scene, rec_name, w[k])
-        for k in range(max((len(w) for _, _, w in per_rec), default=0))
-        for scene, rec_name, w in per_rec
-        if k < len(w)
-    ]
-    failed: set[tuple[str, str]] = set()
-    for j, (scene, rec_name, (f0, eid)) in enumerate(order):
-        if (scene, rec_name) in failed:
-            continue
+    per_rec: list[list] = []  # [scene, name, recording, roadmap, windows, failed]
+    done = tried = 0
+
+    def fraction() -> float:
+        unloaded = len(names) - tried
+        guess = cfg.max_windows if cfg.max_windows is not None else QUICK_WINDOWS
+        total = sum(len(p[4]) for p in per_rec) + unloaded * guess
+        return min(1.0, done / total) if total else 1.0
+
+    def mine(p: list, k: int) -> list[dict] | None:
+        scene, rec_name, rec, roadmap, wins, _ = p
+        f0, eid = wins[k]
         try:
-            rows = run_task((root_path, scene, rec_name, [(f0, eid, True, True)], cfg))
+            return window_rows(rec, roadmap, scene, rec_name, [(f0, eid, True, True)], cfg)
         except Exception as exc:  # noqa: BLE001 - one bad recording must not stop the index
-            failed.add((scene, rec_name))
+            p[5] = True
+            _skip(root_path, f"{scene}/{rec_name}", exc, skipped)
+            return None
+
+    for scene, rec_name in names:  # round 0: load each recording, mine its first window
+        tried += 1
+        try:
+            rec = load(scene, rec_name)
+            roadmap = load_map(scene)
+        except DataError as exc:
             _skip(root_path, f"{scene}/{rec_name}", exc, skipped)
             continue
-        yield rows, (j + 1) / len(order)
+        wins = [(f0, str(rec.track_ids[e])) for f0, e in recording_windows(rec, cfg)]
+        p = [scene, rec_name, rec, roadmap, wins, False]
+        per_rec.append(p)
+        if wins:
+            rows = mine(p, 0)
+            done += 1
+            if rows is not None:
+                yield rows, fraction()
+    for k in range(1, max((len(p[4]) for p in per_rec), default=0)):
+        for p in per_rec:
+            if k < len(p[4]) and not p[5]:
+                rows = mine(p, k)
+                done += 1
+                if rows is not None:
+                    yield rows, fraction()
 
 
 def save_rows(rows: list[dict], out_dir: Path) -> Path | None:

@@ -188,13 +188,36 @@ class Panels:
     def _figures_tab(self, tab) -> None:
         from cobev_app import figures
 
+        live = self.app.table1
         with tab:
-            self.gui.add_markdown(figures.table1_markdown(self.app.catalog))
+            self.table1_progress = self.gui.add_progress_bar(
+                0.0, animated=True, visible=live is not None and not live.finished
+            )
+            self.table1 = self.gui.add_markdown(figures.table1_markdown(self.app.catalog, live))
             self._fig_folder = self.gui.add_folder("Figure 4", expand_by_default=True)
             big = self.gui.add_button("Open Table 1 and Figure 4 full size", icon="maximize")
         big.on_click(lambda e: self._paper_modal())
         self._fig4 = None
         self._figure4()
+
+    def _follow_table1(self) -> None:
+        """Show the background Table 1 (``cobev_app.paper.LiveTable1``) as it grows, with its
+        progress, until it is finished or the client leaves."""
+        from cobev_app import figures
+
+        live, version = self.app.table1, -1
+        while self.app.panels is not None:
+            version = live.wait_change(version, timeout_s=2.0)
+            if self.app.panels is None:
+                return
+            total = live.total
+            self.table1_progress.value = (100.0 * live.done / total if total
+                                          else 100.0 * self.app.catalog.progress)
+            self.table1.content = figures.table1_markdown(self.app.catalog, live)
+            if live.finished:
+                self.table1_progress.visible = False
+                return
+            time.sleep(0.5)
 
     def _figure4(self) -> None:
         from cobev_app import figures
@@ -213,7 +236,7 @@ class Panels:
         from cobev_app import figures
 
         with self.gui.add_modal("Table 1 and Figure 4", size="xl") as modal:
-            self.gui.add_markdown(figures.table1_markdown(self.app.catalog))
+            self.gui.add_markdown(figures.table1_markdown(self.app.catalog, self.app.table1))
             img = figures.figure4_image(self.app.catalog, large=True)
             if img is not None:
                 self.gui.add_image(img, label="Figure 4: candidates hitting unseen agents")
@@ -246,13 +269,20 @@ class Panels:
         return f"#{rank} {e.label}" if rank is not None else e.label
 
     def build_index(self) -> None:
-        """Follow the catalog's index as it is built (progress bar, list) in a thread."""
+        """Follow the catalog's index as it is built (progress bar, list) in a thread, and the
+        background Table 1 (when the dashboard computes one) in another."""
         threading.Thread(target=self._follow_index, daemon=True).start()
+        if self.app.table1 is not None and self.app.catalog.output_file("table.md") is None:
+            threading.Thread(target=self._follow_table1, daemon=True).start()
 
     def _follow_index(self) -> None:
-        """Open what the link in the page's URL names, else the first scenario as soon as there
-        is one; once the index is complete, move (once, and only while the user has not touched
-        anything) to the opening scenario chosen by outcome (``cobev_app.opening``)."""
+        """Follow the index as it grows: new rows only extend the dropdown and the filters.
+
+        What the link in the page's URL names opens as soon as it is in the index; else, once
+        the first batch is in (``Catalog.first_batch_ready``), the opening scenario chosen by
+        outcome on those rows (``cobev_app.story.choose_opening``), unless the user has picked
+        one meanwhile. That is the only automatic load: once a scenario is shown, later rows
+        never change what is loaded."""
         cat, app = self.app.catalog, self.app
         self.progress.visible = not cat.ready
         link = app.read_link()
@@ -260,24 +290,29 @@ class Panels:
         while app.panels is not None:
             version = cat.wait_change(version, timeout_s=1.0)
             self.progress.value = 100.0 * cat.progress
-            rows = cat.snapshot()
             self.refresh("list")
             if app.session.entry is None and link is not None:
                 if app.restore_link(link, final=cat.ready):
                     link = None
-            if rows and app.session.entry is None and link is None:
-                app.on_load(rows[0], auto=True)
+            if app.session.entry is None and link is None and cat.first_batch_ready:
+                self._open_first()
             if cat.ready:
                 break
             time.sleep(0.3)  # refresh the list a few times a second at most
+        if app.panels is None:  # the client left
+            return
         self.progress.visible = False
         self.refresh("list")
         self._figure4()
-        if app.auto_follow and app.panels is not None:
-            best = app.opening()
-            if best is not None and best != app.session.entry and app.auto_follow:
+
+    def _open_first(self) -> None:
+        """Open the opening scenario of the rows found so far, only while nothing is loaded
+        (under the app's lock, so a scenario the user picks meanwhile is kept)."""
+        app = self.app
+        best = app.opening()
+        with app.lock:
+            if best is not None and app.session.entry is None:
                 app.on_load(best, auto=True)
-                self.refresh("list")
 
     def refresh(self, what: str = "all") -> None:
         """Bring widgets in line with the session (``list``, ``time``, ``comm``, ``edit``,

@@ -41,6 +41,7 @@ import websockets.asyncio.server as _ws_server
 from cobev_app import index as idx
 from cobev_app.catalog import Catalog
 from cobev_app.controller import ClientApp
+from cobev_app.paper import TABLE_SCENARIOS, LiveTable1
 
 log = logging.getLogger("cobev.app")
 
@@ -190,6 +191,9 @@ class Dashboard:
         build_gui: build the GUI panels for each client (tests may turn it off).
         settings: ``cobev.pipeline.PipelineSettings`` for every session (default: defaults).
         token: the per-run access token (None: no token, loopback ``host`` only).
+        table_scenarios: compute Table 1 in the background on the first this many critical
+            scenarios of the index (:mod:`cobev_app.paper`) when no ``table.md`` of ``cobev
+            evaluate`` is at hand; 0: never (the Paper tab then says where one comes from).
 
     Raises:
         ValueError: a ``host`` beyond this machine without a token.
@@ -203,6 +207,7 @@ class Dashboard:
         build_gui: bool = True,
         settings=None,
         token: str | None = None,
+        table_scenarios: int = 0,
     ) -> None:
         if token is None and not is_loopback(host):
             raise ValueError(f"--host {host} lets other machines connect: only with a token")
@@ -232,6 +237,10 @@ class Dashboard:
         #: Builds the scenario index in the background (skipped recordings become notices).
         self.index_thread = threading.Thread(target=self._warm_index, daemon=True)
         self.index_thread.start()
+        #: Table 1 on the loaded data, computed at low priority (None: not computed).
+        self.table1: LiveTable1 | None = None
+        if table_scenarios > 0 and catalog.output_file("table.md") is None:
+            self.table1 = LiveTable1(catalog, settings, table_scenarios).start()
 
     @property
     def roots(self) -> list[str]:
@@ -266,7 +275,8 @@ class Dashboard:
             _notify(client, title, body)
         try:
             app = ClientApp(
-                self.server, client, self.catalog, build_gui=self.build_gui, settings=self.settings
+                self.server, client, self.catalog, build_gui=self.build_gui,
+                settings=self.settings, table1=self.table1,
             )
             with self._lock:
                 self.apps[client.client_id] = app
@@ -390,6 +400,7 @@ def serve(
     block: bool = True,
     token: str | None = None,
     weights: str | Path | None = None,
+    table_scenarios: int = TABLE_SCENARIOS,
 ) -> Dashboard:
     """Start the dashboard on ``data_roots`` (default: the built-in synthetic root).
 
@@ -402,6 +413,9 @@ def serve(
         block: serve until interrupted (False: return the running dashboard).
         token: the access token (default: a new random one, printed in the URL).
         weights: forecaster weights for every session (default: the shipped ones).
+        table_scenarios: critical scenarios of the index Table 1 is computed on in the
+            background when no ``results`` folder (or ``<root>/evaluate/``) holds ``table.md``
+            (0: not computed).
 
     Raises:
         DataError: a bad data root (nothing is bound then).
@@ -420,7 +434,8 @@ def serve(
 
         load_forecaster(Path(weights))  # fail at start-up, naming the file, on bad weights
         settings = PipelineSettings(forecaster="cnn", weights=str(weights))
-    dash = Dashboard(catalog, host=host, port=port, token=token, settings=settings)
+    dash = Dashboard(catalog, host=host, port=port, token=token, settings=settings,
+                     table_scenarios=table_scenarios)
     shown = f"[{host}]" if ":" in host else host
     print(f"cobev dashboard on http://{shown}:{dash.port}/?token={token} (data: "
           f"{', '.join(map(str, data_roots))})", flush=True)

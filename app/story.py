@@ -165,7 +165,7 @@ def tells_the_story(session) -> bool:
 
 def choose_opening(catalog, settings, limit: int = OPENING_CANDIDATES):
     """The opening scenario: the one an exported root pins (``Catalog.pinned``), else chosen
-    by outcome: the most critical entry of the (complete) index that :func:`tells_the_story`; the most critical entry when none of the first
+    by outcome: the most critical entry of the index (as far as it is built) that :func:`tells_the_story`; the most critical entry when none of the first
     ``limit`` does; None for an empty index. Memoised per catalog index and settings."""
     from cobev_app.session import Session
 

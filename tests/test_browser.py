@@ -84,7 +84,8 @@ def demo():
     sync_api = pytest.importorskip("playwright.sync_api")
     from cobev_app.server import Dashboard
 
-    dash = Dashboard(demo_catalog(), port=free_port(), settings=TEST_SETTINGS)
+    # Table 1 computed in the background on the index's first critical scenario (Paper tab).
+    dash = Dashboard(demo_catalog(), port=free_port(), settings=TEST_SETTINGS, table_scenarios=1)
     with sync_api.sync_playwright() as p:
         browser, page = launch_chromium(p, *VIEW)
         try:
@@ -397,7 +398,7 @@ def test_url_encodes_the_view_and_restores_it(demo):
         other.wait_for_function(node_js("/candidates/all"), timeout=60_000)
         app2 = dash.wait_for_new_app(known, timeout_s=60)
         s2 = app2.session
-        wait_until(lambda: (s2.entry, s2.t, s2.state.mode, s2.state.comm) == want, what="restore")
+        wait_until(lambda: (s2.entry, s2.t, s2.state.mode, s2.state.comm) == want, what="restore", timeout_s=60)
         assert np.allclose(s2.state.placed[0].pose_at(s2.scenario0.frame0), pose, atol=0.01)
         other.wait_for_function(
             f"() => document.body.innerText.includes({MODE_LABELS['selective']!r} + ' (on)')",
@@ -476,6 +477,64 @@ def test_exported_zip_reopens_the_scenario_in_the_browser(demo, tmp_path, monkey
         app.on_remove_placed(0)
         app.on_mode("uncertainty")
     assert app.errors == []
+
+
+def test_paper_tab_shows_the_background_table(demo):
+    """Table 1 computed on this data (no ``--results``) is a readable table in the Paper tab."""
+    dash, _, page, app = demo
+    page.get_by_role("tab", name="Paper").click()
+    page.get_by_text("computed on 1 scenario(s) of this root").wait_for(timeout=60_000)
+    page.get_by_role("cell", name="ego+all", exact=True).wait_for(timeout=10_000)
+    text = page.inner_text("body")
+    assert "forecaster truth" in text and "top-1 % (95% CI)" in text
+    assert dash.table1.error == "" and app.errors == []
+    page.get_by_role("tab", name="Scenario").click()
+
+
+def test_dropdown_grows_while_the_loaded_title_stays(demo, tmp_path, monkeypatch):
+    """A new root: the first recording's scenarios open while the rest is mined; the rows that
+    come later extend the dropdown and the story title on the canvas stays the same."""
+    from test_app_progressive import RECORDINGS, hold_after_first, write_story_root
+
+    from cobev_app.headless import PROBE_JS
+    from cobev_app.server import Dashboard
+
+    _, browser, _, _ = demo
+    root = write_story_root(tmp_path / "root")
+    monkeypatch.setenv("COBEV_CACHE", str(tmp_path / "cache"))
+    gate = hold_after_first(monkeypatch)
+    cat = Catalog([root], quick_windows=2, first_batch=1)
+    dash2 = Dashboard(cat, port=free_port(), settings=TEST_SETTINGS)
+    page2 = browser.new_page(viewport={"width": VIEW[0], "height": VIEW[1]})
+
+    def options() -> list[str]:
+        page2.get_by_label("Scenario", exact=True).click()
+        page2.get_by_role("option").first.wait_for(timeout=10_000)
+        names = [o.inner_text() for o in page2.get_by_role("option").all()]
+        page2.keyboard.press("Escape")
+        return names
+
+    try:
+        page2.add_init_script(PROBE_JS)
+        page2.bring_to_front()
+        app2 = open_page(page2, dash2)
+        e = app2.session.entry
+        title = f"{STORY}/{e.recording} · frame {e.frame0} · ego {e.ego_id}"
+        page2.get_by_text(title).first.wait_for(timeout=30_000)
+        assert not cat.ready and e.recording == RECORDINGS[0]
+        before = options()
+        gate.set()
+        rows = cat.entries()
+        wait_until(lambda: len(app2.panels.scenario.options) == len(rows), 30, "the list")
+        after = options()
+        assert len(after) > len(before)
+        assert any(f"/{RECORDINGS[-1]} " in o for o in after)  # the later recordings are listed
+        assert app2.session.entry == e and title in page2.inner_text("body")
+        assert app2.errors == []
+    finally:
+        gate.set()
+        page2.close()
+        dash2.stop()
 
 
 def save_screenshots(out_dir: str, data_root: str | None = None) -> None:

@@ -42,6 +42,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--weights", type=Path, default=None, metavar="FILE",
                    help="forecaster weights for every session, e.g. made by `cobev train --data` "
                         "(default: the shipped assets/forecaster.pt)")
+    p.add_argument("--table-scenarios", type=int, default=None, metavar="N",
+                   help="without --results (or <root>/evaluate/table.md), compute Table 1 in "
+                        "the background on the first N critical scenarios of the index and show "
+                        "it in the Paper tab (default 20; 0: do not compute)")
     p.set_defaults(run=run)
 
 
@@ -51,6 +55,12 @@ def run(args: argparse.Namespace) -> int:
 
     if not 0 <= args.port <= 65535:
         raise ValueError(f"--port must be in 0..65535, got {args.port}")
+    from cobev_app.paper import TABLE_SCENARIOS
+
+    n = TABLE_SCENARIOS if args.table_scenarios is None else args.table_scenarios
+    if n < 0:
+        raise ValueError(f"--table-scenarios must be 0 or more, got {n}")
     roots = [resolve_data(p) for p in args.data] if args.data else None
-    serve(roots, host=args.host, port=args.port, results=args.results, weights=args.weights)
+    serve(roots, host=args.host, port=args.port, results=args.results, weights=args.weights,
+          table_scenarios=n)
     return 0

@@ -122,6 +122,15 @@ def run_task(task: tuple) -> list[dict]:
 def _fill_rows(task: tuple, rows: list[dict]) -> None:
     root_path, scene, rec_name, items, cfg = task
     recording, roadmap = _load(root_path, scene, rec_name)
+    window_rows(recording, roadmap, scene, rec_name, items, cfg, rows)
+
+
+def window_rows(recording, roadmap, scene: str, rec_name: str, items, cfg: MiningConfig,
+                rows: list[dict] | None = None) -> list[dict]:
+    """The rows of ``items`` (``[(frame0, ego_id, need_orig, need_aug)]``) of a recording that
+    is already loaded (what :func:`run_task` computes after loading it), appended to ``rows``
+    as each finishes; ``rows``."""
+    rows = [] if rows is None else rows
     for frame0, ego_id, need_orig, need_aug in items:
         ego = recording.index_of(ego_id)
         sc = make_scenario(recording, frame0, ego, cfg.window, cfg.seed)
@@ -142,6 +151,7 @@ def _fill_rows(task: tuple, rows: list[dict]) -> None:
             twin = identify(apply_augmentation(recording, aug), sc, cfg.sim, cfg.candidates)
             rows.append({**twin.to_row(), "augmented": 1, "aug_ok": 1,
                          "aug_attempts": aug.attempts, "aug_error": ""})
+    return rows
 
 
 def _key(row: dict) -> tuple:
