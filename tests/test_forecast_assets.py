@@ -20,9 +20,12 @@ def test_shipped_weights_load_weights_only_and_forecast():
     payload = torch.load(DEFAULT_WEIGHTS, map_location="cpu", weights_only=True)
     assert payload["format"] == FORMAT
     model, cfg = load_forecaster()  # default path
-    assert cfg == ForecastConfig()  # the documented defaults: t = -20..0 step 5, T = 10, 160 x 160
+    # The documented config: t = -20..0 step 5, T = 10, 160 x 160, reading the ctrv prior.
+    assert cfg == ForecastConfig(prior="ctrv")
     assert not model.training
-    obs = np.random.default_rng(0).integers(0, NUM_CLASSES, (30, *cfg.grid), dtype=np.uint8)
+    obs = np.zeros((30, *cfg.grid), dtype=np.uint8)
+    obs[:, 70:74, 90:98] = 1  # a parked car beside the agent
+    obs[:, :, :8] = NUM_CLASSES - 1  # OUT_OF_RANGE
     fc = forecast(model, obs)
     assert isinstance(fc, Forecast)
     assert fc.P.shape == (cfg.horizon, NUM_CLASSES, *cfg.grid) and fc.P.dtype == np.float32
@@ -32,5 +35,5 @@ def test_shipped_weights_load_weights_only_and_forecast():
 
 def test_shipped_metadata_says_synthetic():
     meta = load_metadata(DEFAULT_WEIGHTS)
-    assert "synthetic" in meta["data"]
+    assert "synthetic" in meta["data"] and "heldout_scenes" not in meta
     assert meta["num_train"] > 0
