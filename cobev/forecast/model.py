@@ -132,6 +132,10 @@ class ForecastNet(nn.Module):
                 classes = x if x.dtype == torch.uint8 else _classes_of(x)
                 prior = torch.from_numpy(prior_masks(classes.numpy(), self.cfg))
             p = one_hot_inputs(prior)  # Shape: (B, T*4, H, W)
+            # The prior skip is a 1x1 conv of a one-hot: a lookup of its weight column (and
+            # bias) by the prior's class, the same numbers at a tenth of the conv's cost.
+            table = self.prior_skip.weight[:, :, 0, 0].T + self.prior_skip.bias  # (in, out)
+            prior_logits = table[prior.long()].permute(0, 1, 4, 2, 3)  # Shape: (B, T, 4, H, W)
         if x.dtype == torch.uint8:
             x = one_hot_inputs(x)
         b, _, h, w = x.shape
@@ -145,10 +149,10 @@ class ForecastNet(nn.Module):
         d1 = self.dec1(torch.cat([_up(d2, e1), e1], 1))
         logits = F.interpolate(self.head(d1), size=(h, w), mode="bilinear", align_corners=False)
         logits = logits + skip
+        logits = logits.view(b, self.cfg.horizon, NUM_CLASSES, h, w)
         if p is not None:
-            t = self.cfg.horizon
-            logits = logits + self.prior_skip(p.view(b * t, NUM_CLASSES, h, w)).view(b, t * NUM_CLASSES, h, w)
-        return logits.view(b, self.cfg.horizon, NUM_CLASSES, h, w)
+            logits = logits + prior_logits
+        return logits
 
 
 def _classes_of(one_hot: torch.Tensor) -> torch.Tensor:
@@ -186,8 +190,8 @@ def _up(x: torch.Tensor, like: torch.Tensor) -> torch.Tensor:
 def one_hot_inputs(classes: torch.Tensor) -> torch.Tensor:
     """(B, F, H, W) uint8 classes -> (B, F*4, H, W) float32 one-hot, frame-major."""
     b, f, h, w = classes.shape
-    oh = F.one_hot(classes.long(), NUM_CLASSES)  # Shape: (B, F, H, W, 4)
-    return oh.permute(0, 1, 4, 2, 3).reshape(b, f * NUM_CLASSES, h, w).float()
+    codes = torch.arange(NUM_CLASSES, dtype=classes.dtype).view(1, 1, NUM_CLASSES, 1, 1)
+    return (classes[:, :, None] == codes).float().reshape(b, f * NUM_CLASSES, h, w)
 
 
 @dataclass(frozen=True)
