@@ -357,10 +357,15 @@ def test_reset_view_and_frame_scene_presets(demo):
     page.locator("svg.tabler-icon-adjustments").first.click(force=True)
     page.get_by_role("button", name="Reset View").click(force=True)
     page.locator("svg.tabler-icon-arrow-back").first.click(force=True)  # back to the GUI
-    want = app._fit("ego")  # the dashboard's own "Frame ego" pose, not the map centre
+    # The pose "Reset View" returns to is the dashboard's own top-down ego framing as last
+    # sent (it is refitted on redraws; the canvas size it was fitted for may differ a little
+    # from the one reported since), never the map centre: the ego's pixels are in the canvas.
+    sent = np.asarray(app._reset_sent)  # position (3) + look-at (3)
     look = camera_at_rest(app)
-    assert np.allclose(look[:2], want.look_at, atol=0.6), (look, want)
-    assert abs(app.client.camera.position[2] - want.height_m) < 0.05 * want.height_m
+    assert np.allclose(look[:2], sent[3:5], atol=0.6), (look, sent)
+    assert abs(app.client.camera.position[2] - sent[2]) < 0.05 * sent[2]
+    want = app._fit("ego")
+    assert np.linalg.norm(sent[3:5] - want.look_at) < 0.25 * want.height_m, (sent, want)
     assert_ego_framed(page, app)
     page.get_by_role("button", name="Frame scene").click(force=True)
     wait_until(lambda: getattr(app, "_framing", None) == "scene", what="frame scene")

@@ -107,13 +107,14 @@ def test_ctrl_c_keeps_every_finished_row(tmp_path, make_recording, monkeypatch, 
 
 
 def _long_root(path, make_recording):
-    """A v1.0 root 'ROAD': five cars driving east on the two-lane road for 15 s (over five hundred
-    windows), so that a real `cobev identify --augment` is still mining when interrupted."""
+    """A v1.0 root 'ROAD': five cars driving east on the two-lane road for 30 s (over a thousand
+    windows, a dozen tasks), so that a real `cobev identify --augment` is still mining when
+    interrupted, also on a loaded machine (15 s was finished before the signal under load)."""
     from test_augment import _road
 
     from cobev.data.writer import write_map, write_recording
 
-    f = np.arange(1, 151)
+    f = np.arange(1, 301)
     t = f * 0.1
     tracks = [{"id": str(10 + i), "type": "car", "length": 4.5, "width": 1.9, "frames": f,
                "state": np.stack([-100 + 12 * i + 6 * t, 0 * t, 0 * t, 6 + 0 * t, 0 * t], axis=1)}
