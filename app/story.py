@@ -165,9 +165,8 @@ def tells_the_story(session) -> bool:
 
 def choose_opening(catalog, settings, limit: int = OPENING_CANDIDATES):
     """The opening scenario: the one an exported root pins (``Catalog.pinned``), else chosen
-    by outcome: the most critical entry of the index (as far as it is built) with supporters
-    that :func:`tells_the_story`; the most critical entry with supporters when none of the
-    first ``limit`` does; None for an empty index. Memoised per catalog index and settings."""
+    by outcome: the most critical entry of the index (as far as it is built) that :func:`tells_the_story`; the most critical entry when none of the first
+    ``limit`` does; None for an empty index. Memoised per catalog index and settings."""
     from cobev_app.session import Session
 
     rows = catalog.snapshot()
@@ -179,8 +178,6 @@ def choose_opening(catalog, settings, limit: int = OPENING_CANDIDATES):
     key = (id(catalog), catalog.version, len(rows), settings)
     if key not in _OPENINGS:
         s = Session(catalog, settings)
-        # A scenario without supporters cannot show what talking buys: those come last.
-        rows = [e for e in rows if e.comm_ids] + [e for e in rows if not e.comm_ids]
         best = rows[0]
         for e in rows[:limit]:
             s.load(e)
