@@ -106,15 +106,15 @@ def test_ctrl_c_keeps_every_finished_row(tmp_path, make_recording, monkeypatch, 
     assert _index(out) == _index(whole_out)
 
 
-def _long_root(path, make_recording):
-    """A v1.0 root 'ROAD': five cars driving east on the two-lane road for 30 s (over a thousand
-    windows, a dozen tasks), so that a real `cobev identify --augment` is still mining when
-    interrupted, also on a loaded machine (15 s was finished before the signal under load)."""
+def _long_root(path, make_recording, seconds: int = 30):
+    """A v1.0 root 'ROAD': five cars driving east on the two-lane road for ``seconds`` (30 s: over
+    a thousand windows, a dozen tasks), so that a real `cobev identify --augment` is still
+    mining when interrupted."""
     from test_augment import _road
 
     from cobev.data.writer import write_map, write_recording
 
-    f = np.arange(1, 301)
+    f = np.arange(1, 10 * seconds + 1)
     t = f * 0.1
     tracks = [{"id": str(10 + i), "type": "car", "length": 4.5, "width": 1.9, "frames": f,
                "state": np.stack([-100 + 12 * i + 6 * t, 0 * t, 0 * t, 6 + 0 * t, 0 * t], axis=1)}
@@ -128,20 +128,28 @@ def _long_root(path, make_recording):
 def test_ctrl_c_on_a_real_process_pool(tmp_path, make_recording):
     """SIGINT to a real `cobev identify --workers 2` (its process group, as a terminal's
     Ctrl-C): exit 130, the finished rows are kept, and the resume gives the uninterrupted file."""
-    root = _long_root(tmp_path / "root", make_recording)
-    out, whole = tmp_path / "out", tmp_path / "whole"
-    cmd = [sys.executable, "-m", "cobev.cli.main", "identify", "--data", str(root), "--augment",
-           "--workers", "2", "--no-progress", "--stride", "1"]
-    proc = subprocess.Popen(cmd + ["--out", str(out)], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, start_new_session=True)
-    index = out / "criticality.csv"
     import time
 
-    t0 = time.monotonic()
-    # Interrupt as soon as the first finished rows are in the file (header + rows).
-    while time.monotonic() - t0 < 120 and not (
-            index.is_file() and len(index.read_text().splitlines()) > 2):
-        time.sleep(0.05)
+    # The signal must reach a process that is still mining: when a machine is fast enough to
+    # finish the root before the first rows are seen, the same test runs on a longer root.
+    for seconds in (30, 90, 240):
+        root = _long_root(tmp_path / f"root{seconds}", make_recording, seconds)
+        out, whole = tmp_path / f"out{seconds}", tmp_path / f"whole{seconds}"
+        cmd = [sys.executable, "-m", "cobev.cli.main", "identify", "--data", str(root),
+               "--augment", "--workers", "2", "--no-progress", "--stride", "1"]
+        proc = subprocess.Popen(cmd + ["--out", str(out)], stdout=subprocess.PIPE,
+                                stderr=subprocess.PIPE, text=True, start_new_session=True)
+        index = out / "criticality.csv"
+        t0 = time.monotonic()
+        # Interrupt as soon as the first finished rows are in the file (header + rows).
+        while time.monotonic() - t0 < 120 and proc.poll() is None and not (
+                index.is_file() and len(index.read_text().splitlines()) > 2):
+            time.sleep(0.02)
+        if proc.poll() is None:
+            break
+        proc.communicate(timeout=120)
+    else:
+        raise AssertionError("identify finished every root before it could be interrupted")
     os.killpg(proc.pid, signal.SIGINT)
     _, err = proc.communicate(timeout=120)
     assert proc.returncode == 130, err
