@@ -125,6 +125,10 @@ def _long_root(path, make_recording, seconds: int = 30):
     return path
 
 
+def _default_sigint() -> None:
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def test_ctrl_c_on_a_real_process_pool(tmp_path, make_recording):
     """SIGINT to a real `cobev identify --workers 2` (its process group, as a terminal's
     Ctrl-C): exit 130, the finished rows are kept, and the resume gives the uninterrupted file."""
@@ -137,8 +141,12 @@ def test_ctrl_c_on_a_real_process_pool(tmp_path, make_recording):
         out, whole = tmp_path / f"out{seconds}", tmp_path / f"whole{seconds}"
         cmd = [sys.executable, "-m", "cobev.cli.main", "identify", "--data", str(root),
                "--augment", "--workers", "2", "--no-progress", "--stride", "1"]
+        # SIGINT as a terminal delivers it: the child starts with the default handler even
+        # when an earlier test (e.g. one that started Ray) left this process ignoring SIGINT,
+        # which a child would inherit (Python then installs no KeyboardInterrupt at all).
         proc = subprocess.Popen(cmd + ["--out", str(out)], stdout=subprocess.PIPE,
-                                stderr=subprocess.PIPE, text=True, start_new_session=True)
+                                stderr=subprocess.PIPE, text=True, start_new_session=True,
+                                preexec_fn=_default_sigint)
         index = out / "criticality.csv"
         t0 = time.monotonic()
         # Interrupt as soon as the first finished rows are in the file (header + rows).
