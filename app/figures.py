@@ -4,6 +4,7 @@ the loaded data, :mod:`cobev_app.paper`), Figure 4 from the identify index."""
 from __future__ import annotations
 
 import io
+import threading
 
 import numpy as np
 
@@ -24,6 +25,10 @@ def table1_markdown(catalog: Catalog, live=None) -> str:
     return live.markdown() if live is not None else _NO_TABLE
 
 
+#: Matplotlib is not thread-safe: sessions render their figures one at a time.
+_PLOT_LOCK = threading.Lock()
+
+
 def figure4_image(catalog: Catalog, large: bool = False) -> np.ndarray | None:
     """Figure 4 as an RGB image: ``histogram.png`` of ``cobev identify``, else drawn from the
     catalog index (None while the index is still being built); ``large``: a bigger drawing
@@ -41,6 +46,13 @@ def figure4_image(catalog: Catalog, large: bool = False) -> np.ndarray | None:
 
 
 def histogram_image(catalog: Catalog, large: bool = False) -> np.ndarray:
+    """Figure 4's two histograms for the catalog's index, as an RGB image (under the plot
+    lock; see :func:`_histogram_image`)."""
+    with _PLOT_LOCK:
+        return _histogram_image(catalog, large)
+
+
+def _histogram_image(catalog: Catalog, large: bool = False) -> np.ndarray:
     """Counts of scenarios by candidates hitting unseen agents (log scale), original vs augmented."""
     import matplotlib
 
