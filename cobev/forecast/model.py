@@ -126,33 +126,49 @@ class ForecastNet(nn.Module):
         self.skip = nn.Conv2d(NUM_CLASSES, out, 1)
 
     def forward(self, x: torch.Tensor, prior: torch.Tensor | None = None) -> torch.Tensor:
-        p = None
-        if self.cfg.prior != "none":
-            if prior is None:
-                classes = x if x.dtype == torch.uint8 else _classes_of(x)
-                prior = torch.from_numpy(prior_masks(classes.numpy(), self.cfg))
-            p = one_hot_inputs(prior)  # Shape: (B, T*4, H, W)
-            # The prior skip is a 1x1 conv of a one-hot: a lookup of its weight column (and
-            # bias) by the prior's class, the same numbers at a tenth of the conv's cost.
-            table = self.prior_skip.weight[:, :, 0, 0].T + self.prior_skip.bias  # (in, out)
-            prior_logits = table[prior.long()].permute(0, 1, 4, 2, 3)  # Shape: (B, T, 4, H, W)
-        if x.dtype == torch.uint8:
-            x = one_hot_inputs(x)
+        if x.dtype != torch.uint8:
+            x = _classes_of(x)  # a one-hot input reads as its classes
+        if self.cfg.prior == "none":
+            prior = None
+        elif prior is None:
+            prior = torch.from_numpy(prior_masks(x.numpy(), self.cfg))
         b, _, h, w = x.shape
-        skip = self.skip(x[:, -NUM_CLASSES:])
-        if p is not None:
-            x = torch.cat([x, p], 1)
-        e1 = self.enc1(x)
+        # One one-hot of the input frames and the prior's steps (frame-major), one encoder pass.
+        frames = x if prior is None else torch.cat([x, prior], 1)
+        e1 = self.enc1(one_hot_inputs(frames))
         e2 = self.enc2(e1)
         e3 = self.enc3(e2)
         d2 = self.dec2(torch.cat([_up(e3, e2), e2], 1))
         d1 = self.dec1(torch.cat([_up(d2, e1), e1], 1))
         logits = F.interpolate(self.head(d1), size=(h, w), mode="bilinear", align_corners=False)
-        logits = logits + skip
         logits = logits.view(b, self.cfg.horizon, NUM_CLASSES, h, w)
-        if p is not None:
-            logits = logits + prior_logits
+        # The full-resolution skips are 1x1 convs of one-hots (the last frame's, and the
+        # prior's at each step): a lookup of their summed weight columns by the cell's codes,
+        # the same numbers at a fraction of the convs' cost.
+        table, codes = self._skip_lookup(x[:, -1:], prior)
+        for c in range(NUM_CLASSES):
+            logits[:, :, c] += table[c][codes]
         return logits
+
+    def _skip_lookup(self, last: torch.Tensor, prior: torch.Tensor | None):
+        """(4, T*K) table of skip logits and (B, T, H, W) codes into it.
+
+        The code of a cell at step t is ``t*K + last_class*K' + prior_class``, K = 16 with a
+        prior (K' = 4), K = 4 without.
+        """
+        t = self.cfg.horizon
+        skip = self.skip.weight[:, :, 0, 0].T + self.skip.bias  # (in class, T*4)
+        skip = skip.view(NUM_CLASSES, t, NUM_CLASSES).permute(1, 0, 2)  # (T, last, out)
+        codes = last.long()
+        if prior is None:
+            k, table = NUM_CLASSES, skip
+        else:
+            k = NUM_CLASSES * NUM_CLASSES
+            prior_skip = self.prior_skip.weight[:, :, 0, 0].T + self.prior_skip.bias  # (in, out)
+            table = skip[:, :, None, :] + prior_skip[None, None]  # (T, last, prior, out)
+            codes = codes * NUM_CLASSES + prior.long()
+        steps = torch.arange(t).view(1, t, 1, 1) * k
+        return table.reshape(t * k, NUM_CLASSES).T, codes + steps
 
 
 def _classes_of(one_hot: torch.Tensor) -> torch.Tensor:
@@ -180,6 +196,21 @@ def prior_masks(x: np.ndarray, cfg: ForecastConfig) -> np.ndarray:
     for i, row in enumerate(x):
         vcfg = base if (row[-1] == BevClass.SHADOW).any() else shadowless
         out[i] = cv_masks(row, offsets, cfg.horizon, cfg.resolution_m, vcfg)
+    return out
+
+
+def _argmax_classes(logits: torch.Tensor) -> torch.Tensor:
+    """(B, T, 4, H, W) -> (B, T, H, W) uint8 argmax over the classes, ties to the lower class.
+
+    Three comparisons of whole class planes: torch's argmax over a size-4 middle (or last)
+    axis is many times slower.
+    """
+    best = logits[:, :, 0].clone()
+    out = torch.zeros(best.shape, dtype=torch.uint8)
+    for c in range(1, logits.shape[2]):
+        plane = logits[:, :, c]
+        out[plane > best] = c
+        torch.maximum(best, plane, out=best)
     return out
 
 
@@ -255,8 +286,7 @@ def forecast(model: ForecastNet, obs_seq: np.ndarray) -> Forecast | list[Forecas
     with torch.inference_mode():
         logits = model(torch.from_numpy(np.ascontiguousarray(obs, dtype=np.uint8)))
         probs = torch.softmax(logits, dim=2)
-        # argmax over a size-4 middle axis is slow in torch; over a contiguous last axis not.
-        masks = logits.permute(0, 1, 3, 4, 2).contiguous().argmax(-1).to(torch.uint8)
+        masks = _argmax_classes(logits)
     out = [Forecast(p.numpy(), m.numpy()) for p, m in zip(probs, masks, strict=True)]
     return out[0] if single else out
 

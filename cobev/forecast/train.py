@@ -19,7 +19,7 @@ from cobev.classes import NUM_CLASSES
 from cobev.forecast.dataset import ForecastSamples
 from cobev.forecast.io import save_forecaster
 from cobev.forecast.metrics import SegMetrics, confusion
-from cobev.forecast.model import ForecastConfig, ForecastNet
+from cobev.forecast.model import ForecastConfig, ForecastNet, _argmax_classes
 
 
 @dataclass(frozen=True)
@@ -118,7 +118,7 @@ def evaluate(model: ForecastNet, samples: ForecastSamples, batch_size: int = 16)
         for i in range(0, len(samples), batch_size):
             logits = model(torch.from_numpy(samples.x[i : i + batch_size]),
                            _prior_batch(samples, slice(i, i + batch_size)))
-            pred = logits.permute(0, 1, 3, 4, 2).argmax(-1).numpy()
+            pred = _argmax_classes(logits).numpy()
             cm += confusion(pred, samples.y[i : i + batch_size])
     return SegMetrics.from_confusion(cm)
 
