@@ -168,3 +168,32 @@ def test_input_validation():
         cv_forecast(obs, OFFSETS, 0, 0.5)
     with pytest.raises(ValueError):
         CvConfig(min_speed_mps=30.0)
+
+
+def test_a_walker_touching_a_parked_truck_walks_on_and_the_truck_stays():
+    # A 5 x 20 truck (rows 100-104, cols 60-79) parked; a 2 x 2 walker on rows 105-106 touching
+    # its lower side walks right one column per frame (5 m/s at 0.5 m cells, 10 Hz): cols
+    # 62-63, 63-64, 64-65 at t = -2, -1, 0. One blob (the walker's 4 cells hardly move the
+    # centroid of 104: below the stationary speed), yet the walker walks on.
+    truck = (100, 104, 60, 79)
+    obs = np.stack([_frame([truck, (105, 106, 62 + t, 63 + t)]) for t in range(3)])[None]
+    assert find_blobs(obs[0, -1]).area.size == 1
+    fc = cv_forecast(obs, OFFSETS, horizon=4, resolution_m=0.5)[0]
+    for k in range(1, 5):
+        # The truck keeps its cells; the walker, both its columns, is k columns on.
+        assert _occupied(fc.M[k - 1]) == _box_cells(*truck) | _box_cells(105, 106, 64 + k,
+                                                                          65 + k)
+    # Without the split the merged blob stands still, walker included.
+    still = cv_forecast(obs, OFFSETS, 4, 0.5, CvConfig(split_movers=False))[0]
+    assert _occupied(still.M[3]) == _box_cells(*truck) | _box_cells(105, 106, 64, 65)
+
+
+def test_cells_that_appear_beside_a_still_blob_without_a_steady_walk_stay_put():
+    # The truck again; a 2 x 2 patch at cols 70-71 at t = -1 and 74-75 at t = 0 (a mover's
+    # gained and lost cells), but nothing where that walk puts it at t = -2 (cols 66-67): no
+    # steady walk, so no mover is split off (a box edge flickering between cells looks so).
+    truck = (100, 104, 60, 79)
+    frames = [_frame([truck]), _frame([truck, (105, 106, 70, 71)]),
+              _frame([truck, (105, 106, 74, 75)])]
+    fc = cv_forecast(np.stack(frames)[None], OFFSETS, 3, 0.5)[0]
+    assert _occupied(fc.M[2]) == _box_cells(*truck) | _box_cells(105, 106, 74, 75)

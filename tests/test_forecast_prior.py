@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 import torch
@@ -10,7 +12,7 @@ from cobev.classes import BevClass
 from cobev.forecast import ForecastConfig, ForecastNet, forecast, load_forecaster, save_forecaster
 from cobev.forecast.cv import CV_VARIANTS, cv_masks
 from cobev.forecast.dataset import ForecastSamples, toy_samples
-from cobev.forecast.model import PRIOR_GAIN, prior_masks
+from cobev.forecast.model import PRIOR_GAIN, prior_masks, prior_tag
 from cobev.forecast.train import FitConfig, fit
 
 SMALL = ForecastConfig(input_frames=(-4, -2, 0), horizon=3, grid=(32, 32), channels=(8, 16, 16),
@@ -99,6 +101,25 @@ def test_samples_carry_their_prior_through_subset_concat_and_npz(tmp_path):
     np.testing.assert_array_equal(back.prior, s.prior)
     with pytest.raises(ValueError, match="prior"):
         ForecastSamples(s.x, s.y, s.source, s.frame0, s.prior[:, :1])
+
+
+def test_a_prior_cached_by_other_prior_code_or_config_is_computed_again(tmp_path):
+    s = toy_samples(3, SMALL, seed=2).with_prior(SMALL)
+    assert s.prior_of == prior_tag(SMALL) and s.with_prior(SMALL) is s  # fresh: kept
+    back = ForecastSamples.load(s.save(tmp_path / "s.npz"))
+    assert back.prior_of == s.prior_of and back.with_prior(SMALL) is back
+    # A cache written before the tag existed (or by another prior) holds a stale prior: here
+    # all EMPTY, which the ctrv of these inputs is not. It is recomputed, not trusted.
+    stale = ForecastSamples(s.x, s.y, s.source, s.frame0, np.zeros_like(s.prior))
+    redone = stale.with_prior(SMALL)
+    assert redone is not stale and redone.prior_of == prior_tag(SMALL)
+    np.testing.assert_array_equal(redone.prior, s.prior)
+    assert not np.array_equal(stale.prior, s.prior)
+    mixed = ForecastSamples.concatenate([s, stale])
+    assert mixed.prior is None and mixed.prior_of == ""
+    # The tag names what the prior depends on: another motion model or input frames differ.
+    other = dataclasses.replace(SMALL, input_frames=(-10, -5, 0))
+    assert prior_tag(other) != prior_tag(SMALL)
 
 
 def test_fit_with_the_prior_starts_at_ctrv_and_lowers_the_loss():

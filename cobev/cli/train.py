@@ -167,14 +167,14 @@ def _run_time_blocks(args, out: Path) -> int:
     import time
 
     from cobev.forecast.build import samples_from_recordings, synthetic_recordings
-    from cobev.forecast.dataset import ForecastSamples, split_held_out
+    from cobev.forecast.dataset import split_held_out
 
     if args.synthetic_seeds < 1:
         raise ValueError("--synthetic-seeds must be >= 1 without --data")
     cache = out / "samples.npz"
     t0 = time.perf_counter()
     if cache.is_file():
-        samples = ForecastSamples.load(cache)
+        samples = _cached(cache, _model_config(args))
         source = f"cached {cache}"
     else:
         bcfg = _build_config(args)
@@ -238,17 +238,28 @@ def _run_locations(args, out: Path) -> int:
     return 0
 
 
+def _cached(cache: Path, cfg):
+    """Cached samples, their motion prior computed again (and saved) when it is stale: cached
+    by another prior, input frames or prior code (``ForecastSamples.prior_of``)."""
+    from cobev.forecast.dataset import ForecastSamples
+
+    s = ForecastSamples.load(cache)
+    fresh = s.with_prior(cfg)
+    if fresh is not s:
+        fresh.save(cache)
+    return fresh
+
+
 def _location_samples(args, out: Path, locations: dict) -> dict:
     """{scene: samples}, cached per scene as DIR/samples_<scene>.npz (delete to rebuild)."""
     from cobev.forecast.build import load_location, samples_from_recordings
-    from cobev.forecast.dataset import ForecastSamples
 
     bcfg = _build_config(args)
     samples = {}
     for i, (scene, sources) in enumerate(locations.items()):
         cache = out / f"samples_{scene}.npz"
         if cache.is_file():
-            s = ForecastSamples.load(cache)
+            s = _cached(cache, _model_config(args))
         else:
             s = samples_from_recordings(load_location(scene, sources), _model_config(args), bcfg,
                                         progress=not args.quiet, first_source=SOURCES_PER_LOCATION * i)

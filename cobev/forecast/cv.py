@@ -16,6 +16,12 @@ Method, per agent:
    are accepted greedily by score, one to one. A blob without a partner stays where it is.
 3. **Velocity.** Centroid displacement between the last two frames over their time gap, in
    cells per 0.1 s step; below ``min_speed_mps`` a blob is stationary (centroid noise).
+   **Movers inside a still blob** (``split_movers``): a pedestrian touching a parked truck is
+   one blob with it, and that blob hardly moves. For a stationary blob and its partner, the
+   cells it gained since the previous frame and the cells it lost are matched as blobs of their
+   own (same gates); a pair whose velocity, run back one more gap, lands on an OCCUPIED cell of
+   the frame before (a steady walk, not a box's edge flickering between cells) becomes a
+   blob of its own with that velocity, and the rest stays put.
 4. **Occupancy at step k.** Every stationary blob keeps its cells; every moving blob is
    translated by ``round(k * v)`` cells (no rotation); cells off the grid or OUT_OF_RANGE are
    dropped.
@@ -69,6 +75,7 @@ class CvConfig:
         min_turn_speed_mps: a turn rate is only estimated above this speed in both gaps.
         max_turn_rate_rps: turn rates are clipped to +- this (radians per second).
         shadow_bins: angular bins of the depth buffer that casts the shadows.
+        split_movers: split movers off still blobs (step 3, ``split_movers``).
         cast_shadows: cast SHADOW behind the predicted occupancy (step 5); False for
             ground-truth-vision inputs (``ego*``), whose targets hold no SHADOW: every in-range
             cell that is not OCCUPIED is then EMPTY.
@@ -83,6 +90,7 @@ class CvConfig:
     min_turn_speed_mps: float = 2.0
     max_turn_rate_rps: float = 1.0
     shadow_bins: int = 2048
+    split_movers: bool = True
     cast_shadows: bool = True
 
     def __post_init__(self) -> None:
@@ -113,9 +121,14 @@ class Blobs:
 
 def find_blobs(classes: np.ndarray) -> Blobs:
     """4-connected OCCUPIED components of an (H, W) class raster."""
-    labels, k = ndimage.label(classes == BevClass.OCCUPIED)
+    return mask_blobs(classes == BevClass.OCCUPIED)
+
+
+def mask_blobs(mask: np.ndarray) -> Blobs:
+    """4-connected components of an (H, W) bool mask."""
+    labels, k = ndimage.label(mask)
     flat = labels.ravel()
-    rows, cols = _cell_index(classes.shape)
+    rows, cols = _cell_index(mask.shape)
     area = np.bincount(flat, minlength=k + 1)[1:].astype(np.float64)
     cr = np.bincount(flat, rows, minlength=k + 1)[1:] / np.maximum(area, 1)
     cc = np.bincount(flat, cols, minlength=k + 1)[1:] / np.maximum(area, 1)
@@ -130,10 +143,12 @@ class Motion:
         velocity: (K, 2) float64 (row, col) cells per frame; zero for stationary or unmatched.
         turn_rate: (K,) float64 radians per frame, counter-clockwise in the drawn image
             (agent frame); zero unless a three-frame chain was found and turning is enabled.
+        partner: (K,) int64 index of the matched blob of the previous frame, -1 for none.
     """
 
     velocity: np.ndarray
     turn_rate: np.ndarray
+    partner: np.ndarray | None = None
 
 
 def _heading(v: np.ndarray) -> np.ndarray:
@@ -155,8 +170,9 @@ def estimate_motion(
     cur = blobs[-1]
     k0 = len(cur.area)
     vel, turn = np.zeros((k0, 2)), np.zeros(k0)
+    partner = np.full(k0, -1, np.int64)
     if len(blobs) < 2 or not k0 or not len(blobs[-2].area):
-        return Motion(vel, turn)
+        return Motion(vel, turn, partner)
     prev = blobs[-2]
     dt1 = float(offsets[-1] - offsets[-2])
     gate = cfg.max_speed_mps * dt1 / FRAME_RATE_HZ / resolution_m
@@ -187,6 +203,7 @@ def estimate_motion(
         if taken0[i] or taken1[j]:
             continue
         taken0[i] = taken1[j] = True
+        partner[i] = j
         vel[i] = d[i, j] / dt1
         if cfg.turn and three and chained[i, j]:
             v_old = (prev.centroid[j] - blobs[-3].centroid[older_idx[i, j]]) / dt2
@@ -196,7 +213,74 @@ def estimate_motion(
     min_cells = cfg.min_speed_mps / FRAME_RATE_HZ / resolution_m
     still = np.hypot(vel[:, 0], vel[:, 1]) < min_cells
     vel[still], turn[still] = 0.0, 0.0
-    return Motion(vel, turn)
+    return Motion(vel, turn, partner)
+
+
+def split_movers(
+    frames: list[np.ndarray], blobs: list[Blobs], motion: Motion, offsets: np.ndarray,
+    resolution_m: float, cfg: CvConfig,
+) -> tuple[Blobs, Motion]:
+    """Movers inside a still blob (module docstring, step 3): the last frame's blobs and motion
+    with each such mover split off as a blob of its own (appended after the others).
+
+    Args:
+        frames: the (H, W) class rasters the blobs came from, oldest first (two or three).
+        blobs, motion: their blobs and the last frame's motion (``estimate_motion``).
+        offsets: the frames' offsets, ascending.
+    """
+    cur = blobs[-1]
+    if len(frames) < 3 or motion.partner is None or not len(cur.area):
+        return cur, motion
+    occ = [f == BevClass.OCCUPIED for f in frames]
+    dt1, dt2 = float(offsets[-1] - offsets[-2]), float(offsets[-2] - offsets[-3])
+    still = (motion.partner >= 0) & ~np.any(motion.velocity != 0, axis=1)
+    # Only still blobs that gained cells since the previous frame can hold a mover.
+    grew = np.zeros(len(still), bool)
+    grew[cur.labels[occ[-1] & ~occ[-2]] - 1] = True
+    still = np.flatnonzero(still & grew)
+    labels = cur.labels.copy()
+    area, centroid = [cur.area], [cur.centroid]
+    vel, turn = [motion.velocity], [motion.turn_rate]
+    k = len(cur.area)
+    h, w = labels.shape
+    for i in still:
+        gained = (cur.labels == i + 1) & ~occ[-2]
+        if not gained.any():
+            continue
+        theirs = blobs[-2].labels == motion.partner[i] + 1
+        g = mask_blobs(gained)
+        # The leading edge a walk gains in each gap moves with the walker: matching it to the
+        # edge gained in the gap before measures the walk. Where there is none, the cells lost
+        # in the last gap stand in (their spacing to the gained ones is up to a body longer).
+        edge = mask_blobs(theirs & ~occ[-3])
+        sub = estimate_motion([edge, g], offsets[-2:], resolution_m, cfg)
+        lost = theirs & ~occ[-1]
+        by_edge = np.any(sub.velocity != 0)
+        if not by_edge and lost.any():
+            sub = estimate_motion([mask_blobs(lost), g], offsets[-2:], resolution_m, cfg)
+        for a in np.flatnonzero(np.any(sub.velocity != 0, axis=1)):
+            back = g.centroid[a] - sub.velocity[a] * (dt1 + dt2)  # where it was two frames ago
+            r, c = np.rint(back).astype(np.int64)
+            r0, r1, c0, c1 = max(r - 1, 0), min(r + 2, h), max(c - 1, 0), min(c + 2, w)
+            if r0 >= r1 or c0 >= c1 or not occ[-3][r0:r1, c0:c1].any():
+                continue  # no steady walk behind it: a box edge flickering, not a mover
+            # Its body: the cells gained now, and those gained the gap before that it still
+            # covers (a walker slower than its own length per gap).
+            body = g.labels == a + 1
+            if by_edge:
+                body |= (edge.labels == sub.partner[a] + 1) & (cur.labels == i + 1)
+            k += 1
+            labels[body] = k
+            rows, cols = np.nonzero(body)
+            area.append(np.array([float(rows.size)]))
+            centroid.append(np.array([[rows.mean(), cols.mean()]]))
+            vel.append(sub.velocity[a : a + 1])
+            turn.append(np.zeros(1))
+    if k == len(cur.area):
+        return cur, motion
+    partner = np.concatenate([motion.partner, np.full(k - len(cur.area), -1, np.int64)])
+    return (Blobs(labels, np.concatenate(area), np.concatenate(centroid)),
+            Motion(np.concatenate(vel), np.concatenate(turn), partner))
 
 
 def blob_paths(motion: Motion, horizon: int) -> tuple[np.ndarray, np.ndarray]:
@@ -278,7 +362,12 @@ def cv_masks(
     used = list(range(max(0, len(frames) - 3), len(frames)))
     blobs = [find_blobs(frames[i]) for i in used]
     motion = estimate_motion(blobs, offsets[used], resolution_m, cfg)
-    last, cur = frames[-1], blobs[-1]
+    if cfg.split_movers:
+        cur, motion = split_movers([frames[i] for i in used], blobs, motion, offsets[used],
+                                   resolution_m, cfg)
+    else:
+        cur = blobs[-1]
+    last = frames[-1]
     h, w = last.shape
     oor = last == BevClass.OUT_OF_RANGE
     lab = cur.labels

@@ -45,6 +45,8 @@ class ForecastSamples:
         source: (S,) int, which recording (scene + recording) each sample comes from.
         frame0: (S,) int, the sample's t = 0 frame in that recording.
         prior: (S, T, H, W) uint8 motion prior of each sample's inputs, or None.
+        prior_of: ``model.prior_tag`` of the config (and prior code) that computed ``prior``;
+            a prior cached by another one is computed again (``with_prior``).
     """
 
     x: np.ndarray
@@ -52,6 +54,7 @@ class ForecastSamples:
     source: np.ndarray
     frame0: np.ndarray
     prior: np.ndarray | None = None
+    prior_of: str = ""
 
     def __post_init__(self) -> None:
         s = self.x.shape[0]
@@ -69,24 +72,30 @@ class ForecastSamples:
 
     def subset(self, idx: np.ndarray) -> ForecastSamples:
         prior = None if self.prior is None else self.prior[idx]
-        return ForecastSamples(self.x[idx], self.y[idx], self.source[idx], self.frame0[idx], prior)
+        return ForecastSamples(self.x[idx], self.y[idx], self.source[idx], self.frame0[idx], prior,
+                               self.prior_of)
 
     def with_prior(self, cfg: ForecastConfig, batch: int = 64) -> ForecastSamples:
-        """These samples with ``prior`` computed for ``cfg`` (unchanged if it reads none)."""
-        from cobev.forecast.model import prior_masks
+        """These samples with ``prior`` computed for ``cfg`` (unchanged if it reads none, or
+        if the prior they hold was computed for the same ``prior_tag``)."""
+        from cobev.forecast.model import prior_masks, prior_tag
 
-        if cfg.prior == "none" or self.prior is not None:
+        if cfg.prior == "none":
+            return self
+        tag = prior_tag(cfg)
+        if self.prior is not None and self.prior_of == tag:
             return self
         prior = np.empty(self.y.shape, np.uint8)
         for i in range(0, len(self), batch):
             prior[i : i + batch] = prior_masks(self.x[i : i + batch], cfg)
-        return ForecastSamples(self.x, self.y, self.source, self.frame0, prior)
+        return ForecastSamples(self.x, self.y, self.source, self.frame0, prior, tag)
 
     def save(self, path: str | Path) -> Path:
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
         tmp = path.with_suffix(".tmp.npz")
-        extra = {} if self.prior is None else {"prior": self.prior}
+        extra = {} if self.prior is None else {"prior": self.prior,
+                                                "prior_of": np.array(self.prior_of)}
         np.savez_compressed(tmp, x=self.x, y=self.y, source=self.source, frame0=self.frame0, **extra)
         tmp.replace(path)
         return path
@@ -95,14 +104,15 @@ class ForecastSamples:
     def load(cls, path: str | Path) -> ForecastSamples:
         with np.load(Path(path), allow_pickle=False) as z:
             prior = z["prior"] if "prior" in z.files else None
-            return cls(z["x"], z["y"], z["source"], z["frame0"], prior)
+            tag = str(z["prior_of"]) if "prior_of" in z.files else ""
+            return cls(z["x"], z["y"], z["source"], z["frame0"], prior, tag)
 
     @classmethod
     def concatenate(cls, parts: list[ForecastSamples]) -> ForecastSamples:
         cols = [np.concatenate([getattr(p, k) for p in parts]) for k in ("x", "y", "source", "frame0")]
-        priors = [p.prior for p in parts]
-        prior = np.concatenate(priors) if priors and all(q is not None for q in priors) else None
-        return cls(*cols, prior)
+        priors, tags = [p.prior for p in parts], {p.prior_of for p in parts}
+        same = bool(priors) and all(q is not None for q in priors) and len(tags) == 1
+        return cls(*cols, np.concatenate(priors) if same else None, tags.pop() if same else "")
 
 
 def split_held_out(

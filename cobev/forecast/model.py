@@ -199,6 +199,15 @@ def prior_masks(x: np.ndarray, cfg: ForecastConfig) -> np.ndarray:
     return out
 
 
+def prior_tag(cfg: ForecastConfig) -> str:
+    """What ``prior_masks`` depends on, as text: cached priors computed for another tag are
+    stale (``ForecastSamples.with_prior``)."""
+    from cobev.forecast.cv import CV_VARIANTS
+
+    return (f"{cfg.prior}|{cfg.input_frames}|{cfg.horizon}|{cfg.resolution_m}|"
+            f"{CV_VARIANTS.get(cfg.prior)!r}")
+
+
 def _argmax_classes(logits: torch.Tensor) -> torch.Tensor:
     """(B, T, 4, H, W) -> (B, T, H, W) uint8 argmax over the classes, ties to the lower class.
 
