@@ -188,6 +188,20 @@ def test_a_walker_touching_a_parked_truck_walks_on_and_the_truck_stays():
     assert _occupied(still.M[3]) == _box_cells(*truck) | _box_cells(105, 106, 64, 65)
 
 
+def test_a_walker_that_joins_a_parked_truck_blob_walks_on_and_the_truck_stays():
+    # The walker comes from the left along rows 105-106, two columns per frame (cols 55-56,
+    # 57-58, 59-60 at t = -2, -1, 0): a blob of its own until it touches the truck's lower side
+    # at t = 0. The merged blob's centroid creeps 0.4 cells left (2 m/s: "moving"); the truck
+    # must stay and the walker walk on.
+    truck = (100, 104, 60, 79)
+    obs = np.stack([_frame([truck, (105, 106, 55 + 2 * t, 56 + 2 * t)]) for t in range(3)])[None]
+    assert find_blobs(obs[0, 1]).area.size == 2 and find_blobs(obs[0, 2]).area.size == 1
+    fc = cv_forecast(obs, OFFSETS, horizon=3, resolution_m=0.5)[0]
+    for k in range(1, 4):
+        assert _occupied(fc.M[k - 1]) == _box_cells(*truck) | _box_cells(105, 106, 59 + 2 * k,
+                                                                          60 + 2 * k)
+
+
 def test_cells_that_appear_beside_a_still_blob_without_a_steady_walk_stay_put():
     # The truck again; a 2 x 2 patch at cols 70-71 at t = -1 and 74-75 at t = 0 (a mover's
     # gained and lost cells), but nothing where that walk puts it at t = -2 (cols 66-67): no

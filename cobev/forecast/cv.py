@@ -17,11 +17,13 @@ Method, per agent:
 3. **Velocity.** Centroid displacement between the last two frames over their time gap, in
    cells per 0.1 s step; below ``min_speed_mps`` a blob is stationary (centroid noise).
    **Movers inside a still blob** (``split_movers``): a pedestrian touching a parked truck is
-   one blob with it, and that blob hardly moves. For a stationary blob and its partner, the
-   cells it gained since the previous frame and the cells it lost are matched as blobs of their
-   own (same gates); a pair whose velocity, run back one more gap, lands on an OCCUPIED cell of
-   the frame before (a steady walk, not a box's edge flickering between cells) becomes a
-   blob of its own with that velocity, and the rest stays put.
+   one blob with it, and that blob hardly moves (its centroid creeps at a fraction of the
+   walk). For a blob whose centroid moved less than a cell over the last gap, the cells it
+   gained since the previous frame are matched, as blobs of their own (same gates), to the
+   cells gained in the gap before (the walker's leading edge, which may have been a blob of its
+   own then; else to the cells vacated in the last gap). A pair whose velocity, run back one more gap, lands on an OCCUPIED cell of the frame
+   before (a steady walk, not a box's edge flickering between cells) becomes a blob of its own
+   with that velocity, and the rest of the blob stays put.
 4. **Occupancy at step k.** Every stationary blob keeps its cells; every moving blob is
    translated by ``round(k * v)`` cells (no rotation); cells off the grid or OUT_OF_RANGE are
    dropped.
@@ -233,31 +235,28 @@ def split_movers(
         return cur, motion
     occ = [f == BevClass.OCCUPIED for f in frames]
     dt1, dt2 = float(offsets[-1] - offsets[-2]), float(offsets[-2] - offsets[-3])
-    still = (motion.partner >= 0) & ~np.any(motion.velocity != 0, axis=1)
-    # Only still blobs that gained cells since the previous frame can hold a mover.
-    grew = np.zeros(len(still), bool)
+    # Blobs whose centroid moved less than a cell over the gap, and that gained cells since
+    # the previous frame, can hold a mover.
+    slow = (motion.partner >= 0) & (np.hypot(*motion.velocity.T) * dt1 < 1.0)
+    grew = np.zeros(len(slow), bool)
     grew[cur.labels[occ[-1] & ~occ[-2]] - 1] = True
-    still = np.flatnonzero(still & grew)
     labels = cur.labels.copy()
     area, centroid = [cur.area], [cur.centroid]
-    vel, turn = [motion.velocity], [motion.turn_rate]
+    vel, turn = [motion.velocity.copy()], [motion.turn_rate.copy()]
     k = len(cur.area)
     h, w = labels.shape
-    for i in still:
-        gained = (cur.labels == i + 1) & ~occ[-2]
-        if not gained.any():
-            continue
-        theirs = blobs[-2].labels == motion.partner[i] + 1
-        g = mask_blobs(gained)
-        # The leading edge a walk gains in each gap moves with the walker: matching it to the
-        # edge gained in the gap before measures the walk. Where there is none, the cells lost
-        # in the last gap stand in (their spacing to the gained ones is up to a body longer).
-        edge = mask_blobs(theirs & ~occ[-3])
+    # The leading edge a walk gains in each gap moves with the walker: the cells gained now
+    # are matched to those gained in the gap before (anywhere: the walker may have been a blob
+    # of its own then). Where there are none, the cells lost in the last gap stand in (their
+    # spacing to the gained ones is up to a body longer).
+    edge = mask_blobs(occ[-2] & ~occ[-3])
+    lost = mask_blobs(occ[-2] & ~occ[-1])
+    for i in np.flatnonzero(slow & grew):
+        g = mask_blobs((cur.labels == i + 1) & ~occ[-2])
         sub = estimate_motion([edge, g], offsets[-2:], resolution_m, cfg)
-        lost = theirs & ~occ[-1]
         by_edge = np.any(sub.velocity != 0)
-        if not by_edge and lost.any():
-            sub = estimate_motion([mask_blobs(lost), g], offsets[-2:], resolution_m, cfg)
+        if not by_edge:
+            sub = estimate_motion([lost, g], offsets[-2:], resolution_m, cfg)
         for a in np.flatnonzero(np.any(sub.velocity != 0, axis=1)):
             back = g.centroid[a] - sub.velocity[a] * (dt1 + dt2)  # where it was two frames ago
             r, c = np.rint(back).astype(np.int64)
@@ -276,6 +275,7 @@ def split_movers(
             centroid.append(np.array([[rows.mean(), cols.mean()]]))
             vel.append(sub.velocity[a : a + 1])
             turn.append(np.zeros(1))
+            vel[0][i], turn[0][i] = 0.0, 0.0  # its creep was the mover's: the rest stays put
     if k == len(cur.area):
         return cur, motion
     partner = np.concatenate([motion.partner, np.full(k - len(cur.area), -1, np.int64)])
