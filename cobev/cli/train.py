@@ -124,7 +124,7 @@ def _check(args) -> None:
 
 def run(args) -> int:
     _check(args)
-    out = prepare_out_dir(args.out, args.force)
+    out = prepare_out_dir(args.out, args.force, "train")
     if not args.data and not args.holdout_scene:
         return _run_time_blocks(args, out)
     return _run_locations(args, out)
