@@ -14,8 +14,9 @@ import numpy as np
 
 #: Width of viser's floating control panel ("large") plus its 15 px gap, CSS pixels.
 CONTROL_PANEL_PX = 400.0
-#: Height of the story banner floating over the top of the canvas, CSS pixels.
-STORY_BANNER_PX = 230.0
+#: Height of the story banner floating over the top of the canvas, CSS pixels: its Story tab
+#: ends 220-250 px down (one or two rows of outcome badges), plus a margin.
+STORY_BANNER_PX = 270.0
 #: Extra world margin around the framed points, metres.
 MARGIN_M = 6.0
 #: Smallest framed span, metres (a lone ego is not zoomed onto its bumper).

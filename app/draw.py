@@ -78,7 +78,7 @@ def frame(layers, view, session, show: set[int] | None = None) -> None:
         imgs.append(_up(class_rgba(ob.classes, {BevClass.SHADOW: shadow_rgba(i)})))
         poses.append(ob.grid_pose)
     layers.draw_rays(segs, cols)
-    layers.draw_rasters("shadow", imgs, poses, _grid_size_m(session))
+    layers.draw_composite("shadow", imgs, poses, _grid_size_m(session))
 
 
 def shadow_rgba(i: int) -> tuple[int, int, int, int]:
@@ -161,7 +161,7 @@ def result(layers, res, session, t: int) -> None:
                 )
             )
             poses.append(af.pose)
-        layers.draw_rasters("forecast", imgs, poses, size)
+        layers.draw_composite("forecast", imgs, poses, size)
     if layers.visible["sdf"] and layers.changed("sdf", (res, k)):
         af = res.forecasts[agents[0]]
         lo, hi = sdf_range(session.base_settings.d_max_m)

@@ -24,23 +24,37 @@ from cobev_app.style import (  # noqa: F401 - re-exported for cobev_app.draw, co
     DEFAULT_LANE,
     LANE_STYLE,
     LAYERS,
+    LINE_PX_PER_M,
+    MAP_BORDER_M,
     ROLE_COLORS,
     TOPK_COLOR,
     UNSEEN_COLOR,
     Z,
     box_outline_segments,
     class_rgba,
+    composite_rgba,
     cross_segments,
     lift,
     polyline_segments,
     scalar_rgba,
     score_colors,
+    simplify_polyline,
     yaw_wxyz,
 )
+
+#: Lane boundaries are simplified to within this (the thinnest line is 5 cm wide): fewer
+#: segments, each one line instance the browser draws every frame.
+MAP_SIMPLIFY_M = 0.02
 
 
 def _tile(color, n: int) -> np.ndarray:
     return np.tile(np.array(color, np.uint8), (n, 1))
+
+
+def _at(segs: np.ndarray, dz: float) -> np.ndarray:
+    """(N, 2, 2) segments -> (N, 2, 3), z = ``dz`` (above the layer's height)."""
+    segs = np.asarray(segs, np.float64).reshape(-1, 2, 2)
+    return np.concatenate([segs, np.full(segs.shape[:-1] + (1,), dz)], axis=-1)
 
 
 class Layers:
@@ -86,9 +100,12 @@ class Layers:
         """World (..., 2) -> scene coordinates (..., 2)."""
         return np.asarray(xy, dtype=np.float64) - self.origin
 
-    def _segments(self, name: str, segs, colors, thickness: float, dz: float = 0.0) -> None:
-        """One line-segment node; an existing node gets its points and colours updated in
-        place (the browser keeps the node, no remount)."""
+    def _segments(self, name: str, segs, colors, thickness: float, dz=0.0) -> None:
+        """One line-segment node, ``thickness`` metres drawn as ``LINE_PX_PER_M`` pixels per
+        metre (screen units: one draw call per node, no anti-aliasing fringe pass); an existing
+        node gets its points and colours updated in place, and only what changed is sent (the
+        browser keeps the node, no remount). ``dz``: height above the layer's, a float or one
+        per point (N, 2)."""
         layer = name.split("/")[1]
         if len(segs) == 0:  # viser needs at least one segment; draw a hidden dummy
             segs = np.zeros((1, 2, 2))
@@ -110,22 +127,45 @@ class Layers:
                 handle.visible = visible
             return
         handle = self.scene.add_line_segments(
-            name, points, colors, thickness=thickness, visible=visible
+            name,
+            points,
+            colors,
+            thickness=max(1.0, round(thickness * LINE_PX_PER_M, 1)),
+            thickness_units="screen",
+            visible=visible,
         )
         self._put(name, handle)
 
+    def _segments3(self, name: str, parts, colors, thickness: float) -> None:
+        """One node from several groups of (N, 2, 3) segments (x, y world; z above the layer's
+        height) and their (N, 3) colours."""
+        segs = np.concatenate([np.asarray(p, np.float64).reshape(-1, 2, 3) for p in parts])
+        cols = np.concatenate([np.asarray(c, np.uint8).reshape(-1, 3) for c in colors])
+        dz = segs[..., 2] if len(segs) else 0.0
+        self._segments(name, segs[..., :2], cols, thickness, dz=dz)
+
     # ------------------------------------------------------------------ layers
     def draw_map(self, boundaries: Sequence) -> None:
-        """Lane boundaries by way type, one line-segment node per type."""
+        """Lane boundaries in two line-segment nodes: ``/map/borders`` (way types at least
+        ``MAP_BORDER_M`` thick: curbs, thick lines, stop lines) and ``/map/markings`` (the
+        rest), each segment in its way type's colour, each node as thick as its thickest type;
+        every polyline simplified to within ``MAP_SIMPLIFY_M``."""
         self._clear("/map/")
-        groups: dict[str, list[np.ndarray]] = {}
+        groups: dict[str, tuple[list[np.ndarray], list[np.ndarray], list[float]]] = {}
         for b in boundaries:
             if len(b.points) >= 2:
-                groups.setdefault(b.type or "none", []).append(polyline_segments(b.points))
-        for way_type, parts in sorted(groups.items()):
-            color, thick = LANE_STYLE.get(way_type, DEFAULT_LANE)
-            segs = np.concatenate(parts, axis=0)
-            self._segments(f"/map/{way_type}", segs, _tile(color, len(segs)), thick)
+                color, thick = LANE_STYLE.get(b.type or "none", DEFAULT_LANE)
+                segs = polyline_segments(simplify_polyline(b.points, MAP_SIMPLIFY_M))
+                segs_, cols, thicks = groups.setdefault(
+                    "borders" if thick >= MAP_BORDER_M else "markings", ([], [], [])
+                )
+                segs_.append(segs)
+                cols.append(_tile(color, len(segs)))
+                thicks.append(thick)
+        for node, (segs, cols, thicks) in sorted(groups.items()):
+            self._segments(
+                f"/map/{node}", np.concatenate(segs), np.concatenate(cols), max(thicks)
+            )
 
     def draw_agents(self, xy, yaw, length, width, colors: np.ndarray, unseen: np.ndarray) -> None:
         """Agent boxes (one batched mesh), their outlines, and unseen agents ringed.
@@ -249,6 +289,9 @@ class Layers:
         for name in [n for n in self.handles if n.startswith(f"/{layer}/") and n not in keep]:
             self.handles.pop(name).remove()
         for i, (img, pose) in enumerate(zip(images, poses, strict=True)):
+            # viser draws an image's row 0 at the node's local -y (image rows grow downwards,
+            # seen from above): flipped, the raster's row 0 lands at the agent's +y.
+            img = np.ascontiguousarray(np.asarray(img)[::-1])
             pos = np.zeros(3)
             pos[:2] = self.local(np.asarray(pose[:2]))
             pos[2] = Z[layer] - 0.005 * i
@@ -257,7 +300,11 @@ class Layers:
             handle = self.handles.get(name)
             if handle is not None:  # one textured quad per raster, its texture replaced
                 if not np.array_equal(handle.image, img):
-                    handle.image = np.ascontiguousarray(img)
+                    handle.image = img
+                if handle.render_width != size_m[1]:
+                    handle.render_width = size_m[1]
+                if handle.render_height != size_m[0]:
+                    handle.render_height = size_m[0]
                 if not np.allclose(handle.position, pos, atol=1e-4):
                     handle.position = pos
                 if not np.allclose(handle.wxyz, wxyz, atol=1e-7):
@@ -267,7 +314,7 @@ class Layers:
                 continue
             handle = self.scene.add_image(
                 name,
-                np.ascontiguousarray(img),
+                img,
                 render_width=size_m[1],
                 render_height=size_m[0],
                 format="png",
@@ -278,6 +325,28 @@ class Layers:
                 visible=self.visible[layer],
             )
             self._put(name, handle)
+
+    def draw_composite(
+        self,
+        layer: str,
+        images: Sequence[np.ndarray],
+        poses: Sequence[np.ndarray],
+        size_m: tuple[float, float],
+    ) -> None:
+        """Several agent-centred rasters of one layer (the shadows of the ego and its linked
+        supporters, their forecasts) as one north-up image node, cropped to what is not
+        transparent (``style.composite_rgba``; arguments as :meth:`draw_rasters`). A single
+        raster is drawn as it is (no resampling)."""
+        if len(images) == 1:
+            self.draw_rasters(layer, images, poses, size_m)
+            return
+        comp = composite_rgba(list(images), list(poses), size_m) if len(images) else None
+        if comp is None:
+            self._clear(f"/{layer}/")
+            return
+        img, (x0, y0, x1, y1) = comp
+        centre = np.array([(x0 + x1) / 2, (y0 + y1) / 2, 0.0])
+        self.draw_rasters(layer, [img], [centre], (y1 - y0, x1 - x0))
 
     def draw_candidates(
         self,
@@ -290,7 +359,9 @@ class Layers:
     ) -> None:
         """The ego's trajectory candidates: all coloured by fused score (rank: red = worst,
         green = best), the top-k drawn on top with a dark outline, the chosen one thick blue,
-        and a red X at the end of every candidate that collides (ground truth).
+        and a red X at the end of every candidate that collides (ground truth). Three nodes:
+        ``/candidates/all`` (every candidate and the X's), ``/candidates/topk`` and
+        ``/candidates/chosen`` (the top-k's outline and the chosen plan).
 
         Args:
             poses_world: (N, T, 3) world-frame candidate poses at the planning steps.
@@ -308,22 +379,27 @@ class Layers:
         segs = np.stack([pts[:, :-1], pts[:, 1:]], axis=2)  # Shape: (N, T, 2, 2)
         t = segs.shape[1]
         colors = score_colors(scores)
-        self._segments(
-            "/candidates/all", segs.reshape(-1, 2, 2), np.repeat(colors, t, axis=0), 0.12
-        )
         hit = np.asarray(colliding, bool)
         cross = cross_segments(pts[hit, -1], 0.35)
-        self._segments(
-            "/candidates/collisions", cross, _tile(COLLIDE_COLOR, len(cross)), 0.12, 0.15
+        # Three nodes: every candidate with the X's (one width), the top-k in their colours,
+        # and the top-k's dark outline with the chosen plan over it (depth keeps the order:
+        # outline < top-k < chosen < X's).
+        self._segments3(
+            "/candidates/all",
+            [_at(segs.reshape(-1, 2, 2), 0.0), _at(cross, 0.15)],
+            [np.repeat(colors, t, axis=0), _tile(COLLIDE_COLOR, len(cross))],
+            0.12,
         )
         top = np.asarray(topk, dtype=int)
         top_segs = segs[top].reshape(-1, 2, 2) if len(top) else np.zeros((0, 2, 2))
-        self._segments(
-            "/candidates/topk_outline", top_segs, _tile(TOPK_COLOR, len(top_segs)), 0.32, 0.05
-        )
         self._segments("/candidates/topk", top_segs, np.repeat(colors[top], t, axis=0), 0.18, 0.08)
         best = segs[[chosen]].reshape(-1, 2, 2) if chosen is not None else np.zeros((0, 2, 2))
-        self._segments("/candidates/chosen", best, _tile(CHOSEN_COLOR, len(best)), 0.38, 0.12)
+        self._segments3(
+            "/candidates/chosen",
+            [_at(top_segs, 0.05), _at(best, 0.12)],
+            [_tile(TOPK_COLOR, len(top_segs)), _tile(CHOSEN_COLOR, len(best))],
+            0.38,
+        )
 
     def draw_links(self, segments: np.ndarray, colors) -> None:
         """Communication links: (L, 2, 2) world segments ego -> supporter, in its colour."""

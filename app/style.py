@@ -58,6 +58,15 @@ def sdf_range(d_max_m: float) -> tuple[float, float]:
     """(low, high) metres of the SDF colour scale (red at low, green at high)."""
     return (-d_max_m / 4, d_max_m)
 
+#: Lines are drawn this many pixels wide per metre of their nominal thickness (viser's
+#: "screen" units: a fixed pixel width, about the world width at the ego framing of a
+#: 1400 x 900 canvas). A world-unit line costs the browser a second, transparent draw of every
+#: segment for its anti-aliased fringe; under software WebGL each draw call is what a frame
+#: costs (docs: benchmarks/results/browser.md).
+LINE_PX_PER_M = 16.0
+#: Map way types at least this thick share the "borders" node, the others "markings".
+MAP_BORDER_M = 0.15
+
 #: Map way type -> (colour, thickness m).
 LANE_STYLE = {
     "curbstone": ((70, 70, 70), 0.25),
@@ -103,6 +112,34 @@ def polyline_segments(points: np.ndarray) -> np.ndarray:
     return np.stack([points[:-1], points[1:]], axis=1)
 
 
+def simplify_polyline(points: np.ndarray, tol_m: float) -> np.ndarray:
+    """Douglas-Peucker: the vertices of a (P, 2) polyline that keep every dropped vertex within
+    ``tol_m`` of the simplified line (the ends always kept)."""
+    pts = np.asarray(points, dtype=np.float64)
+    if len(pts) <= 2 or tol_m <= 0:
+        return pts
+    keep = np.zeros(len(pts), bool)
+    keep[[0, -1]] = True
+    stack = [(0, len(pts) - 1)]
+    while stack:
+        i, j = stack.pop()
+        if j - i < 2:
+            continue
+        a, b = pts[i], pts[j]
+        ab = b - a
+        L = float(np.hypot(*ab))
+        mid = pts[i + 1 : j] - a
+        if L < 1e-12:
+            d = np.hypot(mid[:, 0], mid[:, 1])
+        else:
+            d = np.abs(ab[0] * mid[:, 1] - ab[1] * mid[:, 0]) / L
+        k = int(np.argmax(d))
+        if d[k] > tol_m:
+            keep[i + 1 + k] = True
+            stack += [(i, i + 1 + k), (i + 1 + k, j)]
+    return pts[keep]
+
+
 def lift(segments: np.ndarray, z: float) -> np.ndarray:
     """(N, 2, 2) planar segments -> (N, 2, 3) at height ``z``."""
     out = np.empty(segments.shape[:-1] + (3,), dtype=np.float32)
@@ -134,6 +171,70 @@ def class_rgba(classes: np.ndarray, colors: dict[int, tuple[int, int, int, int]]
     for cls, rgba in colors.items():
         lut[int(cls)] = rgba
     return lut[classes]
+
+
+#: A composite raster is at most this many pixels on a side (coarser cells beyond).
+COMPOSITE_MAX_PX = 1024
+
+
+def composite_rgba(
+    images: list[np.ndarray], poses: list[np.ndarray], size_m: tuple[float, float]
+) -> tuple[np.ndarray, np.ndarray] | None:
+    """Several agent-centred RGBA rasters as one north-up image ("over", later on top),
+    cropped to the cells that are not fully transparent: one textured quad for the browser
+    to fill instead of one (two passes: double-sided, transparent) per raster.
+
+    Args:
+        images: (H, W, 4) uint8 each, row 0 = the agent's +y (docs/conventions.md).
+        poses: (3,) world pose of each raster's centre (x, y, heading).
+        size_m: (height, width) of each raster in metres.
+
+    Returns:
+        (image, (x0, y0, x1, y1)): the (h, w, 4) image, row 0 = north, and its world
+        bounds; None when every pixel is transparent.
+    """
+    boxes = []
+    for img, pose in zip(images, poses, strict=True):
+        rows, cols = np.nonzero(img[..., 3])
+        if len(rows) == 0:
+            continue
+        h, w = img.shape[:2]
+        px, py = size_m[1] / w, size_m[0] / h  # metres per pixel along agent x, y
+        # Corners of the opaque pixels' box in the agent frame, then in the world.
+        lx = (np.array([cols.min(), cols.max() + 1]) - w / 2) * px
+        ly = (h / 2 - np.array([rows.max() + 1, rows.min()])) * py
+        c, sn = np.cos(pose[2]), np.sin(pose[2])
+        gx, gy = np.meshgrid(lx, ly)
+        boxes.append(np.stack([pose[0] + c * gx - sn * gy, pose[1] + sn * gx + c * gy], -1))
+    if not boxes:
+        return None
+    pts = np.concatenate([b.reshape(-1, 2) for b in boxes])
+    res = min(size_m[1] / images[0].shape[1], size_m[0] / images[0].shape[0])
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    res = max(res, float(np.max(hi - lo)) / COMPOSITE_MAX_PX)
+    n = np.maximum(np.ceil((hi - lo) / res).astype(int), 1)  # (nx, ny)
+    hi = lo + n * res
+    xs = lo[0] + (np.arange(n[0]) + 0.5) * res
+    ys = hi[1] - (np.arange(n[1]) + 0.5) * res  # row 0 = north
+    X, Y = np.meshgrid(xs, ys)
+    rgb = np.zeros((n[1], n[0], 3), np.float32)  # premultiplied by alpha
+    alpha = np.zeros((n[1], n[0], 1), np.float32)
+    for img, pose in zip(images, poses, strict=True):
+        h, w = img.shape[:2]
+        c, sn = np.cos(pose[2]), np.sin(pose[2])
+        dx, dy = X - pose[0], Y - pose[1]
+        col = np.floor((c * dx + sn * dy) / (size_m[1] / w) + w / 2).astype(np.int64)
+        row = np.floor(h / 2 - (-sn * dx + c * dy) / (size_m[0] / h)).astype(np.int64)
+        ok = (col >= 0) & (col < w) & (row >= 0) & (row < h)
+        src = np.zeros(X.shape + (4,), np.float32)
+        src[ok] = img[row[ok], col[ok]]
+        a = src[..., 3:4] / 255.0
+        rgb = src[..., :3] * a + rgb * (1 - a)
+        alpha = a + alpha * (1 - a)
+    out = np.zeros((n[1], n[0], 4), np.float32)
+    out[..., :3] = np.divide(rgb, alpha, out=np.zeros_like(rgb), where=alpha > 0)
+    out[..., 3:] = 255.0 * alpha
+    return np.round(out).clip(0, 255).astype(np.uint8), np.array([lo[0], lo[1], hi[0], hi[1]])
 
 
 def scalar_rgba(values: np.ndarray, vmin: float, vmax: float, alpha: int = 150) -> np.ndarray:

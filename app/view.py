@@ -195,9 +195,12 @@ class SceneView:
         if last is not None and np.allclose(last, pos + look, atol=0.5):
             return
         conn = self.client._websock_connection
-        conn.queue_message(_messages.SetCameraUpDirectionMessage((0.0, 1.0, 0.0), initial=True))
-        conn.queue_message(_messages.SetCameraPositionMessage(pos, initial=True))
-        conn.queue_message(_messages.SetCameraLookAtMessage(look, initial=True))
+        for msg in (
+            _messages.SetCameraUpDirectionMessage((0.0, 1.0, 0.0), initial=True),
+            _messages.SetCameraPositionMessage(pos, initial=True),
+            _messages.SetCameraLookAtMessage(look, initial=True),
+        ):
+            conn.queue_message(_initial_slot(msg))
         self._reset_sent = pos + look
 
     def _reframe(self) -> None:
@@ -297,6 +300,20 @@ class SceneView:
         w, _, _, z = (float(v) for v in g.wxyz)
         x, y = self.layers.origin + np.asarray(g.position[:2], dtype=float)
         self.on_drag_placed(index, float(x), float(y), 2.0 * np.arctan2(z, w))
+
+
+def _initial_slot(msg):
+    """``msg`` (an ``initial`` camera message) in a buffer slot of its own.
+
+    viser's message buffer keeps only the latest pending message per redundancy key, and the
+    camera messages' key is their class name, initial or not: the reset-view pose queued after
+    a live camera move (``_put_camera``, the same redraw) replaced it, and the browser's camera
+    never moved (a newly loaded scenario then showed wherever the camera was, its ego under the
+    panels or off the canvas). The key is cached on the message (``_cached_redundancy_key``,
+    not a wire field); the initial pose gets its own."""
+    object.__setattr__(msg, "_cached_redundancy_key", f"{type(msg).__name__}-initial")
+    assert msg.redundancy_key().endswith("-initial")
+    return msg
 
 
 #: A click farther than this from every agent's box selects nothing.

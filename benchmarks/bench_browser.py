@@ -14,7 +14,10 @@ one time step (the K hotkey), and a drag of an added occluder's gizmo (mouse dow
 arrow, moves of about 1 m; changes within the gizmo's own disc are ignored, since the browser
 moves the gizmo by itself; what counts is the server's redraw: box, shadow, candidates). Beside
 each: the server-side redraw time of the same action (``ClientApp.timings``) and the 1-minute
-load average.
+load average. Every action is measured on the opening scenario, except the toggle when the
+opening has no communicator to switch (an augmented twin without supporters): then the user
+picks, in the Scenario dropdown, the highest-ranked entry that has supporters, the toggles are
+measured there, and the opening is picked again. The results name the scenario of each action.
 
 Usage: ``python benchmarks/bench_browser.py [--repeats N]``; writes
 ``benchmarks/results/browser.json`` and ``browser.md``.
@@ -98,12 +101,60 @@ def mode_switches(page, app, repeats: int) -> list[dict]:
         r = first_changed_pixels(page, option.click)
         assert app.session.state.mode == mode, (app.session.state.mode, mode)
         r["server_ms"] = 1000 * app.timings.get("result", float("nan"))
+        r["scenario"] = scenario_of(app)
         rows.append(r)
         wait_still(page)
     return rows
 
 
+def scenario_of(app) -> list:
+    """(scene, recording, frame0, ego, augmented) of the loaded scenario."""
+    e = app.session.entry
+    return [e.scene, e.recording, e.frame0, e.ego_id, e.augmented]
+
+
+def pick_scenario(page, app, entry, timeout_s: float = 300.0) -> None:
+    """Open ``entry`` through the Scenario dropdown (Scenario tab), like a user."""
+    page.get_by_role("tab", name="Scenario").click()
+    label = app.panels._label(entry)
+    page.get_by_label("Scenario", exact=True).click()
+    option = page.get_by_role("option", name=label, exact=True)
+    option.scroll_into_view_if_needed(timeout=30_000)
+    option.click()
+    t0 = time.monotonic()
+    while not (app.session.entry == entry and app.ready):
+        if time.monotonic() - t0 > timeout_s:
+            raise TimeoutError(f"picking {label!r} did not load it")
+        time.sleep(0.1)
+    app.flush_panels()
+    time.sleep(1.0)
+    for close in page.locator(".mantine-Notification-closeButton").all():
+        close.click(force=True)  # a notice over the panel would take the clicks
+    wait_still(page)
+
+
+def with_supporters(app):
+    """The highest-ranked entry of the Scenario dropdown that has seeded supporters."""
+    for e in app.panels._rows:
+        if e.comm_ids:
+            return e
+    raise LookupError("no scenario of the index has supporters")
+
+
 def comm_toggles(page, app, repeats: int) -> list[dict]:
+    """Toggle the first communicator checkbox; on a scenario that has one (see the module
+    docstring), the opening picked again afterwards."""
+    opening = app.session.entry
+    if not app.session.comm_choices:
+        pick_scenario(page, app, with_supporters(app))
+    try:
+        return _comm_toggles(page, app, repeats)
+    finally:
+        if app.session.entry != opening:
+            pick_scenario(page, app, opening)
+
+
+def _comm_toggles(page, app, repeats: int) -> list[dict]:
     page.get_by_role("tab", name="Talk").click()
     s = app.session
     agent = s.comm_choices[0]
@@ -114,6 +165,7 @@ def comm_toggles(page, app, repeats: int) -> list[dict]:
         r = first_changed_pixels(page, box.click)
         assert (agent in s.state.comm) is not before
         r["server_ms"] = 1000 * app.timings.get("result", float("nan"))
+        r["scenario"] = scenario_of(app)
         rows.append(r)
         wait_still(page)
     return rows
@@ -128,6 +180,7 @@ def time_steps(page, app, repeats: int) -> list[dict]:
         r = first_changed_pixels(page, lambda: page.keyboard.press("k"))
         assert app.session.t != t0
         r["server_ms"] = 1000 * app.timings.get("frame", float("nan"))
+        r["scenario"] = scenario_of(app)
         rows.append(r)
         wait_still(page)
     return rows
@@ -165,6 +218,7 @@ def drags(page, app, repeats: int) -> list[dict]:
             after = app.session.state.placed[0].pose_at(app.session.scenario0.frame0)
             assert not np.allclose(before, after), "the drag did not move the occluder"
             r["server_ms"] = 1000 * app.timings.get("result", float("nan"))
+            r["scenario"] = scenario_of(app)
             rows.append(r)
             wait_still(page)
     finally:
@@ -213,7 +267,8 @@ def main() -> int:
                         out["results"][name] = {"error": f"{type(exc).__name__}: {exc}"[:300]}
                         print(name, "failed:", out["results"][name]["error"], flush=True)
                         continue
-                    out["results"][name] = {"summary": summary(rows), "rows": rows}
+                    out["results"][name] = {"summary": summary(rows), "rows": rows,
+                                            "scenario": rows[0]["scenario"]}
                     print(name, out["results"][name]["summary"], flush=True)
                 out["errors"] = list(app.errors)
             finally:
@@ -242,21 +297,24 @@ def markdown(r: dict) -> str:
         "the server (pipeline + scene messages queued).",
         "",
         "| action | median | p90 | max | settled (median) | server redraw (median) | n | "
-        "load (1 min) | bar |",
-        "| --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+        "load (1 min) | bar | scenario |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
     for name, v in r["results"].items():
         if "error" in v:
-            lines.append(f"| {name.replace('_', ' ')} | not measured: {v['error']} |"
-                         " | | | | | | |")
+            lines.append(f"| {name.replace('_', ' ')} | not measured: {' '.join(v['error'].split())} |"
+                         " | | | | | | | |")
             continue
+        where = v.get("scenario")
+        where = ("opening" if where == r.get("scenario") else
+                 f"{where[0]}/{where[1]} f{where[2]} ego {where[3]}") if where else "?"
         s = v["summary"]
         ok = "ok" if s["median_ms"] <= r["bar_ms"] else "**over**"
         srv = f"{s['server_median_ms']:.1f} ms" if s["server_median_ms"] is not None else "-"
         lines.append(
             f"| {name.replace('_', ' ')} | {s['median_ms']:.0f} ms | {s['p90_ms']:.0f} ms | "
             f"{s['max_ms']:.0f} ms | {s['settled_median_ms']:.0f} ms | {srv} | {s['n']} | "
-            f"{s['load_1min']:.2f} | <= {r['bar_ms']:.0f} ms {ok} |"
+            f"{s['load_1min']:.2f} | <= {r['bar_ms']:.0f} ms {ok} | {where} |"
         )
     return "\n".join(lines) + "\n"
 

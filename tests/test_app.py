@@ -46,7 +46,8 @@ def test_scene_has_one_node_per_layer(client_app):
     app.on_layer("sdf", True)
     names = set(app.layers.handles)
     for node in (
-        "/map/curbstone",
+        "/map/borders",
+        "/map/markings",
         "/agents/boxes",
         "/agents/unseen",
         "/rays/all",
@@ -62,6 +63,49 @@ def test_scene_has_one_node_per_layer(client_app):
     assert app.errors == []
     assert app.panels.results.content.count("|") > 20  # the results table is filled
     assert "P1" in app.panels.results.content  # the hidden pedestrian is reported unseen
+
+
+def _dist_to_polyline(p: np.ndarray, line: np.ndarray) -> float:
+    a, b = line[:-1], line[1:]
+    ab = b - a
+    t = np.clip(np.einsum("ij,ij->i", p - a, ab) / np.einsum("ij,ij->i", ab, ab), 0, 1)
+    return float(np.min(np.linalg.norm(a + t[:, None] * ab - p, axis=1)))
+
+
+def test_map_polylines_are_simplified_within_tolerance():
+    from cobev_app.style import simplify_polyline
+
+    t = np.linspace(0, np.pi / 2, 200)  # a 20 m radius quarter circle, then 30 m straight
+    arc = np.stack([20 * np.cos(t), 20 * np.sin(t)], axis=1)
+    line = np.stack([np.zeros(100), np.linspace(20, 50, 100)], axis=1)
+    pts = np.concatenate([arc, line[1:]]) + 1000.0
+    out = simplify_polyline(pts, 0.02)
+    assert len(out) < len(pts) / 5
+    assert np.array_equal(out[0], pts[0]) and np.array_equal(out[-1], pts[-1])
+    assert max(_dist_to_polyline(p, out) for p in pts) <= 0.02 + 1e-9
+    assert len(simplify_polyline(pts, 0.0)) == len(pts)
+
+
+def test_rasters_composite_into_one_cropped_north_up_image():
+    from cobev_app.style import composite_rgba
+
+    img = np.zeros((40, 20, 4), np.uint8)  # 40 rows (agent y) x 20 columns (agent x), 0.5 m
+    img[0:2, 18:20] = (200, 0, 0, 100)  # the agent's front-left corner (+x, +y)
+    size = (20.0, 10.0)
+    out, (x0, y0, x1, y1) = composite_rgba([img], [np.array([100.0, 50.0, 0.0])], size)
+    assert out.shape == (2, 2, 4) and (out[..., 3] == 100).all() and (out[..., 0] == 200).all()
+    assert np.allclose([x0, y0, x1, y1], [104.0, 59.0, 105.0, 60.0])
+    # Heading +90 deg: the agent's +x points north, its +y west: the corner is north-west.
+    out, (x0, y0, x1, y1) = composite_rgba([img], [np.array([100.0, 50.0, np.pi / 2])], size)
+    assert np.allclose([x0, y0, x1, y1], [90.0, 54.0, 91.0, 55.0], atol=1e-6)
+    # A second raster over the first: alpha adds up ("over"), colours mix, nothing else shown.
+    other = np.zeros_like(img)
+    other[0:2, 18:20] = (0, 0, 200, 100)
+    out, _ = composite_rgba([img, other], [np.array([100.0, 50.0, 0.0])] * 2, size)
+    a = 100 / 255
+    assert np.allclose(out[..., 3], 255 * (a + a * (1 - a)), atol=1)
+    assert (out[..., 2] > out[..., 0]).all() and (out[..., 0] > 0).all()
+    assert composite_rgba([np.zeros_like(img)], [np.zeros(3)], size) is None
 
 
 def test_occluder_on_line_of_sight_changes_shadow_and_ranking(client_app):

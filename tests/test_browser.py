@@ -158,6 +158,12 @@ def assert_ego_framed(page, app) -> None:
     x0, y0, x1, y1 = Viewport(*VIEW).free
     inside = (pts[:, 0] >= x0) & (pts[:, 0] <= x1) & (pts[:, 1] >= y0) & (pts[:, 1] <= y1)
     assert inside.all(), f"ego drawn at {pts.mean(axis=0).round()}, outside the free area"
+    # ... and clear of the panels as the browser lays them out: below the story panel's last
+    # row (its "Frame ego" button) and left of the control panel (its "Scenario" tab).
+    story = page.get_by_role("button", name="Frame ego").bounding_box()
+    control = page.get_by_role("tab", name="Scenario").bounding_box()
+    assert pts[:, 1].min() > story["y"] + story["height"], (pts, story)
+    assert pts[:, 0].max() < control["x"], (pts, control)
     # The ego's box is red (ROLE_COLORS["ego"], lit): red well above green and blue (the
     # background, lanes and shadows are white or grey); candidates and labels cover some.
     red = (rgb[:, 0] > 150) & (rgb[:, 0] - rgb[:, 1] > 30) & (rgb[:, 0] - rgb[:, 2] > 30)
@@ -196,6 +202,46 @@ def test_legend_on_the_canvas_names_every_colour(demo):
     page.get_by_text("Costmap: signed distance to OCCUPIED").wait_for(timeout=10_000)
     app.on_layer("sdf", False)
     page.get_by_role("tab", name="Story").click()
+
+
+def test_shadow_raster_is_drawn_where_the_cells_are(demo):
+    """The shadow layer alone on the canvas: a pixel is tinted exactly where the raster (row 0 =
+    its +y: north for a composite, ``cobev_app.style.composite_rgba``) has a shadow cell (viser
+    draws an image's row 0 at -y: unflipped, every raster was mirrored)."""
+    from io import BytesIO
+
+    from PIL import Image
+
+    from cobev_app.style import LAYERS
+
+    _, _, page, app = demo
+    try:
+        for layer in LAYERS:
+            app.on_layer(layer, layer == "shadow")
+        settle(page, app)
+        h = app.layers.handles["/shadow/0"]
+        img, (cx, cy) = h.image[::-1], np.asarray(h.position)[:2]  # as sent: flipped rows
+        yaw = 2 * np.arctan2(h.wxyz[3], h.wxyz[0])  # a lone raster keeps its agent's heading
+        rows, cols = img.shape[:2]
+        shot = np.asarray(Image.open(BytesIO(page.screenshot())).convert("RGB")).astype(int)
+        x0, y0, x1, y1 = Viewport(*VIEW).free
+        agree = disagree = 0
+        rng = np.random.default_rng(0)
+        for r, c in zip(rng.integers(0, rows, 600), rng.integers(0, cols, 600), strict=True):
+            lx = (c + 0.5) * h.render_width / cols - h.render_width / 2
+            ly = h.render_height / 2 - (r + 0.5) * h.render_height / rows
+            x = cx + np.cos(yaw) * lx - np.sin(yaw) * ly
+            y = cy + np.sin(yaw) * lx + np.cos(yaw) * ly
+            px, py = project(page, (x, y, 0.0))
+            if x0 + 2 <= px < x1 - 2 and y0 + 2 <= py < y1 - 2:
+                tinted = shot[int(py), int(px)].sum() < 3 * 245
+                agree += tinted == (img[r, c, 3] > 0)
+                disagree += tinted != (img[r, c, 3] > 0)
+        assert agree >= 30 and disagree <= 0.05 * (agree + disagree), (agree, disagree)
+    finally:
+        for layer in LAYERS:
+            app.on_layer(layer, layer not in ("sdf", "forecast"))
+    assert app.errors == []
 
 
 def test_guided_sequence_steps_from_blind_ego_to_fused_plan(demo):
