@@ -165,8 +165,12 @@ def tells_the_story(session) -> bool:
 
 def choose_opening(catalog, settings, limit: int = OPENING_CANDIDATES):
     """The opening scenario: the one an exported root pins (``Catalog.pinned``), else chosen
-    by outcome: the most critical entry of the index (as far as it is built) that :func:`tells_the_story`; the most critical entry when none of the first
-    ``limit`` does; None for an empty index. Memoised per catalog index and settings."""
+    by outcome among the first ``limit`` entries of the index (as far as it is built), most
+    critical first: the first with supporters where :func:`tells_the_story` by talking (the
+    paper's method uses a link); else the first that tells it at all (a twin without supporters,
+    whose own uncertainty weights avoid the danger); else the most critical entry. None for an
+    empty index. Entries without supporters are not loaded once a fallback is known (every load
+    runs the forecaster). Memoised per catalog index and settings."""
     from cobev_app.session import Session
 
     rows = catalog.snapshot()
@@ -178,11 +182,16 @@ def choose_opening(catalog, settings, limit: int = OPENING_CANDIDATES):
     key = (id(catalog), catalog.version, len(rows), settings)
     if key not in _OPENINGS:
         s = Session(catalog, settings)
-        best = rows[0]
+        talked = fallback = None
         for e in rows[:limit]:
+            if fallback is not None and not e.comm_ids:
+                continue
             s.load(e)
             if tells_the_story(s):
-                best = e
-                break
+                if e.comm_ids and decision(s, PAPER_MODE).links > 0:
+                    talked = e
+                    break
+                fallback = fallback or e
+        best = talked or fallback or rows[0]
         _OPENINGS[key] = best
     return _OPENINGS[key]
