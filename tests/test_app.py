@@ -257,3 +257,50 @@ def test_cli_serve_parser_defaults_to_localhost():
     serve.add_parser(parser.add_subparsers())
     args = parser.parse_args(["serve", "--data", "a", "--data", "b", "--port", "0"])
     assert args.host == "127.0.0.1" and args.port == 0 and [str(p) for p in args.data] == ["a", "b"]
+
+
+def test_opening_prefers_a_story_told_by_talking_and_skips_loads_it_cannot_use(monkeypatch):
+    """choose_opening, its rule alone (pipeline outcomes stubbed per entry): a supporter-less
+    twin that tells the story is only the fallback; the first entry with supporters whose fused
+    plan is safe with a link wins; once a fallback is known, entries without supporters are not
+    loaded (each load runs the forecaster); none telling the story gives the first entry."""
+    from types import SimpleNamespace
+
+    import cobev_app.session
+    from cobev_app import story
+
+    # name -> (comm_ids, tells the story, links of the paper's mode)
+    rows = {"lone": ((), True, 0), "quiet": ((), False, 0), "sup_no": (("5",), False, 1),
+            "sup_unlinked": (("6",), True, 0), "talks": (("7",), True, 2), "later": (("8",), True, 1)}
+    loaded = []
+
+    class FakeSession:
+        def __init__(self, catalog, settings):
+            self.entry = None
+
+        def load(self, e):
+            loaded.append(e.name)
+            self.entry = e
+
+    class FakeCatalog:
+        version = 0
+
+        def __init__(self, names):
+            self.rows = [SimpleNamespace(name=n, comm_ids=rows[n][0]) for n in names]
+
+        def snapshot(self):
+            return self.rows
+
+        def pinned(self, e):
+            return None
+
+    monkeypatch.setattr(cobev_app.session, "Session", FakeSession)
+    monkeypatch.setattr(story, "tells_the_story", lambda s: rows[s.entry.name][1])
+    monkeypatch.setattr(story, "decision", lambda s, mode: SimpleNamespace(links=rows[s.entry.name][2]))
+    cat = FakeCatalog(["lone", "quiet", "sup_no", "sup_unlinked", "talks", "later"])
+    assert story.choose_opening(cat, "settings-a").name == "talks"
+    assert loaded == ["lone", "sup_no", "sup_unlinked", "talks"]  # "quiet" skipped, stop at "talks"
+    loaded.clear()
+    assert story.choose_opening(FakeCatalog(["quiet", "lone", "sup_unlinked"]), "b").name == "lone"
+    assert loaded == ["quiet", "lone", "sup_unlinked"]
+    assert story.choose_opening(FakeCatalog(["quiet", "sup_no"]), "c").name == "quiet"
