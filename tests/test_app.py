@@ -9,6 +9,7 @@ import zipfile
 
 import numpy as np
 import pytest
+from test_app_progressive import wait_until
 from test_app_scene import FRAME0, TEST_SETTINGS, ego_entry, free_port, road_catalog
 
 from cobev.classes import BevClass
@@ -132,15 +133,15 @@ def test_occluder_on_line_of_sight_changes_shadow_and_ranking(client_app):
 
 def test_real_gui_messages_switch_mode_and_toggle_communicator(client_app):
     c, app = client_app
-    t = c.set_gui("Fusion mode", "naive (ego + all)")
-    c.node_received("/candidates/all", t)
-    assert app.session.state.mode == "naive"
+    # Only changed nodes are re-sent (the candidates may look the same in both modes), so the
+    # server's state is what is awaited, not a scene message.
+    c.set_gui("Fusion mode", "naive (ego + all)")
+    wait_until(lambda: app.session.state.mode == "naive", 10, "the mode switch")
     agent = app.session.comm_choices[0]
     label = f"vehicle {app.session.base.track_ids[agent]}"
     on = agent in app.session.state.comm
-    t = c.set_gui(label, not on)
-    c.node_received("/candidates/all", t)
-    assert (agent in app.session.state.comm) is (not on)
+    c.set_gui(label, not on)
+    wait_until(lambda: (agent in app.session.state.comm) is (not on), 10, "the toggle")
     assert len(app.session.result().links) == len(app.session.state.comm)  # naive links all
     t = c.set_gui("Time t (frames)", 5)
     c.node_received("/agents/boxes", t)
