@@ -174,3 +174,38 @@ def test_gt_vision_share_draws_shadow_free_samples(hidden_pedestrian):
     assert not (clear.x == BevClass.SHADOW).any() and not (clear.y == BevClass.SHADOW).any()
     # The hidden pedestrian is OCCUPIED in the ego's clear input but not in its occluded one.
     assert (clear.x[0] == BevClass.OCCUPIED).sum() > (occluded.x[0] == BevClass.OCCUPIED).sum()
+
+
+@pytest.mark.parametrize("prior", ["none", "ctrv"])
+def test_fast_forward_equals_the_plain_network(prior):
+    """The lookups and the upsample-then-head order compute exactly the plain definition: 1x1
+    skip convs of the last frame's one-hot (and of the prior's at each step), head, upsample."""
+    import torch.nn.functional as F
+
+    from cobev.forecast.model import one_hot_inputs
+
+    torch.manual_seed(0)
+    cfg = ForecastConfig(input_frames=(-4, -2, 0), horizon=3, grid=(32, 32), channels=(8, 16, 16),
+                         prior=prior)
+    net = ForecastNet(cfg).eval()
+    with torch.no_grad():
+        for p in net.parameters():
+            p.add_(0.3 * torch.randn_like(p))  # break the identity init of the prior skip
+    rng = np.random.default_rng(0)
+    x = torch.from_numpy(rng.integers(0, 4, (2, 3, 32, 32), dtype=np.uint8))
+    pr = torch.from_numpy(rng.integers(0, 4, (2, 3, 32, 32), dtype=np.uint8)) if prior != "none" else None
+    with torch.inference_mode():
+        got = net(x, pr)
+        frames = x if pr is None else torch.cat([x, pr], 1)
+        e1 = net.enc1(one_hot_inputs(frames))
+        e2 = net.enc2(e1)
+        e3 = net.enc3(e2)
+        up = lambda a, b: F.interpolate(a, size=b.shape[-2:], mode="bilinear", align_corners=False)  # noqa: E731
+        d2 = net.dec2(torch.cat([up(e3, e2), e2], 1))
+        d1 = net.dec1(torch.cat([up(d2, e1), e1], 1))
+        want = up(net.head(d1), x) + net.skip(one_hot_inputs(x[:, -1:]))
+        want = want.view(2, 3, 4, 32, 32)
+        if pr is not None:
+            steps = one_hot_inputs(pr).view(2 * 3, 4, 32, 32)
+            want = want + net.prior_skip(steps).view(2, 3, 4, 32, 32)
+    torch.testing.assert_close(got, want, atol=1e-4, rtol=1e-4)  # float32 rounding only

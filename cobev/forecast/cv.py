@@ -129,12 +129,15 @@ def find_blobs(classes: np.ndarray) -> Blobs:
 def mask_blobs(mask: np.ndarray) -> Blobs:
     """4-connected components of an (H, W) bool mask."""
     labels, k = ndimage.label(mask)
-    flat = labels.ravel()
-    rows, cols = _cell_index(mask.shape)
+    labels = labels.astype(np.int32, copy=False)
+    # Statistics over the labelled cells only (the masks are sparse).
+    cells = np.flatnonzero(labels)
+    flat = labels.ravel()[cells]
+    rows, cols = np.divmod(cells, mask.shape[1])
     area = np.bincount(flat, minlength=k + 1)[1:].astype(np.float64)
     cr = np.bincount(flat, rows, minlength=k + 1)[1:] / np.maximum(area, 1)
     cc = np.bincount(flat, cols, minlength=k + 1)[1:] / np.maximum(area, 1)
-    return Blobs(labels.astype(np.int32), area, np.stack([cr, cc], axis=1).reshape(k, 2))
+    return Blobs(labels, area, np.stack([cr, cc], axis=1).reshape(k, 2))
 
 
 @dataclass(frozen=True)
@@ -298,14 +301,6 @@ def blob_paths(motion: Motion, horizon: int) -> tuple[np.ndarray, np.ndarray]:
     step_c = sa * v[None, :, 0] + ca * v[None, :, 1]
     disp = np.cumsum(np.stack([step_r, step_c], axis=-1), axis=0)
     return disp, w[None, :] * s
-
-
-@lru_cache(maxsize=8)
-def _cell_index(shape: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
-    """Flat (row, col) float64 index of every cell; read-only."""
-    rows, cols = np.divmod(np.arange(shape[0] * shape[1], dtype=np.float64), shape[1])
-    rows.flags.writeable = cols.flags.writeable = False
-    return rows, cols
 
 
 @lru_cache(maxsize=8)

@@ -140,15 +140,16 @@ class ForecastNet(nn.Module):
         e3 = self.enc3(e2)
         d2 = self.dec2(torch.cat([_up(e3, e2), e2], 1))
         d1 = self.dec1(torch.cat([_up(d2, e1), e1], 1))
-        logits = F.interpolate(self.head(d1), size=(h, w), mode="bilinear", align_corners=False)
+        # Bilinear upsampling commutes with the 1x1 head (its weights sum to 1 per output
+        # cell), so the c1 features are upsampled rather than the T*4 logits: the same numbers
+        # from fewer channels.
+        logits = self.head(F.interpolate(d1, size=(h, w), mode="bilinear", align_corners=False))
         logits = logits.view(b, self.cfg.horizon, NUM_CLASSES, h, w)
         # The full-resolution skips are 1x1 convs of one-hots (the last frame's, and the
-        # prior's at each step): a lookup of their summed weight columns by the cell's codes,
-        # the same numbers at a fraction of the convs' cost.
+        # prior's at each step): one row gather of their summed weight columns by the cell's
+        # codes, the same numbers at a fraction of the convs' cost.
         table, codes = self._skip_lookup(x[:, -1:], prior)
-        for c in range(NUM_CLASSES):
-            logits[:, :, c] += table[c][codes]
-        return logits
+        return logits + F.embedding(codes, table.T.contiguous()).permute(0, 1, 4, 2, 3)
 
     def _skip_lookup(self, last: torch.Tensor, prior: torch.Tensor | None):
         """(4, T*K) table of skip logits and (B, T, H, W) codes into it.
