@@ -125,3 +125,45 @@ def test_ties_follow_the_given_order():
     a, b = seeded_tie_order(("s", "000", 40, "7"), 64), seeded_tie_order(("s", "000", 40, "7"), 64)
     assert np.array_equal(a, b) and sorted(a) == list(range(64))
     assert not np.array_equal(a, seeded_tie_order(("s", "000", 41, "7"), 64))
+
+
+def test_brake_first_orders_by_braking_then_straightest():
+    from cobev.planning import brake_first_tie_order, prioritize
+    from cobev.scenarios.candidates import CandidateConfig
+
+    cfg = CandidateConfig(num_linear=3, num_angular=3)  # linear (-6, 0, 3), angular (-0.6, 0, 0.6)
+    np.testing.assert_allclose(cfg.accelerations()[[0, 1, 5]], [[-6, -0.6], [-6, 0], [0, 0.6]])
+    order = brake_first_tie_order(cfg.accelerations())
+    # Hardest braking first; within a row, straight, then the negative steer, then the positive.
+    assert list(order) == [1, 0, 2, 4, 3, 5, 7, 6, 8]
+    # Only ties move: the better score still wins.
+    fused = np.zeros(9)
+    fused[8] = 1.0
+    assert list(prioritize(fused, order)[:3]) == [8, 1, 0]
+
+
+def test_pipeline_tie_rule_decides_an_empty_road():
+    from dataclasses import replace
+
+    import pytest
+
+    from cobev.data.recording import Recording
+    from cobev.pipeline import PipelineSettings, run_scenario
+    from cobev.planning import seeded_tie_order
+    from cobev.scenarios.windows import WindowConfig, make_scenario
+
+    f = np.arange(1, 41)
+    rows = np.stack([np.zeros_like(f), f, 8 * (f - 30) * 0.1, 0 * f, 0 * f, 8 + 0 * f, 0 * f], 1)
+    rec = Recording.from_rows("T", "000", ["1"], ["car"], [4.5], [1.8], [False], rows[:, 1],
+                              rows[:, 0].astype(int), rows[:, 2:].astype(float))
+    sc = make_scenario(rec, 30, 0, WindowConfig(), seed=0)
+    # Nothing to see: every candidate scores +d_max, so the tie rule alone ranks them.
+    base = PipelineSettings(forecaster="truth", mode="ego", all_modes=False)
+    seeded = run_scenario(rec, None, sc, base)
+    assert np.all(seeded.scores == seeded.scores[0])
+    key = (sc.scene, sc.recording, int(sc.frame0), sc.ego_id)
+    assert list(seeded.ranking) == list(seeded_tie_order(key, 64, 0))
+    brake = run_scenario(rec, None, sc, replace(base, tie_rule="brake-first"))
+    assert int(brake.ranking[0]) == 4  # (-6 m/s^2, 0 rad/s^2): row 0, the zero of the angular axis
+    with pytest.raises(ValueError, match="tie_rule must be one of seeded, brake-first"):
+        PipelineSettings(tie_rule="index")

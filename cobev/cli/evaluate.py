@@ -42,6 +42,9 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                    help="std of the noise on the broadcast ego position, per axis (OpenCOOD: 0.2)")
     p.add_argument("--pose-noise-deg", type=float, default=None,
                    help="std of the yaw noise (default: equal to --pose-noise-m in degrees, OpenCOOD 0.2)")
+    p.add_argument("--tie-rule", choices=("seeded", "brake-first"), default="seeded",
+                   help="order of equal fused scores: seeded (a random permutation per scenario, "
+                        "the neutral default) or brake-first (the slowest candidate first)")
     p.add_argument("--latency-ms", type=float, default=0.0, metavar="T", help="age of supporters' data (OpenCOOD: 100)")
     p.add_argument("--forecaster", choices=("cnn", "cv", "truth"), default="cnn",
                    help="cnn: the model (--weights); cv: constant-velocity extrapolation of each "
@@ -98,7 +101,7 @@ def run(args) -> int:
     settings = PipelineSettings(
         extraction=args.strategy, selection=args.rule, forecaster=args.forecaster,
         weights=weights, pose_noise_m=args.pose_noise_m, pose_noise_deg=deg,
-        latency_ms=args.latency_ms, seed=args.seed, all_modes=False,
+        latency_ms=args.latency_ms, seed=args.seed, all_modes=False, tie_rule=args.tie_rule,
     )
     ccfg = CollectConfig(stride_frames=args.stride_frames, max_per_recording=args.max_per_recording,
                          augment_per_recording=args.augment_per_recording,

@@ -94,7 +94,8 @@ def _write_table(results, kinds, out: Path, title: str, settings: PipelineSettin
     n_aug = sum(k == "augmented" for k, _ in kinds)
     desc = (f"forecaster {settings.forecaster}, strategy {settings.extraction}, rule "
             f"{settings.selection}, pose noise {settings.pose_noise_m} m / "
-            f"{settings.pose_noise_deg} deg, latency {settings.latency_ms} ms, seed {settings.seed}")
+            f"{settings.pose_noise_deg} deg, latency {settings.latency_ms} ms, seed {settings.seed}, "
+            f"ties {settings.tie_rule}")
     head = (f"# Table 1{': ' + title if title else ''}\n\n{len(results)} communication-critical "
             f"scenarios ({len(results) - n_aug} identified, {n_aug} augmented); {desc}.")
     (out / "table.md").write_text(markdown(rows, head) if rows else head + "\n\nNo scenarios.\n")

@@ -22,7 +22,7 @@ from cobev.pipeline.forecasts import ForecastRequest, agent_forecasts, resolve_f
 from cobev.pipeline.methods import METHODS, MODE_METHODS, PlanInputs, decide_all
 from cobev.pipeline.scoring import candidates_ego, footprint_plan, footprint_scores, topk_collision
 from cobev.pipeline.types import MODES, AgentForecast, ModeOutcome, PipelineSettings, ScenarioResult
-from cobev.planning import ScoreTable, seeded_tie_order
+from cobev.planning import ScoreTable, brake_first_tie_order, seeded_tie_order
 from cobev.planning import concern as concern_of
 from cobev.scenarios.identify import scenario_collisions
 from cobev.scenarios.windows import Scenario
@@ -119,8 +119,9 @@ def run_scenario(
         gt_vision=table_of(gt_req) if need_gt else None,
         oracle=table_of(oracle_req) if need_oracle else None,
         rule=cfg.selection,
-        # One neutral tie order per scenario, shared by every method (fusion.prioritize).
-        tie_order=seeded_tie_order(key, len(cands), cfg.seed),
+        # One tie order per scenario, shared by every method (fusion.prioritize).
+        tie_order=(seeded_tie_order(key, len(cands), cfg.seed) if cfg.tie_rule == "seeded"
+                   else brake_first_tie_order(cfg.candidates.accelerations())),
         rng=scenario_rng(cfg.seed, key, "methods"),
     )
     mode_keys = {m: MODE_METHODS[m](len(sc.comm)) for m in MODES}

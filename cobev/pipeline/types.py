@@ -13,6 +13,7 @@ from cobev.config import SimConfig
 from cobev.forecast import Forecast
 from cobev.planning import (
     D_MAX_M,
+    TIE_RULES,
     ScoreTable,
 )
 from cobev.scenarios.candidates import CandidateConfig
@@ -58,6 +59,9 @@ class PipelineSettings:
             ego's step t is scored on its forecast step ``min(t + L, T)``.
         seed: seeds the neutral tie order, the random baselines and the pose noise (per
             scenario, order independent).
+        tie_rule: how equal fused scores are ordered (``cobev.planning.TIE_RULES``):
+            ``"seeded"``, a random permutation per scenario (the neutral default), or
+            ``"brake-first"``, the slowest candidate first (``brake_first_tie_order``).
     """
 
     sim: SimConfig = SimConfig()
@@ -73,6 +77,7 @@ class PipelineSettings:
     pose_noise_deg: float = 0.0
     latency_ms: float = 0.0
     seed: int = 0
+    tie_rule: str = "seeded"
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:
@@ -81,6 +86,8 @@ class PipelineSettings:
             raise ValueError(
                 f"forecaster must be one of {', '.join(FORECASTERS)}, got {self.forecaster!r}"
             )
+        if self.tie_rule not in TIE_RULES:
+            raise ValueError(f"tie_rule must be one of {', '.join(TIE_RULES)}, got {self.tie_rule!r}")
         for name in ("pose_noise_m", "pose_noise_deg", "latency_ms"):
             if not getattr(self, name) >= 0:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")

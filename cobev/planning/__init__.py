@@ -20,9 +20,11 @@ from cobev.planning.extract import (
 from cobev.planning.fusion import (
     FUSION_MODES,
     SELECTION_RULES,
+    TIE_RULES,
     ChannelConfig,
     FusionMode,
     Plan,
+    brake_first_tie_order,
     channel_bytes,
     concern,
     fuse_sum,
@@ -36,8 +38,8 @@ from cobev.planning.fusion import (
 
 __all__ = [
     "CONTACT_MARGIN_M", "D_MAX_M", "EXTRACTION_STRATEGIES", "FootprintPlan", "FootprintValues",
-    "footprint_scores", "plan_footprint", "FUSION_MODES", "SELECTION_RULES", "ChannelConfig",
-    "FusionMode", "Plan", "ScoreTable", "candidates_in_agent_frame", "channel_bytes", "concern",
+    "footprint_scores", "plan_footprint", "FUSION_MODES", "SELECTION_RULES", "TIE_RULES", "ChannelConfig",
+    "FusionMode", "Plan", "ScoreTable", "brake_first_tie_order", "candidates_in_agent_frame", "channel_bytes", "concern",
     "extract_scores", "footprint_cells", "fuse_sum", "fuse_uncertainty", "plan", "prioritize", "seeded_tie_order",
     "raster_bytes", "score_candidates", "sdf", "uncertainty_weight",
 ]

@@ -112,6 +112,28 @@ def seeded_tie_order(key: tuple, num_candidates: int, seed: int = 0) -> np.ndarr
     return np.random.default_rng(np.random.SeedSequence(words)).permutation(num_candidates)
 
 
+def brake_first_tie_order(accelerations: np.ndarray) -> np.ndarray:
+    """The "brake-first" tie order: candidates by linear acceleration, lowest (hardest braking)
+    first, then by |angular acceleration|, then by angular acceleration.
+
+    Among plans the costmap cannot tell apart (a straight lane beside a parallel truck gives
+    every straight candidate the same clearance, whatever its speed), the slowest comes first:
+    the conservative planner's prior, and a strong one on twins whose danger only braking
+    avoids. The neutral ``seeded_tie_order`` is the default; this rule is the diagnostic that
+    measures how much of the blind ego's rate is its tie rule (``PipelineSettings.tie_rule``).
+
+    Args:
+        accelerations: (N, 2) (linear, angular) of each candidate
+            (``CandidateConfig.accelerations()``).
+    """
+    acc = np.asarray(accelerations, dtype=np.float64)
+    return np.lexsort((acc[:, 1], np.abs(acc[:, 1]), acc[:, 0]))
+
+
+#: Tie rules of ``PipelineSettings.tie_rule``.
+TIE_RULES = ("seeded", "brake-first")
+
+
 @dataclass(frozen=True)
 class FusionMode:
     """A fusion plug-in.
