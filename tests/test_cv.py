@@ -211,3 +211,29 @@ def test_cells_that_appear_beside_a_still_blob_without_a_steady_walk_stay_put():
               _frame([truck, (105, 106, 74, 75)])]
     fc = cv_forecast(np.stack(frames)[None], OFFSETS, 3, 0.5)[0]
     assert _occupied(fc.M[2]) == _box_cells(*truck) | _box_cells(105, 106, 74, 75)
+
+
+def test_a_mover_that_walks_out_of_sight_is_kept_and_walks_on():
+    # A 2 x 2 mover on rows 50-51, one column per frame to the right: cols 40-41 at t = -2,
+    # 41-42 at t = -1. At t = 0 it would stand on cols 42-43, and those cells are SHADOW (it
+    # walked behind something): it is kept there and walks on, cols 42 + k, 43 + k at step k.
+    hidden = _frame([])
+    hidden[45:57, 42:61] = SHD
+    frames = [_frame([(50, 51, 40, 41)]), _frame([(50, 51, 41, 42)]), hidden]
+    obs = np.stack(frames)[None]
+    fc = cv_forecast(obs, OFFSETS, horizon=4, resolution_m=0.5)[0]
+    for k in range(1, 5):
+        assert _occupied(fc.M[k - 1]) == _box_cells(50, 51, 42 + k, 43 + k)
+    # Without the memory it is forgotten.
+    assert not _occupied(cv_forecast(obs, OFFSETS, 4, 0.5, CvConfig(remember_hidden=False))[0].M[3])
+
+
+def test_a_mover_seen_gone_is_dropped():
+    # The same walk, but at t = 0 its cells are seen EMPTY (it is not there): nothing is kept;
+    # nor when only a quarter of them (1 of 4 cells) would lie in SHADOW (share 0.5 needed).
+    frames = [_frame([(50, 51, 40, 41)]), _frame([(50, 51, 41, 42)]), _frame([])]
+    assert not any(_occupied(m) for m in cv_forecast(np.stack(frames)[None], OFFSETS, 4, 0.5)[0].M)
+    frames[2][50, 42] = SHD
+    assert not any(_occupied(m) for m in cv_forecast(np.stack(frames)[None], OFFSETS, 4, 0.5)[0].M)
+    frames[2][51, 42] = SHD  # half of them: kept
+    assert _occupied(cv_forecast(np.stack(frames)[None], OFFSETS, 1, 0.5)[0].M[0]) == _box_cells(50, 51, 43, 44)

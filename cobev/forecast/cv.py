@@ -24,9 +24,16 @@ Method, per agent:
    own then; else to the cells vacated in the last gap). A pair whose velocity, run back one more gap, lands on an OCCUPIED cell of the frame
    before (a steady walk, not a box's edge flickering between cells) becomes a blob of its own
    with that velocity, and the rest of the blob stays put.
+3b. **Movers that went out of sight** (``remember_hidden``): a blob of the previous frame
+   that no blob of the last frame took as its partner, that moved between the two frames
+   before it, and whose cells carried on at that velocity to t = 0 lie mostly in the last
+   frame's SHADOW (or inside another blob: it walked behind a truck, or into its outline) is
+   kept there with that velocity. Where the carried cells are EMPTY or OUT_OF_RANGE the sensor
+   sees it gone, and it is dropped. This is the pedestrian a supporter saw walking until just
+   before t = 0: without it, the one agent the ego needs to hear about is forgotten.
 4. **Occupancy at step k.** Every stationary blob keeps its cells; every moving blob is
-   translated by ``round(k * v)`` cells (no rotation); cells off the grid or OUT_OF_RANGE are
-   dropped.
+   translated by ``round(k * v)`` cells (no rotation), a kept hidden mover likewise from its
+   place at t = 0; cells off the grid or OUT_OF_RANGE are dropped.
 5. **Visibility at step k.** OUT_OF_RANGE is the last frame's (the sensor does not move). The
    shadow is cast anew from the grid centre by the predicted occupancy: an angular depth
    buffer (``shadow_bins`` bins) holds, per direction, the nearest OCCUPIED cell's range less
@@ -78,6 +85,9 @@ class CvConfig:
         max_turn_rate_rps: turn rates are clipped to +- this (radians per second).
         shadow_bins: angular bins of the depth buffer that casts the shadows.
         split_movers: split movers off still blobs (step 3, ``split_movers``).
+        remember_hidden: keep movers that went out of sight (step 3b, ``hidden_movers``).
+        min_hidden_share: share of a vanished mover's cells, carried on to t = 0, that must lie
+            in SHADOW or OCCUPIED cells of the last frame for it to be kept.
         cast_shadows: cast SHADOW behind the predicted occupancy (step 5); False for
             ground-truth-vision inputs (``ego*``), whose targets hold no SHADOW: every in-range
             cell that is not OCCUPIED is then EMPTY.
@@ -93,6 +103,8 @@ class CvConfig:
     max_turn_rate_rps: float = 1.0
     shadow_bins: int = 2048
     split_movers: bool = True
+    remember_hidden: bool = True
+    min_hidden_share: float = 0.5
     cast_shadows: bool = True
 
     def __post_init__(self) -> None:
@@ -286,6 +298,52 @@ def split_movers(
             Motion(np.concatenate(vel), np.concatenate(turn), partner))
 
 
+def hidden_movers(last: np.ndarray, blobs: list[Blobs], motion: Motion, offsets: np.ndarray,
+                  resolution_m: float, cfg: CvConfig) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    """Movers of the previous frame that went out of sight (module docstring, step 3b).
+
+    A blob of the previous frame that no blob of the last frame took as its partner, that moved
+    since the frame before (its velocity from matching those two frames), and whose cells,
+    carried on to t = 0, lie mostly (``min_hidden_share``) in the last frame's SHADOW or
+    OCCUPIED cells (hidden behind or merged into another agent; not seen to be gone: EMPTY or
+    OUT_OF_RANGE) is kept, at that place and with that velocity.
+
+    Args:
+        last: (H, W) classes of the last frame.
+        blobs: blobs of the last three frames, oldest first.
+        motion: the last frame's motion (``estimate_motion``; its ``partner`` says which
+            blobs of the previous frame were taken).
+        offsets: the three frames' offsets, ascending.
+        resolution_m, cfg: as for ``estimate_motion``.
+
+    Returns:
+        One (rows, cols, velocity) per such mover: float64 cell positions at t = 0 and (2,)
+        cells per frame.
+    """
+    if len(blobs) < 3 or motion.partner is None or not len(blobs[-2].area):
+        return []
+    prev = blobs[-2]
+    dt1 = float(offsets[-1] - offsets[-2])
+    before = estimate_motion(blobs[:2], offsets[:2], resolution_m, cfg)
+    taken = np.zeros(len(prev.area), bool)
+    taken[motion.partner[motion.partner >= 0]] = True
+    h, w = last.shape
+    out = []
+    for j in np.flatnonzero(~taken & np.any(before.velocity != 0, axis=1)):
+        rows, cols = np.nonzero(prev.labels == j + 1)
+        v = before.velocity[j]
+        r0, c0 = rows + v[0] * dt1, cols + v[1] * dt1
+        ri, ci = np.rint(r0).astype(np.int64), np.rint(c0).astype(np.int64)
+        inside = (ri >= 0) & (ri < h) & (ci >= 0) & (ci < w)
+        if not inside.any():
+            continue
+        cls = last[ri[inside], ci[inside]]
+        hidden = (cls == BevClass.SHADOW) | (cls == BevClass.OCCUPIED)
+        if hidden.sum() >= cfg.min_hidden_share * rows.size:
+            out.append((r0, c0, v))
+    return out
+
+
 def blob_paths(motion: Motion, horizon: int) -> tuple[np.ndarray, np.ndarray]:
     """(T, K, 2) centroid displacement (cells) and (T, K) heading change at steps 1..T.
 
@@ -364,6 +422,8 @@ def cv_masks(
         cur = blobs[-1]
     last = frames[-1]
     h, w = last.shape
+    ghosts = (hidden_movers(last, blobs, motion, offsets[used], resolution_m, cfg)
+              if cfg.remember_hidden else [])
     oor = last == BevClass.OUT_OF_RANGE
     lab = cur.labels
     is_moving = np.concatenate([[False], np.any(motion.velocity != 0, axis=1)])
@@ -380,6 +440,10 @@ def cv_masks(
             ca, sa = np.cos(theta[k, blob]), np.sin(theta[k, blob])
             r2 = np.rint(cur.centroid[blob, 0] + ca * dr - sa * dc + disp[k, blob, 0])
             c2 = np.rint(cur.centroid[blob, 1] + sa * dr + ca * dc + disp[k, blob, 1])
+            keep = (r2 >= 0) & (r2 < h) & (c2 >= 0) & (c2 < w)
+            occ[r2[keep].astype(np.int64), c2[keep].astype(np.int64)] = True
+        for gr, gc, gv in ghosts:
+            r2, c2 = np.rint(gr + (k + 1) * gv[0]), np.rint(gc + (k + 1) * gv[1])
             keep = (r2 >= 0) & (r2 < h) & (c2 >= 0) & (c2 < w)
             occ[r2[keep].astype(np.int64), c2[keep].astype(np.int64)] = True
         out[k] = cast_classes(occ, oor, cfg.shadow_bins, cfg.cast_shadows)
