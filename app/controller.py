@@ -152,10 +152,14 @@ class ClientApp(SceneView, LinkMixin):
     def on_time(self, t: int) -> None:
         """Move to time offset ``t`` (frames from frame0)."""
         self.session.set_time(t)
-        self.redraw("frame")
-        if self.panels is not None:
-            self.panels.clock.content = clock_markdown(self.session.scenario0.frame0, self.session.t)
-        self.sync_url()
+        with self.client.atomic():  # the scene, the clock and the URL in one message window
+            self.redraw("frame")
+            if self.panels is not None:
+                self.panels.clock.content = clock_markdown(
+                    self.session.scenario0.frame0, self.session.t
+                )
+            self.sync_url()
+        self.client.flush()
 
     @guarded
     def on_step_time(self, step: int) -> None:
@@ -164,8 +168,10 @@ class ClientApp(SceneView, LinkMixin):
             t = T_MIN
         elif t < T_MIN:
             t = T_MAX
-        self.on_time(t)
-        self._refresh_panels("time")
+        with self.client.atomic():  # the time slider joins the same window
+            self.on_time(t)
+            self._refresh_panels("time")
+        self.client.flush()
 
     @guarded
     def on_toggle_comm(self, agent: int, on: bool) -> None:

@@ -215,7 +215,12 @@ PROBE_JS = r"""
     return new Uint32Array(st.ctx.getImageData(0, 0, st.w, st.h).data.buffer.slice(0));
   };
   // mask: null, or [cx, cy, r] in CSS pixels: changes inside the disc are ignored.
+  // Only the latest armed watcher runs: an earlier one (its snapshot stale) stops at its next
+  // frame, so watchers never pile up (each grab is a full-canvas readback on the main thread,
+  // and a pile of them delayed the page's own frames) nor report against an old snapshot.
+  window.__cobevGen = 0;
   window.__cobevArm = (mask, minPixels) => {
+    const gen = ++window.__cobevGen;
     const src = sceneCanvas();
     const scale = 0.5;
     const w = Math.max(1, Math.floor(src.clientWidth * scale));
@@ -229,7 +234,7 @@ PROBE_JS = r"""
     window.__cobevLastChange = null;
     const armed = performance.now();
     const tick = (now) => {
-      if (performance.now() - armed > 15000) return;
+      if (gen !== window.__cobevGen || performance.now() - armed > 15000) return;
       const cur = grab(st);
       let n = 0;
       for (let i = 0; i < cur.length; i++) {

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import dataclasses
 import threading
+from collections import OrderedDict
 from dataclasses import replace
 
 import numpy as np
@@ -30,11 +31,13 @@ from cobev.scenarios.windows import Scenario, eligible_vehicles, make_scenario
 from cobev.sensing import seen_during
 from cobev_app.catalog import Catalog, ScenarioEntry
 from cobev_app.edits import EditsMixin
-from cobev_app.state import EditState, FrameView, Placed
+from cobev_app.state import EditState, FrameView
 
 #: Time offsets relative to frame0 the slider covers (observation and planning window).
 T_MIN, T_MAX = -29, 10
 MAX_COMM_CHOICES = 8
+#: Edited recordings a session keeps (least recently used dropped; one per placed prefix).
+RECORDINGS_KEPT = 24
 
 
 class Session(EditsMixin):
@@ -52,7 +55,7 @@ class Session(EditsMixin):
         self.undo_stack: list[EditState] = []
         self.redo_stack: list[EditState] = []
         self.t = 0
-        self._recordings: dict[tuple, tuple[tuple[Placed, ...], Recording]] = {}
+        self._recordings: OrderedDict[tuple, Recording] = OrderedDict()
         self._last_tag: str | None = None
 
     # ------------------------------------------------------------------ loading
@@ -108,20 +111,32 @@ class Session(EditsMixin):
     # ------------------------------------------------------------------ derived
     @property
     def recording(self) -> Recording:
-        """The base recording with the placed agents added (one object per edit state)."""
+        """The base recording with the placed agents added: one object per placement (the
+        same object again for an equal one: undo, redo, a drag back over a spot it left), so
+        every stage cached by recording (frame views, results, collisions) is reused."""
         placed = self.state.placed
-        key = tuple(id(p) for p in placed)
-        hit = self._recordings.get(key)
-        if hit is None or any(a is not b for a, b in zip(hit[0], placed, strict=True)):
-            rec = self.base
-            for p in placed:
-                rec = apply_augmentation(
-                    rec, p.augmentation(self.scenario0.ego_id, self.scenario0.frame0)
-                )
-            if len(self._recordings) > 16:
-                self._recordings.clear()
-            hit = self._recordings[key] = (placed, rec)
-        return hit[1]
+        sc = self.scenario0
+        # Keyed by what the augmentation reads, per prefix of the placed agents (they are
+        # applied in order): moving the last one (the user's occluder, after a twin's
+        # occluder and pedestrian) re-applies only that one.
+        keys, key = [], (sc.ego_id, int(sc.frame0))
+        for p in placed:
+            key = (*key, (p.kind, p.track_id, tuple(p.size), p.frames.tobytes(),
+                          p.poses.tobytes()))
+            keys.append(key)
+        rec, done = self.base, 0
+        for k in range(len(placed), 0, -1):
+            hit = self._recordings.get(keys[k - 1])
+            if hit is not None:
+                self._recordings.move_to_end(keys[k - 1])
+                rec, done = hit, k
+                break
+        for k in range(done, len(placed)):
+            rec = apply_augmentation(rec, placed[k].augmentation(sc.ego_id, sc.frame0))
+            self._recordings[keys[k]] = rec
+            while len(self._recordings) > RECORDINGS_KEPT:
+                self._recordings.popitem(last=False)
+        return rec
 
     @property
     def scenario(self) -> Scenario:

@@ -193,16 +193,22 @@ def composite_rgba(
         (image, (x0, y0, x1, y1)): the (h, w, 4) image, row 0 = north, and its world
         bounds; None when every pixel is transparent.
     """
+    # On the time-step path: the sampling runs on 1-D coordinates broadcast to the output
+    # (no meshgrids), gathers whole RGBA pixels as uint32, and blends only the pixels a raster
+    # covers (elsewhere "over" leaves the float32 sums exactly as they are).
     boxes = []
     for img, pose in zip(images, poses, strict=True):
-        rows, cols = np.nonzero(img[..., 3])
-        if len(rows) == 0:
+        opaque = img[..., 3] != 0
+        row_any, col_any = opaque.any(axis=1), opaque.any(axis=0)
+        if not row_any.any():
             continue
         h, w = img.shape[:2]
+        r0, r1 = int(np.argmax(row_any)), h - 1 - int(np.argmax(row_any[::-1]))
+        c0, c1 = int(np.argmax(col_any)), w - 1 - int(np.argmax(col_any[::-1]))
         px, py = size_m[1] / w, size_m[0] / h  # metres per pixel along agent x, y
         # Corners of the opaque pixels' box in the agent frame, then in the world.
-        lx = (np.array([cols.min(), cols.max() + 1]) - w / 2) * px
-        ly = (h / 2 - np.array([rows.max() + 1, rows.min()])) * py
+        lx = (np.array([c0, c1 + 1]) - w / 2) * px
+        ly = (h / 2 - np.array([r1 + 1, r0])) * py
         c, sn = np.cos(pose[2]), np.sin(pose[2])
         gx, gy = np.meshgrid(lx, ly)
         boxes.append(np.stack([pose[0] + c * gx - sn * gy, pose[1] + sn * gx + c * gy], -1))
@@ -216,25 +222,43 @@ def composite_rgba(
     hi = lo + n * res
     xs = lo[0] + (np.arange(n[0]) + 0.5) * res
     ys = hi[1] - (np.arange(n[1]) + 0.5) * res  # row 0 = north
-    X, Y = np.meshgrid(xs, ys)
-    rgb = np.zeros((n[1], n[0], 3), np.float32)  # premultiplied by alpha
-    alpha = np.zeros((n[1], n[0], 1), np.float32)
+    size = int(n[0]) * int(n[1])
+    acc = np.zeros((size, 4), np.float32)  # rgb premultiplied by alpha, then alpha
     for img, pose in zip(images, poses, strict=True):
         h, w = img.shape[:2]
         c, sn = np.cos(pose[2]), np.sin(pose[2])
-        dx, dy = X - pose[0], Y - pose[1]
-        col = np.floor((c * dx + sn * dy) / (size_m[1] / w) + w / 2).astype(np.int64)
-        row = np.floor(h / 2 - (-sn * dx + c * dy) / (size_m[0] / h)).astype(np.int64)
+        dx, dy = xs - pose[0], ys - pose[1]
+        u = np.add.outer(sn * dy, c * dx)  # (ny, nx): c dx + sn dy
+        u /= size_m[1] / w
+        u += w / 2
+        col = np.floor(u, out=u).astype(np.int64).ravel()
+        v = np.add.outer(c * dy, -sn * dx)  # -sn dx + c dy
+        v /= size_m[0] / h
+        np.subtract(h / 2, v, out=v)
+        row = np.floor(v, out=v).astype(np.int64).ravel()
         ok = (col >= 0) & (col < w) & (row >= 0) & (row < h)
-        src = np.zeros(X.shape + (4,), np.float32)
-        src[ok] = img[row[ok], col[ok]]
-        a = src[..., 3:4] / 255.0
-        rgb = src[..., :3] * a + rgb * (1 - a)
-        alpha = a + alpha * (1 - a)
-    out = np.zeros((n[1], n[0], 4), np.float32)
-    out[..., :3] = np.divide(rgb, alpha, out=np.zeros_like(rgb), where=alpha > 0)
-    out[..., 3:] = 255.0 * alpha
-    return np.round(out).clip(0, 255).astype(np.uint8), np.array([lo[0], lo[1], hi[0], hi[1]])
+        flat = np.ascontiguousarray(img, dtype=np.uint8).reshape(-1).view(np.uint32)
+        idx = row * w + col
+        idx[~ok] = 0
+        src = flat.take(idx)
+        src[~ok] = 0
+        hit = np.flatnonzero(src.view(np.uint8).reshape(-1, 4)[:, 3])
+        if len(hit) == 0:
+            continue
+        pix = src.take(hit).view(np.uint8).reshape(-1, 4).astype(np.float32)
+        a = pix[:, 3:4] / 255.0
+        cur = acc.take(hit, axis=0)
+        cur[:, :3] = pix[:, :3] * a + cur[:, :3] * (1 - a)
+        cur[:, 3:] = a + cur[:, 3:] * (1 - a)
+        acc[hit] = cur
+    covered = np.flatnonzero(acc[:, 3] > 0)
+    cov = acc.take(covered, axis=0)
+    cov[:, :3] /= cov[:, 3:]
+    cov[:, 3:] *= 255.0
+    flat_out = np.zeros((size, 4), np.uint8)
+    flat_out[covered] = np.round(cov).clip(0, 255).astype(np.uint8)
+    image = flat_out.reshape(int(n[1]), int(n[0]), 4)
+    return image, np.array([lo[0], lo[1], hi[0], hi[1]])
 
 
 def scalar_rgba(values: np.ndarray, vmin: float, vmax: float, alpha: int = 150) -> np.ndarray:

@@ -105,6 +105,9 @@ class SceneView:
                     self._follow(view.xy[list(view.agent_index).index(s.scenario0.ego)])
                 if what != "all":  # "all" framed the ego, which set the reset view too
                     self._put_reset_view(self._fit("ego"))
+        # Send the window now: viser otherwise holds a finished window up to a frame
+        # (1/60 s) before it sends it (nested in a caller's atomic block, the caller flushes).
+        self.client.flush()
         self.timings[what] = time.perf_counter() - t0
         if what != "frame":
             self._refresh_panels("result")

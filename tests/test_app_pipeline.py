@@ -104,6 +104,42 @@ def test_far_occluder_keeps_frames_and_result_equals_uncached(scenario, cnn_sett
     assert len(cache._data["obsframe"]) > n_before
 
 
+def test_session_recording_reapplies_only_what_moved(monkeypatch):
+    """Moving the last placed agent re-applies only it (the others' recording is reused), an
+    equal placement gives the same recording object back, and every one equals a recording
+    built from scratch."""
+    from test_app_scene import TEST_SETTINGS, ego_entry, road_catalog
+
+    from cobev_app import session as session_mod
+    from cobev_app.session import Session
+
+    cat = road_catalog()
+    s = Session(cat, TEST_SETTINGS)
+    s.load(ego_entry(cat))
+    s.add_occluder()
+    s.add_pedestrian()
+    first = s.recording
+    calls = []
+    real = session_mod.apply_augmentation
+    monkeypatch.setattr(session_mod, "apply_augmentation",
+                        lambda rec, aug: calls.append(aug) or real(rec, aug))
+    p = s.state.placed[1].pose_at(FRAME0)
+    s.move_placed(1, p[0] + 1.0, p[1], p[2])
+    moved = s.recording
+    assert len(calls) == 1 and calls[0].pedestrian_id == s.state.placed[1].track_id
+    assert s.undo() and s.recording is first and len(calls) == 1
+    assert s.redo() and s.recording is moved
+    # The same placement again, as new objects: the same recording.
+    s.state = s.state.__class__(**{**s.state.__dict__, "placed": tuple(
+        q.__class__(**q.__dict__) for q in s.state.placed)})
+    assert s.recording is moved and len(calls) == 1
+    ref = s.base
+    for q in s.state.placed:
+        ref = real(ref, q.augmentation(s.scenario0.ego_id, s.scenario0.frame0))
+    for field in ("track_ids", "frame_ids", "agent_index", "state", "length", "width"):
+        assert np.array_equal(getattr(moved, field), getattr(ref, field)), field
+
+
 def test_stage_cache_bounds_each_stage():
     c = pl.StageCache(limits={"forecast": 2})
     for i in range(5):
