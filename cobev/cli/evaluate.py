@@ -6,6 +6,7 @@ import argparse
 from pathlib import Path
 
 from cobev.cli.common import Staged, add_data_option, input_paths, open_root, prepare_out_dir
+from cobev.planning import TIE_RULES
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
@@ -42,7 +43,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                    help="std of the noise on the broadcast ego position, per axis (OpenCOOD: 0.2)")
     p.add_argument("--pose-noise-deg", type=float, default=None,
                    help="std of the yaw noise (default: equal to --pose-noise-m in degrees, OpenCOOD 0.2)")
-    p.add_argument("--tie-rule", choices=("seeded", "brake-first"), default="seeded",
+    p.add_argument("--tie-rule", choices=TIE_RULES, default="seeded",
                    help="order of equal fused scores: seeded (a random permutation per scenario, "
                         "the neutral default) or brake-first (the slowest candidate first)")
     p.add_argument("--latency-ms", type=float, default=0.0, metavar="T", help="age of supporters' data (OpenCOOD: 100)")
