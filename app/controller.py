@@ -130,9 +130,8 @@ class ClientApp(SceneView, LinkMixin):
         self.selected = None
         if self.panels is not None:
             self.panels.story.step = None
-        for g in self._gizmos.values():
-            g.remove()
-        self._gizmos.clear()
+        for i in list(self._gizmos):
+            self._drop_gizmo(i)
         self.redraw("all")
         self._refresh_panels("all")
         self.ready = True

@@ -52,18 +52,29 @@ def _grid_size_m(session) -> tuple[float, float]:
     return (grid.size[0] * grid.resolution_m, grid.size[1] * grid.resolution_m)
 
 
-def frame(layers, view, session, show: set[int] | None = None) -> None:
+def agent_colors(view) -> np.ndarray:
+    """(K, 3) uint8 box colours of the view's agents: by role, each supporter in its own."""
+    colors = np.array([ROLE_COLORS[r] for r in view.roles], dtype=np.uint8).reshape(-1, 3)
+    for i, a in enumerate(view.sensors[1:], start=1):
+        colors[view.agent_index == a] = sensor_color(i)
+    return colors
+
+
+def frame(
+    layers, view, session, show: set[int] | None = None, attached: frozenset[int] = frozenset()
+) -> None:
     """Boxes, rays and shadow masks at the view's frame (each re-sent only when it changed).
 
     ``show``: sensors whose rays and shadow are drawn (default: all of ``view.sensors``).
+    ``attached``: agents whose boxes are drawn under their gizmos instead (the added ones).
     """
     sensors = view.sensors
     show = set(sensors) if show is None else set(show)
-    if layers.changed("agents", view):
-        colors = np.array([ROLE_COLORS[r] for r in view.roles], dtype=np.uint8).reshape(-1, 3)
-        for i, a in enumerate(sensors[1:], start=1):  # each supporter in its own colour
-            colors[view.agent_index == a] = sensor_color(i)
-        layers.draw_agents(view.xy, view.yaw, view.length, view.width, colors, view.unseen)
+    if layers.changed("agents", (view, attached)):
+        mask = np.isin(view.agent_index, sorted(attached))
+        layers.draw_agents(
+            view.xy, view.yaw, view.length, view.width, agent_colors(view), view.unseen, mask
+        )
     if not layers.changed("sensors", (view, frozenset(show))):
         return
     rng = session.base_settings.sim.lidar.range_m

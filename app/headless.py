@@ -214,12 +214,13 @@ PROBE_JS = r"""
     st.ctx.drawImage(st.src, 0, 0, st.w, st.h);
     return new Uint32Array(st.ctx.getImageData(0, 0, st.w, st.h).data.buffer.slice(0));
   };
-  // mask: null, or [cx, cy, r] in CSS pixels: changes inside the disc are ignored.
+  // mask: null, or [cx, cy, r] in CSS pixels: changes inside the disc are ignored. mask2 (or
+  // null): a second, larger disc, watched in the same frames (__cobevChanged2).
   // Only the latest armed watcher runs: an earlier one (its snapshot stale) stops at its next
   // frame, so watchers never pile up (each grab is a full-canvas readback on the main thread,
   // and a pile of them delayed the page's own frames) nor report against an old snapshot.
   window.__cobevGen = 0;
-  window.__cobevArm = (mask, minPixels) => {
+  window.__cobevArm = (mask, minPixels, mask2) => {
     const gen = ++window.__cobevGen;
     const src = sceneCanvas();
     const scale = 0.5;
@@ -230,23 +231,31 @@ PROBE_JS = r"""
     const st = { src, w, h, ctx: c.getContext("2d", { willReadFrequently: true }) };
     const base = grab(st);
     const m = mask ? mask.map((v) => v * scale) : null;
+    const m2 = mask2 ? mask2.map((v) => v * scale) : null;
+    const inside = (d, x, y) => d && (x - d[0]) ** 2 + (y - d[1]) ** 2 < d[2] ** 2;
     window.__cobevChanged = null;
+    window.__cobevChanged2 = null;
     window.__cobevLastChange = null;
     const armed = performance.now();
-    const tick = (now) => {
+    const tick = () => {
       if (gen !== window.__cobevGen || performance.now() - armed > 15000) return;
       const cur = grab(st);
-      let n = 0;
+      let n = 0, n2 = 0;
       for (let i = 0; i < cur.length; i++) {
         if (cur[i] === base[i]) continue;
-        if (m) { const x = i % w, y = (i / w) | 0; if ((x - m[0]) ** 2 + (y - m[1]) ** 2 < m[2] ** 2) continue; }
-        n++;
+        const x = i % w, y = (i / w) | 0;
+        if (!inside(m, x, y)) n++;
+        if (m2 && !inside(m2, x, y)) n2++;
       }
+      const now = performance.now();
       if (n >= (minPixels || 20)) {
-        if (window.__cobevChanged === null) window.__cobevChanged = performance.now();
-        window.__cobevLastChange = performance.now();
+        if (window.__cobevChanged === null) window.__cobevChanged = now;
+        window.__cobevLastChange = now;
       }
-      if (window.__cobevChanged === null || performance.now() - window.__cobevChanged < 3000)
+      if (m2 && n2 >= (minPixels || 20) && window.__cobevChanged2 === null)
+        window.__cobevChanged2 = now;
+      const waiting = window.__cobevChanged === null || (m2 && window.__cobevChanged2 === null);
+      if (waiting || now - window.__cobevChanged < 3000)
         requestAnimationFrame(tick);
     };
     requestAnimationFrame(tick);
@@ -279,19 +288,26 @@ def launch_chromium(playwright, width: int = 1400, height: int = 900):
     return browser, page
 
 
-def first_changed_pixels(page, act, mask=None, timeout_s: float = 15.0) -> dict:
+def first_changed_pixels(page, act, mask=None, timeout_s: float = 15.0, mask2=None) -> dict:
     """Arm the pixel watcher, run ``act()`` (a real input through playwright), and return the
     milliseconds from the input event to the first frame with changed pixels (``pixels_ms``)
     and to the last change seen within 1 s of it (``settled_ms``). ``mask``: [x, y, r] CSS
-    pixels whose changes are ignored (a gizmo the browser moves by itself)."""
-    page.evaluate("([m]) => window.__cobevArm(m, 20)", [mask])
+    pixels whose changes are ignored (a gizmo the browser moves by itself); ``mask2``: a
+    second disc, watched in the same frames: ``pixels2_ms`` is the first change outside it."""
+    page.evaluate("([m, m2]) => window.__cobevArm(m, 20, m2)", [mask, mask2])
     act()
-    page.wait_for_function("() => window.__cobevChanged !== null", timeout=timeout_s * 1000)
+    done = "window.__cobevChanged !== null" + (" && window.__cobevChanged2 !== null" if mask2
+                                                else "")
+    page.wait_for_function(f"() => {done}", timeout=timeout_s * 1000)
     time.sleep(1.0)
-    t_in, t_px, t_last = page.evaluate(
-        "() => [window.__cobevInput, window.__cobevChanged, window.__cobevLastChange]"
+    t_in, t_px, t_last, t_px2 = page.evaluate(
+        "() => [window.__cobevInput, window.__cobevChanged, window.__cobevLastChange,"
+        " window.__cobevChanged2]"
     )
-    return {"pixels_ms": t_px - t_in, "settled_ms": t_last - t_in}
+    out = {"pixels_ms": t_px - t_in, "settled_ms": t_last - t_in}
+    if mask2 is not None:
+        out["pixels2_ms"] = t_px2 - t_in
+    return out
 
 
 def wait_still(page, quiet_s: float = 0.8, timeout_s: float = 20.0) -> None:

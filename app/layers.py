@@ -4,6 +4,9 @@ Everything here is drawing only (colours and helpers live in :mod:`cobev_app.sty
 coordinates (values near 1000 m) are shifted by an ``origin`` before they reach viser, so
 float32/float16 buffers keep centimetre precision. A :class:`Layers` object owns the nodes of one
 client's scene; ``draw_*`` methods replace a layer's node (same name) and keep its visibility.
+Where the browser fills the most (rays, boxes, candidates, shadow and forecast cells) the nodes
+are unlit GLBs (:mod:`cobev_app.glb`: a software-WebGL frame went from about 180 to 80-130 ms
+on the opening scene).
 """
 
 from __future__ import annotations
@@ -13,13 +16,13 @@ from collections.abc import Sequence
 import numpy as np
 import viser
 
+from cobev.geometry import box_corners
+from cobev_app.glb import quads_glb, raster_glb, ribbon_quads, segments_glb
 from cobev_app.style import (  # noqa: F401 - re-exported for cobev_app.draw, cobev_app.panels and the tests
     BOX_HEIGHT_M,
     CHOSEN_COLOR,
     COLLIDE_COLOR,
     COMM_PALETTE,
-    CUBE_F,
-    CUBE_V,
     DEFAULT_HIDDEN,
     DEFAULT_LANE,
     LANE_STYLE,
@@ -45,6 +48,9 @@ from cobev_app.style import (  # noqa: F401 - re-exported for cobev_app.draw, co
 #: Lane boundaries are simplified to within this (the thinnest line is 5 cm wide): fewer
 #: segments, each one line instance the browser draws every frame.
 MAP_SIMPLIFY_M = 0.02
+#: Raster layers drawn as flat-coloured cell rectangles (``cobev_app.glb``: one unlit,
+#: single-sided pass); the others (the SDF's continuous scale) as images.
+CELL_LAYERS = ("shadow", "forecast")
 
 
 def _tile(color, n: int) -> np.ndarray:
@@ -71,6 +77,18 @@ class Layers:
         self.visible = {name: name not in DEFAULT_HIDDEN for name in LAYERS}
         self.handles: dict[str, viser.SceneNodeHandle] = {}
         self._keys: dict[str, object] = {}
+        #: What each raster node shows: (RGBA image, row 0 = the raster's +y; (3,) scene pose
+        #: of its centre; (height, width) in metres), whether drawn as cells or as an image.
+        self.rasters: dict[str, tuple[np.ndarray, np.ndarray, tuple[float, float]]] = {}
+        self._empty: set[str] = set()  # GLB nodes with nothing to draw (kept, hidden)
+        #: Nodes whose layer is not their name's first part (children of other nodes).
+        self._layer_of: dict[str, str] = {}
+        #: The camera's scale at the ground, pixels per metre (ribbon widths follow it).
+        self.px_per_m = LINE_PX_PER_M
+
+    def layer_of(self, name: str) -> str:
+        """The layer a node belongs to: its name's first part unless attached elsewhere."""
+        return self._layer_of.get(name, name.split("/")[1])
 
     def changed(self, layer: str, key: object) -> bool:
         """True (and remember ``key``) unless ``layer`` was last drawn from the same ``key``."""
@@ -85,7 +103,50 @@ class Layers:
 
     def _clear(self, prefix: str) -> None:
         for name in [n for n in self.handles if n.startswith(prefix)]:
-            self.handles.pop(name).remove()
+            self.forget(name).remove()
+
+    def forget(self, name: str):
+        """Stop tracking node ``name``; returns its handle (the caller removes it, or its
+        parent's removal does)."""
+        self.rasters.pop(name, None)
+        self._empty.discard(name)
+        self._layer_of.pop(name, None)
+        return self.handles.pop(name)
+
+    def attach(self, name: str, layer: str, data: bytes | None) -> None:
+        """A GLB node ``name`` (a child of a node outside the layers, e.g. a gizmo: it moves
+        with its parent in the browser) shown and hidden with ``layer``."""
+        self._layer_of[name] = layer
+        self._glb(name, data)
+
+    def _glb(self, name: str, data: bytes | None, position=(0.0, 0.0, 0.0), wxyz=(1, 0, 0, 0)):
+        """One GLB node (``cobev_app.glb``), its data replaced in place when it exists (the
+        browser keeps the node: no flicker, the parse needs no image decode); hidden when
+        ``data`` is None."""
+        layer = self.layer_of(name)
+        handle = self.handles.get(name)
+        visible = self.visible[layer] and data is not None
+        if data is None:
+            self._empty.add(name)
+        else:
+            self._empty.discard(name)
+        if handle is None:
+            if data is None:
+                return
+            handle = self.scene.add_glb(
+                name, data, position=tuple(position), wxyz=tuple(wxyz),
+                cast_shadow=False, receive_shadow=False, visible=visible,
+            )
+            self._put(name, handle)
+            return
+        if data is not None and handle.glb_data != data:
+            handle.glb_data = data
+        if not np.allclose(handle.position, position, atol=1e-4):
+            handle.position = tuple(position)
+        if not np.allclose(handle.wxyz, wxyz, atol=1e-7):
+            handle.wxyz = tuple(wxyz)
+        if handle.visible != visible:
+            handle.visible = visible
 
     def set_visible(self, layer: str, visible: bool) -> None:
         """Show or hide every node of ``layer``."""
@@ -93,8 +154,9 @@ class Layers:
             raise KeyError(f"unknown layer {layer!r}; layers: {', '.join(LAYERS)}")
         self.visible[layer] = bool(visible)
         for name, handle in self.handles.items():
-            if name.split("/")[1] == layer:
-                handle.visible = bool(visible)
+            if self.layer_of(name) == layer:
+                # A GLB node without data (nothing to draw) stays hidden.
+                handle.visible = bool(visible) and name not in self._empty
 
     def local(self, xy: np.ndarray) -> np.ndarray:
         """World (..., 2) -> scene coordinates (..., 2)."""
@@ -167,54 +229,37 @@ class Layers:
                 f"/map/{node}", np.concatenate(segs), np.concatenate(cols), max(thicks)
             )
 
-    def draw_agents(self, xy, yaw, length, width, colors: np.ndarray, unseen: np.ndarray) -> None:
-        """Agent boxes (one batched mesh), their outlines, and unseen agents ringed.
+    def draw_agents(
+        self, xy, yaw, length, width, colors: np.ndarray, unseen: np.ndarray, attached=None
+    ) -> None:
+        """Agent boxes (flat tops, one node), their outlines, and unseen agents ringed.
 
         Args:
             xy, yaw, length, width: (K, 2), (K,), (K,), (K,) world-frame boxes.
             colors: (K, 3) uint8 role colours.
             unseen: (K,) bool, agents the ego never saw during the observation window.
+            attached: (K,) bool, boxes drawn elsewhere (under their gizmo, :meth:`attach`),
+                or None.
         """
         xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
         k = len(xy)
-        if k:
-            pos = np.zeros((k, 3), np.float32)
-            pos[:, :2] = self.local(xy)
-            scales = np.stack([length, width, np.full(k, BOX_HEIGHT_M)], -1).astype(np.float32)
-            wxyz = yaw_wxyz(yaw).astype(np.float32)
-            cols = np.asarray(colors, np.uint8)
-            handle = self.handles.get("/agents/boxes")
-            if handle is not None and len(handle.batched_positions) == k:
-                # Same agents present: update the instances in place (a time step).
-                for prop, value in (
-                    ("batched_positions", pos),
-                    ("batched_wxyzs", wxyz),
-                    ("batched_scales", scales),
-                    ("batched_colors", cols),
-                ):
-                    if not np.array_equal(getattr(handle, prop), value):
-                        setattr(handle, prop, value)
-                handle.visible = self.visible["agents"]
-            else:
-                if handle is not None:
-                    handle.remove()
-                handle = self.scene.add_batched_meshes_simple(
-                    "/agents/boxes",
-                    CUBE_V,
-                    CUBE_F,
-                    wxyz,
-                    pos,
-                    batched_scales=scales,
-                    batched_colors=cols,
-                    flat_shading=True,
-                    cast_shadow=False,
-                    receive_shadow=False,
-                    lod="off",
-                    visible=self.visible["agents"],
-                )
-                self._put("/agents/boxes", handle)
-        elif "/agents/boxes" in self.handles:
-            self.handles["/agents/boxes"].visible = False
+        # Flat unlit tops (one GLB node): the view is top-down, and the colours land exactly
+        # (a lit box's top is shaded by the environment map, and costs the physically based
+        # shader per pixel).
+        #: The boxes last drawn: world centres, headings, lengths, widths, (K, 3) colours.
+        self.boxes = (xy, np.asarray(yaw, float).reshape(-1), np.asarray(length, float).reshape(-1),
+                      np.asarray(width, float).reshape(-1), np.asarray(colors, np.uint8).reshape(-1, 3))
+        own = np.ones(k, bool) if attached is None else ~np.asarray(attached, bool).reshape(-1)
+        data = None
+        if own.any():
+            corners = box_corners(
+                self.local(xy[own]), np.asarray(yaw, float).reshape(-1)[own],
+                np.asarray(length, float).reshape(-1)[own],
+                np.asarray(width, float).reshape(-1)[own],
+            )
+            tops = np.concatenate([corners, np.full(corners.shape[:2] + (1,), BOX_HEIGHT_M)], -1)
+            data = quads_glb(tops, np.asarray(colors, np.uint8).reshape(-1, 3)[own])
+        self._glb("/agents/boxes", data)
         outline = box_outline_segments(xy, yaw, length, width) if k else np.zeros((0, 5, 2, 2))
         seg_colors = np.repeat((np.asarray(colors, np.float64) * 0.55).astype(np.uint8), 5, axis=0)
         self._segments(
@@ -268,7 +313,12 @@ class Layers:
             if segments
             else np.zeros((0, 3), np.uint8)
         )
-        self._segments("/rays/all", segs, cols, 0.05)
+        # One-pixel GL lines (a GLB line primitive): a screen-space line's quad and fragment
+        # shader cost several times as much per pixel, for the same one-pixel ray.
+        data = None
+        if len(segs):
+            data = segments_glb(lift(self.local(segs), Z["rays"]), cols)
+        self._glb("/rays/all", data)
 
     def draw_rasters(
         self,
@@ -277,7 +327,9 @@ class Layers:
         poses: Sequence[np.ndarray],
         size_m: tuple[float, float],
     ) -> None:
-        """Agent-centred RGBA rasters placed at their grid poses (one image node each).
+        """Agent-centred RGBA rasters placed at their grid poses, one node each: the cell
+        rectangles of a :data:`CELL_LAYERS` raster as flat-coloured quads (``cobev_app.glb``),
+        any other raster as an image.
 
         Args:
             layer: "shadow", "forecast" or "sdf".
@@ -287,20 +339,32 @@ class Layers:
         """
         keep = {f"/{layer}/{i}" for i in range(len(images))}
         for name in [n for n in self.handles if n.startswith(f"/{layer}/") and n not in keep]:
-            self.handles.pop(name).remove()
+            self.forget(name).remove()
         for i, (img, pose) in enumerate(zip(images, poses, strict=True)):
-            # viser draws an image's row 0 at the node's local -y (image rows grow downwards,
-            # seen from above): flipped, the raster's row 0 lands at the agent's +y.
-            img = np.ascontiguousarray(np.asarray(img)[::-1])
+            img = np.ascontiguousarray(np.asarray(img, dtype=np.uint8))
             pos = np.zeros(3)
             pos[:2] = self.local(np.asarray(pose[:2]))
             pos[2] = Z[layer] - 0.005 * i
             name = f"/{layer}/{i}"
             wxyz = yaw_wxyz(float(pose[2]))
+            last = self.rasters.get(name)
+            self.rasters[name] = (img, pos, (float(size_m[0]), float(size_m[1])))
+            if layer in CELL_LAYERS:
+                same = last is not None and last[2] == self.rasters[name][2] and (
+                    np.array_equal(last[0], img)
+                )
+                data = self.handles[name].glb_data if same and name in self.handles else (
+                    raster_glb(img, size_m[1], size_m[0])
+                )
+                self._glb(name, data, pos, wxyz)
+                continue
+            # viser draws an image's row 0 at the node's local -y (image rows grow downwards,
+            # seen from above): flipped, the raster's row 0 lands at the agent's +y.
+            flipped = np.ascontiguousarray(img[::-1])
             handle = self.handles.get(name)
             if handle is not None:  # one textured quad per raster, its texture replaced
-                if not np.array_equal(handle.image, img):
-                    handle.image = img
+                if not np.array_equal(handle.image, flipped):
+                    handle.image = flipped
                 if handle.render_width != size_m[1]:
                     handle.render_width = size_m[1]
                 if handle.render_height != size_m[0]:
@@ -314,7 +378,7 @@ class Layers:
                 continue
             handle = self.scene.add_image(
                 name,
-                img,
+                flipped,
                 render_width=size_m[1],
                 render_height=size_m[0],
                 format="png",
@@ -334,7 +398,7 @@ class Layers:
         size_m: tuple[float, float],
     ) -> None:
         """Several agent-centred rasters of one layer (the shadows of the ego and its linked
-        supporters, their forecasts) as one north-up image node, cropped to what is not
+        supporters, their forecasts) as one north-up raster node, cropped to what is not
         transparent (``style.composite_rgba``; arguments as :meth:`draw_rasters`). A single
         raster is drawn as it is (no resampling)."""
         if len(images) == 1:
@@ -359,9 +423,9 @@ class Layers:
     ) -> None:
         """The ego's trajectory candidates: all coloured by fused score (rank: red = worst,
         green = best), the top-k drawn on top with a dark outline, the chosen one thick blue,
-        and a red X at the end of every candidate that collides (ground truth). Three nodes:
-        ``/candidates/all`` (every candidate and the X's), ``/candidates/topk`` and
-        ``/candidates/chosen`` (the top-k's outline and the chosen plan).
+        and a red X at the end of every candidate that collides (ground truth). One node,
+        ``/candidates/all``: flat ribbons as wide as the nominal thicknesses in pixels at the
+        camera's scale (:meth:`set_px_per_m`).
 
         Args:
             poses_world: (N, T, 3) world-frame candidate poses at the planning steps.
@@ -381,25 +445,49 @@ class Layers:
         colors = score_colors(scores)
         hit = np.asarray(colliding, bool)
         cross = cross_segments(pts[hit, -1], 0.35)
-        # Three nodes: every candidate with the X's (one width), the top-k in their colours,
-        # and the top-k's dark outline with the chosen plan over it (depth keeps the order:
-        # outline < top-k < chosen < X's).
-        self._segments3(
-            "/candidates/all",
-            [_at(segs.reshape(-1, 2, 2), 0.0), _at(cross, 0.15)],
-            [np.repeat(colors, t, axis=0), _tile(COLLIDE_COLOR, len(cross))],
-            0.12,
-        )
         top = np.asarray(topk, dtype=int)
         top_segs = segs[top].reshape(-1, 2, 2) if len(top) else np.zeros((0, 2, 2))
-        self._segments("/candidates/topk", top_segs, np.repeat(colors[top], t, axis=0), 0.18, 0.08)
         best = segs[[chosen]].reshape(-1, 2, 2) if chosen is not None else np.zeros((0, 2, 2))
-        self._segments3(
-            "/candidates/chosen",
-            [_at(top_segs, 0.05), _at(best, 0.12)],
-            [_tile(TOPK_COLOR, len(top_segs)), _tile(CHOSEN_COLOR, len(best))],
-            0.38,
-        )
+        # One node of flat ribbons (``cobev_app.glb``: a screen-space line costs several times
+        # as much per segment), depth keeping the order: every candidate < the top-k's dark
+        # outline < the top-k in their colours < the chosen plan < the X's. Widths are the
+        # nominal thicknesses in pixels at the camera's current scale (``px_per_m``).
+        parts = [
+            (segs.reshape(-1, 2, 2), 0.0, np.repeat(colors, t, axis=0), 0.12),
+            (top_segs, 0.05, _tile(TOPK_COLOR, len(top_segs)), 0.38),
+            (top_segs, 0.08, np.repeat(colors[top], t, axis=0), 0.18),
+            (best, 0.12, _tile(CHOSEN_COLOR, len(best)), 0.38),
+            (cross, 0.15, _tile(COLLIDE_COLOR, len(cross)), 0.12),
+        ]
+        self._candidates = parts
+        self._draw_candidates()
+
+    def _draw_candidates(self) -> None:
+        parts = getattr(self, "_candidates", None)
+        if parts is None:
+            return
+        scale = LINE_PX_PER_M / self.px_per_m  # metres per nominal metre of thickness
+        quads, cols = [], []
+        for segs, dz, colors, thickness in parts:
+            if len(segs):
+                lifted = lift(self.local(segs), Z["candidates"] + dz)
+                quads.append(ribbon_quads(lifted, thickness * scale))
+                cols.append(np.asarray(colors, np.uint8).reshape(-1, 3))
+        data = quads_glb(np.concatenate(quads), np.concatenate(cols)) if quads else None
+        self._drawn_px_per_m = self.px_per_m
+        self._glb("/candidates/all", data)
+
+    def set_px_per_m(self, px_per_m: float, tolerance: float = 1.3) -> bool:
+        """The camera's scale at the ground (pixels per metre): ribbon widths follow it once it
+        moved by more than ``tolerance`` times since they were drawn; True when redrawn."""
+        if not np.isfinite(px_per_m) or px_per_m <= 0:
+            return False
+        self.px_per_m = float(px_per_m)
+        drawn = getattr(self, "_drawn_px_per_m", None)
+        if drawn is None or max(drawn / px_per_m, px_per_m / drawn) <= tolerance:
+            return False
+        self._draw_candidates()
+        return True
 
     def draw_links(self, segments: np.ndarray, colors) -> None:
         """Communication links: (L, 2, 2) world segments ego -> supporter, in its colour."""

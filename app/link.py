@@ -129,9 +129,8 @@ class LinkMixin:
             check_names(link)
             state = EditState(comm, link.mode, link.selection, link.extraction, link.placed)
             s.restore(state, link.t)
-            for g in self._gizmos.values():
-                g.remove()
-            self._gizmos.clear()
+            for i in list(self._gizmos):
+                self._drop_gizmo(i)
             self.redraw("result")
             self.redraw("frame")
             self._refresh_panels("all")

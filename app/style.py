@@ -181,8 +181,8 @@ def composite_rgba(
     images: list[np.ndarray], poses: list[np.ndarray], size_m: tuple[float, float]
 ) -> tuple[np.ndarray, np.ndarray] | None:
     """Several agent-centred RGBA rasters as one north-up image ("over", later on top),
-    cropped to the cells that are not fully transparent: one textured quad for the browser
-    to fill instead of one (two passes: double-sided, transparent) per raster.
+    cropped to the cells that are not fully transparent: one node for the browser to fill
+    instead of one per raster (overlaps filled once).
 
     Args:
         images: (H, W, 4) uint8 each, row 0 = the agent's +y (docs/conventions.md).

@@ -13,8 +13,10 @@ import numpy as np
 import viser
 from viser import _messages
 
+from cobev.geometry import box_corners
 from cobev_app import draw
 from cobev_app.camera import TopDown, Viewport, fit_top_down
+from cobev_app.glb import quads_glb
 from cobev_app.layers import BOX_HEIGHT_M, Layers, yaw_wxyz
 
 log = logging.getLogger("cobev.app")
@@ -92,12 +94,13 @@ class SceneView:
             with self.client.atomic():
                 if what == "all" or self.layers is None:
                     self._reset_layers()
-                draw.frame(self.layers, view, s, show)
+                draw.frame(self.layers, view, s, show, self._attached(view))
                 draw.result(self.layers, result, s, view.t)
                 draw.links(self.layers, view, result)
                 draw.labels(self.layers, view, result, s, getattr(self, "selected", None))
                 if what != "frame":
                     self._sync_gizmos()
+                self._sync_gizmo_boxes(view)
                 if what == "all":
                     self._follow_xy = None
                     self.frame_camera("ego")
@@ -234,7 +237,8 @@ class SceneView:
 
     def _on_camera(self, camera) -> None:
         """A camera report from the browser: the user moved the view unless it is the echo of
-        the pose last sent."""
+        the pose last sent; the candidates' ribbons keep their width in pixels."""
+        self._rescale_ribbons(camera)
         sent = getattr(self, "_cam_sent", None)
         if sent is None:
             return
@@ -246,6 +250,22 @@ class SceneView:
         )
         if moved:
             self.user_camera = True
+
+    def _rescale_ribbons(self, camera) -> None:
+        """Tell the layers the camera's scale at the ground (pixels per metre at the look-at
+        distance); they redraw the ribbons when it moved enough (``Layers.set_px_per_m``)."""
+        layers = self.layers
+        try:
+            dist = float(np.linalg.norm(np.asarray(camera.position) - np.asarray(camera.look_at)))
+            px = float(camera.image_height) / (2.0 * dist * np.tan(float(camera.fov) / 2.0))
+        except (AssertionError, AttributeError, TypeError, ValueError, ZeroDivisionError):
+            return
+        if layers is None or not np.isfinite(px):
+            return
+        with self.session.lock, self.client.atomic():
+            changed = layers is self.layers and layers.set_px_per_m(px)
+        if changed:
+            self.client.flush()
 
     def _follow(self, ego_xy) -> None:
         """Keep the ego where it is on screen: move the camera by the ego's displacement
@@ -265,12 +285,50 @@ class SceneView:
         c.look_at = tuple(look)
         self._cam_sent = (pos, look, time.monotonic())
 
+    def _attached(self, view) -> frozenset[int]:
+        """Agent indices of the placed agents in the view (each gets a gizmo in this redraw,
+        ``_sync_gizmos``, and its box rides on it)."""
+        n0 = self.session.base.num_agents
+        placed = range(n0, n0 + len(self.session.state.placed))
+        return frozenset(placed) & frozenset(view.agent_index.tolist())
+
+    def _sync_gizmo_boxes(self, view) -> None:
+        """Each placed agent's box at the view's time as a child of its gizmo, in the
+        gizmo's frame: during a drag the browser moves it with the gizmo in the same frame,
+        before the server has redrawn anything (the track moves rigidly with its frame0
+        pose, ``Placed.moved``, so the box lands where the server will put it)."""
+        s, layers = self.session, self.layers
+        colors = draw.agent_colors(view)
+        where = {int(a): k for k, a in enumerate(view.agent_index)}
+        for i, g in self._gizmos.items():
+            k = where.get(s.base.num_agents + i)
+            data = None
+            if k is not None:
+                p0 = self.layers.local(s.state.placed[i].pose_at(s.scenario0.frame0)[:2])
+                yaw0 = s.state.placed[i].pose_at(s.scenario0.frame0)[2]
+                c, sn = np.cos(yaw0), np.sin(yaw0)
+                d = layers.local(view.xy[k]) - p0
+                rel = np.array([c * d[0] + sn * d[1], -sn * d[0] + c * d[1]])
+                corners = box_corners(rel, np.array(view.yaw[k] - yaw0), view.length[k],
+                                      view.width[k])
+                z = BOX_HEIGHT_M - float(g.position[2])  # the boxes' top, in the gizmo frame
+                tops = np.concatenate([corners, np.full((4, 1), z)], axis=-1)[None]
+                data = quads_glb(tops, colors[k : k + 1])
+            layers.attach(f"{g.name}/box", "agents", data)
+
+    def _drop_gizmo(self, i: int) -> None:
+        """Remove placed agent ``i``'s gizmo and the box riding on it."""
+        g = self._gizmos.pop(i)
+        if self.layers is not None and f"{g.name}/box" in self.layers.handles:
+            self.layers.forget(f"{g.name}/box").remove()
+        g.remove()
+
     def _sync_gizmos(self) -> None:
         """One transform control per placed agent, at its frame0 pose."""
         s = self.session
         placed = s.state.placed
         for i in [i for i in self._gizmos if i >= len(placed)]:
-            self._gizmos.pop(i).remove()
+            self._drop_gizmo(i)
         for i, p in enumerate(placed):
             pose = p.pose_at(s.scenario0.frame0)
             pos = np.zeros(3)

@@ -11,8 +11,11 @@ switch: no adaptive resolution changing pixels by itself; the full-resolution co
 Measured through the GUI itself, like a user: fusion-mode switch (dropdown, ego only <->
 uncertainty-aware, whose plans differ in the opening scenario), communicator toggle (checkbox),
 one time step (the K hotkey), and a drag of an added occluder's gizmo (mouse down on its x
-arrow, moves of about 1 m; changes within the gizmo's own disc are ignored, since the browser
-moves the gizmo by itself; what counts is the server's redraw: box, shadow, candidates). Beside
+arrow, moves of about 1 m). Two figures per move, from the same frames: ``drag move``, the
+first change outside the gizmo's own disc (the browser moves the gizmo, and the occluder's box
+that rides on it, by itself: this is the box following the mouse), and ``drag redraw``, the
+first change outside a disc that also covers the box where it was and where it goes (the
+server's redraw: shadow, candidates, outlines). Beside
 each: the server-side redraw time of the same action (``ClientApp.timings``) and the 1-minute
 load average. Every action is measured on the opening scenario, except the toggle when the
 opening has no communicator to switch (an augmented twin without supporters): then the user
@@ -200,6 +203,12 @@ def drags(page, app, repeats: int) -> list[dict]:
     ex, ey = project(page, pos + axis)
     step_px = np.array([ex - cx, ey - cy])  # one metre along the arrow
     radius = float(np.hypot(ax - cx, ay - cy)) / 0.7 * 1.2
+    # The occluder's box rides on the gizmo (the browser moves it in the gizmo's own frame):
+    # a disc over the box where it was and where it goes leaves only the server's redraw.
+    px_per_m = float(np.hypot(*step_px))
+    size = np.asarray(app.session.state.placed[0].size, float)
+    box_radius = (0.5 * float(np.hypot(size[0], size[1])) + 1.0 + 0.5) * px_per_m
+    radius2 = max(radius, box_radius)
     page.mouse.move(ax, ay)
     page.mouse.down()
     rows = []
@@ -209,12 +218,14 @@ def drags(page, app, repeats: int) -> list[dict]:
             sign = 1.0 if (k // 4) % 2 == 0 else -1.0
             x, y = x + sign * step_px[0], y + sign * step_px[1]
             before = app.session.state.placed[0].pose_at(app.session.scenario0.frame0).copy()
-            mask = [float(x - (ax - cx)), float(y - (ay - cy)), radius]  # the gizmo's disc
+            centre = [float(x - (ax - cx)), float(y - (ay - cy))]
+            mask = [*centre, radius]  # the gizmo's disc
 
             def move(x=x, y=y):
                 page.mouse.move(x, y, steps=1)
 
-            r = first_changed_pixels(page, move, mask=mask, timeout_s=5.0)
+            r = first_changed_pixels(page, move, mask=mask, timeout_s=5.0,
+                                     mask2=[*centre, radius2])
             after = app.session.state.placed[0].pose_at(app.session.scenario0.frame0)
             assert not np.allclose(before, after), "the drag did not move the occluder"
             r["server_ms"] = 1000 * app.timings.get("result", float("nan"))
@@ -270,6 +281,12 @@ def main() -> int:
                     out["results"][name] = {"summary": summary(rows), "rows": rows,
                                             "scenario": rows[0]["scenario"]}
                     print(name, out["results"][name]["summary"], flush=True)
+                    if name == "drag_move":  # the same moves: the server's redraw on screen
+                        out["results"]["drag_redraw"] = {
+                            "summary": summary(rows, "pixels2_ms"),
+                            "scenario": rows[0]["scenario"],
+                        }
+                        print("drag_redraw", out["results"]["drag_redraw"]["summary"])
                 out["errors"] = list(app.errors)
             finally:
                 browser.close()

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import io
 import json
+import time
 import zipfile
 
 import numpy as np
@@ -56,8 +57,6 @@ def test_scene_has_one_node_per_layer(client_app):
         "/forecast/0",
         "/sdf/0",
         "/candidates/all",
-        "/candidates/topk",
-        "/candidates/chosen",
         "/labels/0",
     ):
         assert node in names
@@ -157,8 +156,12 @@ def test_gizmo_drag_message_moves_the_occluder(client_app):
     pos = np.asarray(app._gizmos[0].position) + [2.0, 0.0, 0.0]
     yaw = 0.3
     t = c.drag(gizmo.name, pos, (np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)), gizmo.owner)
-    c.node_received("/agents/boxes", t)  # the moved occluder's box, updated in place
+    c.node_received("/agents/outline", t)  # the moved occluder's outline, updated in place
     after = app.session.state.placed[0].pose_at(FRAME0)
+    # Its box rides on the gizmo (the browser moved it already): a rigid move re-sends none.
+    assert "/edit/gizmo_0/box" in app.layers.handles
+    time.sleep(0.3)
+    assert not [r for r in c.received if r.time >= t and r.name == "/edit/gizmo_0/box"]
     assert after[0] == pytest.approx(before[0] + 2.0, abs=1e-3)
     assert after[2] == pytest.approx(yaw, abs=1e-3)
 

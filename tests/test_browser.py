@@ -164,7 +164,7 @@ def assert_ego_framed(page, app) -> None:
     control = page.get_by_role("tab", name="Scenario").bounding_box()
     assert pts[:, 1].min() > story["y"] + story["height"], (pts, story)
     assert pts[:, 0].max() < control["x"], (pts, control)
-    # The ego's box is red (ROLE_COLORS["ego"], lit): red well above green and blue (the
+    # The ego's box is red (ROLE_COLORS["ego"], unlit): red well above green and blue (the
     # background, lanes and shadows are white or grey); candidates and labels cover some.
     red = (rgb[:, 0] > 150) & (rgb[:, 0] - rgb[:, 1] > 30) & (rgb[:, 0] - rgb[:, 2] > 30)
     assert red.sum() >= 4, rgb
@@ -206,8 +206,9 @@ def test_legend_on_the_canvas_names_every_colour(demo):
 
 def test_shadow_raster_is_drawn_where_the_cells_are(demo):
     """The shadow layer alone on the canvas: a pixel is tinted exactly where the raster (row 0 =
-    its +y: north for a composite, ``cobev_app.style.composite_rgba``) has a shadow cell (viser
-    draws an image's row 0 at -y: unflipped, every raster was mirrored)."""
+    its +y: north for a composite, ``cobev_app.style.composite_rgba``) has a shadow cell, in the
+    cell's colour blended over the page (its cells drawn as flat quads, ``cobev_app.glb``: a
+    quad misplaced, mirrored, facing down or tone-mapped shows here)."""
     from io import BytesIO
 
     from PIL import Image
@@ -220,16 +221,18 @@ def test_shadow_raster_is_drawn_where_the_cells_are(demo):
             app.on_layer(layer, layer == "shadow")
         settle(page, app)
         h = app.layers.handles["/shadow/0"]
-        img, (cx, cy) = h.image[::-1], np.asarray(h.position)[:2]  # as sent: flipped rows
+        img, pos, (height_m, width_m) = app.layers.rasters["/shadow/0"]
+        cx, cy = pos[:2]
         yaw = 2 * np.arctan2(h.wxyz[3], h.wxyz[0])  # a lone raster keeps its agent's heading
         rows, cols = img.shape[:2]
+        colour_err = []
         shot = np.asarray(Image.open(BytesIO(page.screenshot())).convert("RGB")).astype(int)
         x0, y0, x1, y1 = Viewport(*VIEW).free
         agree = disagree = 0
         rng = np.random.default_rng(0)
         for r, c in zip(rng.integers(0, rows, 600), rng.integers(0, cols, 600), strict=True):
-            lx = (c + 0.5) * h.render_width / cols - h.render_width / 2
-            ly = h.render_height / 2 - (r + 0.5) * h.render_height / rows
+            lx = (c + 0.5) * width_m / cols - width_m / 2
+            ly = height_m / 2 - (r + 0.5) * height_m / rows
             x = cx + np.cos(yaw) * lx - np.sin(yaw) * ly
             y = cy + np.sin(yaw) * lx + np.cos(yaw) * ly
             px, py = project(page, (x, y, 0.0))
@@ -237,10 +240,66 @@ def test_shadow_raster_is_drawn_where_the_cells_are(demo):
                 tinted = shot[int(py), int(px)].sum() < 3 * 245
                 agree += tinted == (img[r, c, 3] > 0)
                 disagree += tinted != (img[r, c, 3] > 0)
+                if tinted and img[r, c, 3] > 0:  # the cell's colour over the white page
+                    a = img[r, c, 3] / 255
+                    want = a * img[r, c, :3] + (1 - a) * 255
+                    colour_err.append(np.abs(shot[int(py), int(px)] - want).max())
         assert agree >= 30 and disagree <= 0.05 * (agree + disagree), (agree, disagree)
+        # Away from cell edges (the rare sample on a lane line aside) every colour is exact.
+        assert np.median(colour_err) <= 2 and np.mean(np.array(colour_err) <= 3) > 0.9
     finally:
         for layer in LAYERS:
             app.on_layer(layer, layer not in ("sdf", "forecast"))
+    assert app.errors == []
+
+
+def test_agent_boxes_show_their_role_colours_exactly(demo):
+    """Inside each box (its rear-left quarter, off the label, the heading tick and the plans)
+    the canvas shows the box's colour byte for byte: the flat tops are unlit and their vertex
+    colours undo the canvas's tone mapping (``cobev_app.glb.tone_unmap``)."""
+    from io import BytesIO
+
+    from PIL import Image
+
+    _, _, page, app = demo
+    settle(page, app)
+    xy, yaw, length, width, colors = app.layers.boxes
+    shot = np.asarray(Image.open(BytesIO(page.screenshot())).convert("RGB")).astype(int)
+    x0, y0, x1, y1 = Viewport(*VIEW).free
+    errs = []
+    for p, a, ln, wd, col in zip(xy, yaw, length, width, colors, strict=True):
+        local = np.array([-0.3 * ln, 0.2 * wd])
+        q = p + [np.cos(a) * local[0] - np.sin(a) * local[1],
+                 np.sin(a) * local[0] + np.cos(a) * local[1]]
+        px, py = project(page, (*app.layers.local(q), 0.3))
+        if x0 + 2 <= px < x1 - 2 and y0 + 2 <= py < y1 - 2:
+            errs.append(np.abs(shot[int(py), int(px)] - col).max())
+    assert len(errs) >= 3, errs
+    assert np.mean(np.array(errs) <= 2) >= 0.6, errs
+
+
+def test_candidate_ribbons_keep_their_width_in_pixels_when_zooming(demo):
+    """The candidates are flat ribbons in metres (``cobev_app.glb``); zooming with the mouse
+    wheel reports a new camera, and the ribbons are redrawn at the new scale: the scale they
+    were drawn at stays within 1.3 x of the camera's (the nominal pixel widths)."""
+    _, _, page, app = demo
+    settle(page, app)
+    layers = app.layers
+    wait_until(lambda: layers._drawn_px_per_m == layers.px_per_m or
+               max(layers._drawn_px_per_m / layers.px_per_m,
+                   layers.px_per_m / layers._drawn_px_per_m) <= 1.3, what="a drawn scale")
+    before = layers.px_per_m
+    x0, y0, x1, y1 = Viewport(*VIEW).free
+    page.mouse.move((x0 + x1) / 2, (y0 + y1) / 2)
+    for _ in range(6):
+        page.mouse.wheel(0, -300)  # zoom in
+        time.sleep(0.2)
+    wait_until(lambda: layers.px_per_m > 1.5 * before, what="the zoomed camera reported")
+    wait_until(lambda: max(layers._drawn_px_per_m / layers.px_per_m,
+                           layers.px_per_m / layers._drawn_px_per_m) <= 1.3,
+               what="the ribbons redrawn at the new scale")
+    assert layers._drawn_px_per_m > 1.3 * before
+    app.on_frame("ego")
     assert app.errors == []
 
 
