@@ -105,6 +105,9 @@ class ClientApp(SceneView, LinkMixin):
         self._gizmos: dict[int, viser.TransformControlsHandle] = {}
         self._drag_pending: dict[int, tuple[float, float, float]] = {}
         self._drag_lock = threading.Lock()
+        self._rescale_cond = threading.Lock()  # the ribbons' scale (SceneView._rescale_ribbons)
+        self._rescale_px: float | None = None
+        self._rescale_busy = False
         self.panels = None
         client.camera.on_update(self._on_camera)
         client.scene.on_click()(self._on_agent_click)  # anywhere on the canvas

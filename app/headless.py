@@ -215,12 +215,14 @@ PROBE_JS = r"""
     return new Uint32Array(st.ctx.getImageData(0, 0, st.w, st.h).data.buffer.slice(0));
   };
   // mask: null, or [cx, cy, r] in CSS pixels: changes inside the disc are ignored. mask2 (or
-  // null): a second, larger disc, watched in the same frames (__cobevChanged2).
+  // null): a second, larger disc, watched in the same frames (__cobevChanged2); with sat, also
+  // the first frame whose pixels changed outside mask2 *to* a saturated colour (max - min
+  // channel >= sat, seen over the white page: the canvas is transparent), __cobevChanged3.
   // Only the latest armed watcher runs: an earlier one (its snapshot stale) stops at its next
   // frame, so watchers never pile up (each grab is a full-canvas readback on the main thread,
   // and a pile of them delayed the page's own frames) nor report against an old snapshot.
   window.__cobevGen = 0;
-  window.__cobevArm = (mask, minPixels, mask2) => {
+  window.__cobevArm = (mask, minPixels, mask2, sat) => {
     const gen = ++window.__cobevGen;
     const src = sceneCanvas();
     const scale = 0.5;
@@ -235,17 +237,26 @@ PROBE_JS = r"""
     const inside = (d, x, y) => d && (x - d[0]) ** 2 + (y - d[1]) ** 2 < d[2] ** 2;
     window.__cobevChanged = null;
     window.__cobevChanged2 = null;
+    window.__cobevChanged3 = null;
+    const vivid = (p) => {  // saturation of an RGBA pixel (little-endian uint32) over white
+      const a = (p >>> 24) / 255, over = (c) => a * c + (1 - a) * 255;
+      const r = over(p & 255), g = over((p >>> 8) & 255), b = over((p >>> 16) & 255);
+      return Math.max(r, g, b) - Math.min(r, g, b);
+    };
     window.__cobevLastChange = null;
     const armed = performance.now();
     const tick = () => {
       if (gen !== window.__cobevGen || performance.now() - armed > 15000) return;
       const cur = grab(st);
-      let n = 0, n2 = 0;
+      let n = 0, n2 = 0, n3 = 0;
       for (let i = 0; i < cur.length; i++) {
         if (cur[i] === base[i]) continue;
         const x = i % w, y = (i / w) | 0;
         if (!inside(m, x, y)) n++;
-        if (m2 && !inside(m2, x, y)) n2++;
+        if (m2 && !inside(m2, x, y)) {
+          n2++;
+          if (sat && vivid(cur[i]) >= sat) n3++;
+        }
       }
       const now = performance.now();
       if (n >= (minPixels || 20)) {
@@ -254,7 +265,10 @@ PROBE_JS = r"""
       }
       if (m2 && n2 >= (minPixels || 20) && window.__cobevChanged2 === null)
         window.__cobevChanged2 = now;
-      const waiting = window.__cobevChanged === null || (m2 && window.__cobevChanged2 === null);
+      if (sat && n3 >= (minPixels || 20) && window.__cobevChanged3 === null)
+        window.__cobevChanged3 = now;
+      const waiting = window.__cobevChanged === null || (m2 && window.__cobevChanged2 === null)
+        || (sat && window.__cobevChanged3 === null);
       if (waiting || now - window.__cobevChanged < 3000)
         requestAnimationFrame(tick);
     };
@@ -288,25 +302,38 @@ def launch_chromium(playwright, width: int = 1400, height: int = 900):
     return browser, page
 
 
-def first_changed_pixels(page, act, mask=None, timeout_s: float = 15.0, mask2=None) -> dict:
+def first_changed_pixels(
+    page, act, mask=None, timeout_s: float = 15.0, mask2=None, sat: float | None = None
+) -> dict:
     """Arm the pixel watcher, run ``act()`` (a real input through playwright), and return the
     milliseconds from the input event to the first frame with changed pixels (``pixels_ms``)
     and to the last change seen within 1 s of it (``settled_ms``). ``mask``: [x, y, r] CSS
     pixels whose changes are ignored (a gizmo the browser moves by itself); ``mask2``: a
-    second disc, watched in the same frames: ``pixels2_ms`` is the first change outside it."""
-    page.evaluate("([m, m2]) => window.__cobevArm(m, 20, m2)", [mask, mask2])
+    second disc, watched in the same frames: ``pixels2_ms`` is the first change outside it,
+    and with ``sat`` ``pixels3_ms`` the first change outside it to a colour at least that
+    saturated (max - min channel, over the white page), or None when none came within 3 s
+    of the others (the action changed no such pixel)."""
+    page.evaluate("([m, m2, s]) => window.__cobevArm(m, 20, m2, s)", [mask, mask2, sat])
     act()
-    done = "window.__cobevChanged !== null" + (" && window.__cobevChanged2 !== null" if mask2
-                                                else "")
-    page.wait_for_function(f"() => {done}", timeout=timeout_s * 1000)
+    done = ["window.__cobevChanged !== null"]
+    if mask2 is not None:
+        done.append("window.__cobevChanged2 !== null")
+    page.wait_for_function(f"() => {' && '.join(done)}", timeout=timeout_s * 1000)
+    if mask2 is not None and sat:
+        try:
+            page.wait_for_function("() => window.__cobevChanged3 !== null", timeout=3000)
+        except Exception:  # noqa: BLE001 - playwright's TimeoutError: nothing that saturated
+            pass
     time.sleep(1.0)
-    t_in, t_px, t_last, t_px2 = page.evaluate(
+    t_in, t_px, t_last, t_px2, t_px3 = page.evaluate(
         "() => [window.__cobevInput, window.__cobevChanged, window.__cobevLastChange,"
-        " window.__cobevChanged2]"
+        " window.__cobevChanged2, window.__cobevChanged3]"
     )
     out = {"pixels_ms": t_px - t_in, "settled_ms": t_last - t_in}
     if mask2 is not None:
         out["pixels2_ms"] = t_px2 - t_in
+        if sat:
+            out["pixels3_ms"] = None if t_px3 is None else t_px3 - t_in
     return out
 
 

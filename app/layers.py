@@ -313,6 +313,7 @@ class Layers:
             if segments
             else np.zeros((0, 3), np.uint8)
         )
+        self.rays = (segs, cols)  #: the rays last drawn: (R, 2, 2) world, (R, 3) colours
         # One-pixel GL lines (a GLB line primitive): a screen-space line's quad and fragment
         # shader cost several times as much per pixel, for the same one-pixel ray.
         data = None
@@ -459,11 +460,13 @@ class Layers:
             (best, 0.12, _tile(CHOSEN_COLOR, len(best)), 0.38),
             (cross, 0.15, _tile(COLLIDE_COLOR, len(cross)), 0.12),
         ]
-        self._candidates = parts
+        #: What the ribbons draw: (world segments (M, 2, 2), height above the layer, (M, 3)
+        #: colours, nominal thickness in metres at ``LINE_PX_PER_M``) per part.
+        self.candidates = parts
         self._draw_candidates()
 
     def _draw_candidates(self) -> None:
-        parts = getattr(self, "_candidates", None)
+        parts = getattr(self, "candidates", None)
         if parts is None:
             return
         scale = LINE_PX_PER_M / self.px_per_m  # metres per nominal metre of thickness
@@ -476,6 +479,14 @@ class Layers:
         data = quads_glb(np.concatenate(quads), np.concatenate(cols)) if quads else None
         self._drawn_px_per_m = self.px_per_m
         self._glb("/candidates/all", data)
+
+    def needs_rescale(self, px_per_m: float, tolerance: float = 1.3) -> bool:
+        """True when ribbons drawn at another scale moved more than ``tolerance`` times
+        away from ``px_per_m``."""
+        drawn = getattr(self, "_drawn_px_per_m", None)
+        return drawn is not None and px_per_m > 0 and (
+            max(drawn / px_per_m, px_per_m / drawn) > tolerance
+        )
 
     def set_px_per_m(self, px_per_m: float, tolerance: float = 1.3) -> bool:
         """The camera's scale at the ground (pixels per metre): ribbon widths follow it once it

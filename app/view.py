@@ -89,8 +89,12 @@ class SceneView:
         s = self.session
         with s.lock:
             view = s.frame_view()
+            if what == "result" and self.layers is not None:
+                self._redraw_scene_first(view)
+                self.timings["scene"] = time.perf_counter() - t0
             result = s.result(all_modes=False)
             show = set(view.sensors) if self.rays_all else {s.scenario0.ego, *result.links}
+            self._shown_links = tuple(result.links)
             with self.client.atomic():
                 if what == "all" or self.layers is None:
                     self._reset_layers()
@@ -114,6 +118,21 @@ class SceneView:
         self.timings[what] = time.perf_counter() - t0
         if what != "frame":
             self._refresh_panels("result")
+
+    def _redraw_scene_first(self, view) -> None:
+        """An edit's first window, sent before the pipeline runs: what the simulator alone
+        decides (boxes, outlines, rays, the shadows of the ego and of the supporters linked so
+        far, the gizmos). The forecasts, scores and plan follow when the pipeline is done (on
+        2 CPU cores the CNN for the agents that see a dragged occluder takes most of the
+        redraw; the shadow it casts need not wait for it)."""
+        s = self.session
+        linked = getattr(self, "_shown_links", ())
+        show = set(view.sensors) if self.rays_all else {s.scenario0.ego, *linked}
+        with self.client.atomic():
+            draw.frame(self.layers, view, s, show, self._attached(view))
+            self._sync_gizmos()
+            self._sync_gizmo_boxes(view)
+        self.client.flush()
 
     def _reset_layers(self) -> None:
         s = self.session
@@ -260,12 +279,36 @@ class SceneView:
             px = float(camera.image_height) / (2.0 * dist * np.tan(float(camera.fov) / 2.0))
         except (AssertionError, AttributeError, TypeError, ValueError, ZeroDivisionError):
             return
-        if layers is None or not np.isfinite(px):
+        if layers is None or not np.isfinite(px) or not layers.needs_rescale(px):
+            if layers is not None and np.isfinite(px) and px > 0:
+                layers.px_per_m = px
             return
-        with self.session.lock, self.client.atomic():
-            changed = layers is self.layers and layers.set_px_per_m(px)
-        if changed:
-            self.client.flush()
+        # Off viser's message thread (a redraw may hold the session lock; blocking here would
+        # hold back every later camera report), coalesced to the latest scale.
+        with self._rescale_cond:
+            self._rescale_px = px
+            if self._rescale_busy:
+                return
+            self._rescale_busy = True
+        threading.Thread(target=self._rescale_loop, daemon=True).start()
+
+    def _rescale_loop(self) -> None:
+        while True:
+            with self._rescale_cond:
+                px, self._rescale_px = self._rescale_px, None
+                if px is None:
+                    self._rescale_busy = False
+                    return
+            try:
+                # The app's lock first, as every action takes it (then the window, then the
+                # session: the order the actions nest them in).
+                with self.lock, self.client.atomic(), self.session.lock:
+                    layers = self.layers
+                    changed = layers is not None and layers.set_px_per_m(px)
+                if changed:
+                    self.client.flush()
+            except Exception:  # noqa: BLE001 - the client may have left meanwhile
+                log.debug("ribbon rescale skipped")
 
     def _follow(self, ego_xy) -> None:
         """Keep the ego where it is on screen: move the camera by the ego's displacement

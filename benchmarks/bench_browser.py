@@ -15,7 +15,9 @@ arrow, moves of about 1 m). Two figures per move, from the same frames: ``drag m
 first change outside the gizmo's own disc (the browser moves the gizmo, and the occluder's box
 that rides on it, by itself: this is the box following the mouse), and ``drag redraw``, the
 first change outside a disc that also covers the box where it was and where it goes (the
-server's redraw: shadow, candidates, outlines). Beside
+server's first window: an edit sends what the simulator decides, shadows, rays and outlines,
+before the pipeline runs), and ``drag plan``, the first change there to a saturated colour
+(``PLAN_SATURATION``: the candidates recoloured, the server's second window). Beside
 each: the server-side redraw time of the same action (``ClientApp.timings``) and the 1-minute
 load average. Every action is measured on the opening scenario, except the toggle when the
 opening has no communicator to switch (an augmented twin without supporters): then the user
@@ -49,6 +51,10 @@ from cobev_app.headless import (  # noqa: E402
 )
 
 BAR_MS = 300.0
+#: A changed pixel counts as the plan's when its colour is at least this saturated (max - min
+#: channel over the page): the candidates' score ramp and the chosen plan's blue are 120-255,
+#: the faded rays at most 86, the shadows under 40.
+PLAN_SATURATION = 110
 VIEWPORT = (1400, 900)
 
 
@@ -60,9 +66,14 @@ def free_port() -> int:
         return int(s.getsockname()[1])
 
 
-def summary(rows: list[dict], key: str = "pixels_ms") -> dict:
+def summary(rows: list[dict], key: str = "pixels_ms", server: str = "server_ms") -> dict:
+    rows = [r for r in rows if r.get(key) is not None]  # a move that changed no such pixel
+    if not rows:
+        return {"median_ms": float("nan"), "p90_ms": float("nan"), "max_ms": float("nan"),
+                "server_median_ms": None, "settled_median_ms": float("nan"), "n": 0,
+                "load_1min": round(os.getloadavg()[0], 2)}
     xs = [r[key] for r in rows]
-    srv = [r["server_ms"] for r in rows if r.get("server_ms") is not None]
+    srv = [r[server] for r in rows if r.get(server) is not None]
     return {
         "median_ms": round(statistics.median(xs), 1),
         "p90_ms": round(float(np.percentile(xs, 90)), 1),
@@ -224,17 +235,92 @@ def drags(page, app, repeats: int) -> list[dict]:
             def move(x=x, y=y):
                 page.mouse.move(x, y, steps=1)
 
-            r = first_changed_pixels(page, move, mask=mask, timeout_s=5.0,
-                                     mask2=[*centre, radius2])
+            r = first_changed_pixels(page, move, mask=mask, timeout_s=10.0,
+                                     mask2=[*centre, radius2], sat=PLAN_SATURATION)
             after = app.session.state.placed[0].pose_at(app.session.scenario0.frame0)
             assert not np.allclose(before, after), "the drag did not move the occluder"
             r["server_ms"] = 1000 * app.timings.get("result", float("nan"))
+            r["server_scene_ms"] = 1000 * app.timings.get("scene", float("nan"))
             r["scenario"] = scenario_of(app)
             rows.append(r)
             wait_still(page)
     finally:
         page.mouse.up()
     return rows
+
+
+#: Frame intervals under continuous rendering (``requestRender`` every animation frame).
+FRAMES_JS = r"""async (n) => {
+  const m = window.__viserMutable; const ts = [];
+  await new Promise((res) => {
+    const tick = (t) => { ts.push(t); if (ts.length > n) res();
+                          else { m.requestRender(); requestAnimationFrame(tick); } };
+    m.requestRender(); requestAnimationFrame(tick);
+  });
+  const d = []; for (let i = 2; i < ts.length; i++) d.push(ts[i] - ts[i - 1]);
+  return d;
+}"""
+
+#: Layers whose cheap GLB nodes the peer replaces with viser's own node types.
+PEER_LAYERS = ("shadow", "rays", "agents", "candidates")
+
+
+def add_peer_nodes(app) -> list:
+    """The opening scene's shadow, rays, boxes and candidates drawn the way the previous
+    release drew them, with viser's own node types (a transparent double-sided image node,
+    screen-unit line segments, lit batched boxes): the peer of ``frame_costs``."""
+    from cobev_app.style import BOX_HEIGHT_M, CUBE_F, CUBE_V, LINE_PX_PER_M, Z, lift, yaw_wxyz
+
+    L, scene, out = app.layers, app.client.scene, []
+    img, pos, (h_m, w_m) = L.rasters["/shadow/0"]
+    wxyz = L.handles["/shadow/0"].wxyz
+    out.append(scene.add_image("/peer/shadow", np.ascontiguousarray(img[::-1]), render_width=w_m,
+                               render_height=h_m, format="png", wxyz=wxyz, position=pos,
+                               cast_shadow=False, receive_shadow=False))
+    segs, cols = L.rays
+    out.append(scene.add_line_segments(
+        "/peer/rays", lift(L.local(segs), Z["rays"]), np.repeat(cols[:, None], 2, axis=1),
+        thickness=1.0, thickness_units="screen"))
+    xy, yaw, length, width, colors = L.boxes
+    k = len(xy)
+    p3 = np.zeros((k, 3), np.float32)
+    p3[:, :2] = L.local(xy)
+    out.append(scene.add_batched_meshes_simple(
+        "/peer/boxes", CUBE_V, CUBE_F, yaw_wxyz(yaw).astype(np.float32), p3,
+        batched_scales=np.stack([length, width, np.full(k, BOX_HEIGHT_M)], -1).astype(np.float32),
+        batched_colors=colors, flat_shading=True, cast_shadow=False, receive_shadow=False,
+        lod="off"))
+    for i, (segs, dz, cols, thickness) in enumerate(L.candidates):
+        if len(segs):
+            out.append(scene.add_line_segments(
+                f"/peer/candidates{i}", lift(L.local(segs), Z["candidates"] + dz),
+                np.repeat(np.asarray(cols, np.uint8)[:, None], 2, axis=1),
+                thickness=max(1.0, round(thickness * LINE_PX_PER_M, 1)),
+                thickness_units="screen"))
+    return out
+
+
+def frame_costs(page, app, reps: int = 4, frames: int = 12) -> dict:
+    """Median frame interval of the opening scene as drawn (GLB nodes) and with the peer's
+    nodes instead (``add_peer_nodes``), interleaved in the same page."""
+    rows: dict[str, list[float]] = {"glb": [], "peer": []}
+    for _ in range(reps):
+        for which in ("glb", "peer"):
+            peer = []
+            if which == "peer":
+                for layer in PEER_LAYERS:
+                    app.layers.set_visible(layer, False)
+                peer = add_peer_nodes(app)
+            time.sleep(1.0)
+            rows[which] += page.evaluate(FRAMES_JS, frames)
+            for h in peer:
+                h.remove()
+            for layer in PEER_LAYERS:
+                app.layers.set_visible(layer, True)
+    glb, peer = statistics.median(rows["glb"]), statistics.median(rows["peer"])
+    return {"glb_median_ms": round(glb, 1), "peer_median_ms": round(peer, 1),
+            "ratio": round(glb / peer, 2), "n": len(rows["glb"]),
+            "load_1min": round(os.getloadavg()[0], 2)}
 
 
 def main() -> int:
@@ -266,6 +352,9 @@ def main() -> int:
                 e = app.session.entry
                 out["scenario"] = [e.scene, e.recording, e.frame0, e.ego_id, e.augmented]
                 out["chromium"] = browser.version
+                out["frame"] = frame_costs(page, app)
+                print("frame", out["frame"], flush=True)
+                wait_still(page)
                 for name, fn in (
                     ("mode_switch", mode_switches),
                     ("toggle_communicator", comm_toggles),
@@ -281,12 +370,12 @@ def main() -> int:
                     out["results"][name] = {"summary": summary(rows), "rows": rows,
                                             "scenario": rows[0]["scenario"]}
                     print(name, out["results"][name]["summary"], flush=True)
-                    if name == "drag_move":  # the same moves: the server's redraw on screen
-                        out["results"]["drag_redraw"] = {
-                            "summary": summary(rows, "pixels2_ms"),
-                            "scenario": rows[0]["scenario"],
-                        }
-                        print("drag_redraw", out["results"]["drag_redraw"]["summary"])
+                    if name == "drag_move":  # the same moves: the server's two windows
+                        for what, key, srv in (("drag_redraw", "pixels2_ms", "server_scene_ms"),
+                                               ("drag_plan", "pixels3_ms", "server_ms")):
+                            out["results"][what] = {"summary": summary(rows, key, srv),
+                                                    "scenario": rows[0]["scenario"]}
+                            print(what, out["results"][what]["summary"], flush=True)
                 out["errors"] = list(app.errors)
             finally:
                 browser.close()
@@ -301,6 +390,7 @@ def main() -> int:
 
 
 def markdown(r: dict) -> str:
+    fr = r.get("frame", {})
     lines = [
         "# browser: input to first changed pixels, real headless Chromium",
         "",
@@ -312,6 +402,16 @@ def markdown(r: dict) -> str:
         "ego, augmented), shipped CNN forecaster. Pixels: from the trusted input event to the "
         "first animation frame whose canvas differs; server: the redraw of the same action on "
         "the server (pipeline + scene messages queued).",
+        "",
+        "",
+        "| frame interval, continuous rendering, opening scene | median | n | load (1 min) |",
+        "| --- | --- | --- | --- |",
+        f"| as drawn (unlit GLB nodes: cells, GL lines, flat boxes, ribbons) | "
+        f"{fr.get('glb_median_ms', float('nan')):.0f} ms | {fr.get('n', 0)} | "
+        f"{fr.get('load_1min', float('nan')):.2f} |",
+        f"| peer: viser's own nodes (image, screen-unit lines, lit boxes), same page, "
+        f"interleaved | {fr.get('peer_median_ms', float('nan')):.0f} ms "
+        f"(x{fr.get('ratio', float('nan')):.2f} as drawn / peer) | {fr.get('n', 0)} | |",
         "",
         "| action | median | p90 | max | settled (median) | server redraw (median) | n | "
         "load (1 min) | bar | scenario |",

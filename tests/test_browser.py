@@ -466,6 +466,10 @@ def test_reset_view_and_frame_scene_presets(demo):
     # sent (it is refitted on redraws; the canvas size it was fitted for may differ a little
     # from the one reported since), never the map centre: the ego's pixels are in the canvas.
     sent = np.asarray(app._reset_sent)  # position (3) + look-at (3)
+    # A busy software-WebGL page eases the camera back over several slow frames: wait for it
+    # to arrive (it never does if Reset View went anywhere else), then for it to rest.
+    wait_until(lambda: np.allclose(np.asarray(app.client.camera.look_at)[:2], sent[3:5],
+                                   atol=0.6), timeout_s=30, what="the reset view")
     look = camera_at_rest(app)
     assert np.allclose(look[:2], sent[3:5], atol=0.6), (look, sent)
     assert abs(app.client.camera.position[2] - sent[2]) < 0.05 * sent[2]
