@@ -458,18 +458,28 @@ def test_reset_view_and_frame_scene_presets(demo):
     page.mouse.move(60, 300, steps=5)
     page.mouse.up(button="right")
     wait_until(lambda: app.user_camera, what="the user's camera move")
-    # force: no wait for a still frame (seconds under SwiftShader on a busy machine).
-    page.locator("svg.tabler-icon-adjustments").first.click(force=True)
-    page.get_by_role("button", name="Reset View").click(force=True)
-    page.locator("svg.tabler-icon-arrow-back").first.click(force=True)  # back to the GUI
     # The pose "Reset View" returns to is the dashboard's own top-down ego framing as last
     # sent (it is refitted on redraws; the canvas size it was fitted for may differ a little
     # from the one reported since), never the map centre: the ego's pixels are in the canvas.
     sent = np.asarray(app._reset_sent)  # position (3) + look-at (3)
-    # A busy software-WebGL page eases the camera back over several slow frames: wait for it
-    # to arrive (it never does if Reset View went anywhere else), then for it to rest.
-    wait_until(lambda: np.allclose(np.asarray(app.client.camera.look_at)[:2], sent[3:5],
-                                   atol=0.6), timeout_s=30, what="the reset view")
+
+    def arrived() -> bool:
+        return np.allclose(np.asarray(app.client.camera.look_at)[:2], sent[3:5], atol=0.6)
+
+    # force: no wait for a still frame (seconds under SwiftShader on a busy machine). A busy
+    # page eases the camera back over several slow frames, and may drop a click on a panel
+    # that is still opening: up to three tries, each waited for (a Reset View that goes
+    # anywhere else never arrives).
+    for _ in range(3):
+        page.locator("svg.tabler-icon-adjustments").first.click(force=True)
+        page.get_by_role("button", name="Reset View").click(force=True)
+        page.locator("svg.tabler-icon-arrow-back").first.click(force=True)  # back to the GUI
+        t0 = time.monotonic()
+        while not arrived() and time.monotonic() - t0 < 15:
+            time.sleep(0.2)
+        if arrived():
+            break
+    assert arrived(), (np.asarray(app.client.camera.look_at), sent)
     look = camera_at_rest(app)
     assert np.allclose(look[:2], sent[3:5], atol=0.6), (look, sent)
     assert abs(app.client.camera.position[2] - sent[2]) < 0.05 * sent[2]
