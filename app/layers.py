@@ -5,8 +5,8 @@ coordinates (values near 1000 m) are shifted by an ``origin`` before they reach 
 float32/float16 buffers keep centimetre precision. A :class:`Layers` object owns the nodes of one
 client's scene; ``draw_*`` methods replace a layer's node (same name) and keep its visibility.
 Where the browser fills the most (rays, boxes, candidates, shadow and forecast cells) the nodes
-are unlit GLBs (:mod:`cobev_app.glb`: a software-WebGL frame went from about 180 to 80-130 ms
-on the opening scene).
+are unlit GLBs (:mod:`cobev_app.glb`: a software-WebGL frame of the opening scene takes
+0.41-0.56 times what it takes with viser's own node types, ``benchmarks/bench_browser.py``).
 """
 
 from __future__ import annotations
@@ -57,12 +57,6 @@ def _tile(color, n: int) -> np.ndarray:
     return np.tile(np.array(color, np.uint8), (n, 1))
 
 
-def _at(segs: np.ndarray, dz: float) -> np.ndarray:
-    """(N, 2, 2) segments -> (N, 2, 3), z = ``dz`` (above the layer's height)."""
-    segs = np.asarray(segs, np.float64).reshape(-1, 2, 2)
-    return np.concatenate([segs, np.full(segs.shape[:-1] + (1,), dz)], axis=-1)
-
-
 class Layers:
     """The scene nodes of one client: one node (or a fixed handful) per layer.
 
@@ -85,6 +79,10 @@ class Layers:
         self._layer_of: dict[str, str] = {}
         #: The camera's scale at the ground, pixels per metre (ribbon widths follow it).
         self.px_per_m = LINE_PX_PER_M
+        self._drawn_px_per_m: float | None = None  # the scale the ribbons were drawn at
+        #: What the candidate ribbons draw: (world segments (M, 2, 2), height above the layer,
+        #: (M, 3) colours, nominal thickness in metres at ``LINE_PX_PER_M``) per part.
+        self.candidates: list[tuple] | None = None
 
     def layer_of(self, name: str) -> str:
         """The layer a node belongs to: its name's first part unless attached elsewhere."""
@@ -197,14 +195,6 @@ class Layers:
             visible=visible,
         )
         self._put(name, handle)
-
-    def _segments3(self, name: str, parts, colors, thickness: float) -> None:
-        """One node from several groups of (N, 2, 3) segments (x, y world; z above the layer's
-        height) and their (N, 3) colours."""
-        segs = np.concatenate([np.asarray(p, np.float64).reshape(-1, 2, 3) for p in parts])
-        cols = np.concatenate([np.asarray(c, np.uint8).reshape(-1, 3) for c in colors])
-        dz = segs[..., 2] if len(segs) else 0.0
-        self._segments(name, segs[..., :2], cols, thickness, dz=dz)
 
     # ------------------------------------------------------------------ layers
     def draw_map(self, boundaries: Sequence) -> None:
@@ -460,13 +450,11 @@ class Layers:
             (best, 0.12, _tile(CHOSEN_COLOR, len(best)), 0.38),
             (cross, 0.15, _tile(COLLIDE_COLOR, len(cross)), 0.12),
         ]
-        #: What the ribbons draw: (world segments (M, 2, 2), height above the layer, (M, 3)
-        #: colours, nominal thickness in metres at ``LINE_PX_PER_M``) per part.
         self.candidates = parts
         self._draw_candidates()
 
     def _draw_candidates(self) -> None:
-        parts = getattr(self, "candidates", None)
+        parts = self.candidates
         if parts is None:
             return
         scale = LINE_PX_PER_M / self.px_per_m  # metres per nominal metre of thickness
@@ -483,7 +471,7 @@ class Layers:
     def needs_rescale(self, px_per_m: float, tolerance: float = 1.3) -> bool:
         """True when ribbons drawn at another scale moved more than ``tolerance`` times
         away from ``px_per_m``."""
-        drawn = getattr(self, "_drawn_px_per_m", None)
+        drawn = self._drawn_px_per_m
         return drawn is not None and px_per_m > 0 and (
             max(drawn / px_per_m, px_per_m / drawn) > tolerance
         )
@@ -494,8 +482,7 @@ class Layers:
         if not np.isfinite(px_per_m) or px_per_m <= 0:
             return False
         self.px_per_m = float(px_per_m)
-        drawn = getattr(self, "_drawn_px_per_m", None)
-        if drawn is None or max(drawn / px_per_m, px_per_m / drawn) <= tolerance:
+        if not self.needs_rescale(px_per_m, tolerance):
             return False
         self._draw_candidates()
         return True

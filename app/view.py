@@ -347,10 +347,10 @@ class SceneView:
             k = where.get(s.base.num_agents + i)
             data = None
             if k is not None:
-                p0 = self.layers.local(s.state.placed[i].pose_at(s.scenario0.frame0)[:2])
-                yaw0 = s.state.placed[i].pose_at(s.scenario0.frame0)[2]
+                pose0 = s.state.placed[i].pose_at(s.scenario0.frame0)
+                yaw0 = pose0[2]
                 c, sn = np.cos(yaw0), np.sin(yaw0)
-                d = layers.local(view.xy[k]) - p0
+                d = layers.local(view.xy[k]) - layers.local(pose0[:2])
                 rel = np.array([c * d[0] + sn * d[1], -sn * d[0] + c * d[1]])
                 corners = box_corners(rel, np.array(view.yaw[k] - yaw0), view.length[k],
                                       view.width[k])
