@@ -178,28 +178,28 @@ class ClientApp(SceneView, LinkMixin):
     @guarded
     def on_toggle_comm(self, agent: int, on: bool) -> None:
         self.session.set_comm(agent, on)
-        self.redraw("result")
+        self.redraw("result", moved=False)
 
     @guarded
     def on_num_comm(self, n: int) -> None:
         self.session.set_num_comm(n)
-        self.redraw("result")
+        self.redraw("result", moved=False)
         self._refresh_panels("comm")
 
     @guarded
     def on_mode(self, mode: str) -> None:
         self.session.set_mode(mode)
-        self.redraw("result")
+        self.redraw("result", moved=False)
 
     @guarded
     def on_selection(self, rule: str) -> None:
         self.session.set_selection(rule)
-        self.redraw("result")
+        self.redraw("result", moved=False)
 
     @guarded
     def on_extraction(self, strategy: str) -> None:
         self.session.set_extraction(strategy)
-        self.redraw("result")
+        self.redraw("result", moved=False)
 
     @guarded
     def on_layer(self, layer: str, visible: bool) -> None:
@@ -207,7 +207,7 @@ class ClientApp(SceneView, LinkMixin):
             raise KeyError(f"unknown layer {layer!r}")
         self.layers.set_visible(layer, visible)
         if visible and layer in ("forecast", "sdf", "labels", "links"):
-            self.redraw("result")  # hidden layers are not kept up to date
+            self.redraw("result", moved=False)  # hidden layers are not kept up to date
         if self.panels is not None:
             self.panels.story.refresh_legend()
 

@@ -32,7 +32,8 @@ from cobev_app.style import (
 RAY_STRIDE = 12
 #: How much ray colours are washed towards white.
 RAY_FADE = 0.6
-#: Nearest-neighbour upsampling of rasters so cells stay crisp in the browser.
+#: Nearest-neighbour upsampling of image rasters (the SDF) so cells stay crisp in the browser;
+#: a composite of several rasters is sampled in cells this much finer than the grid's.
 UPSAMPLE = 2
 #: Unseen agents farther than this from the ego are ringed but not labelled.
 LABEL_UNSEEN_M = 30.0
@@ -50,6 +51,11 @@ def _up(img: np.ndarray) -> np.ndarray:
 def _grid_size_m(session) -> tuple[float, float]:
     grid = session.base_settings.sim.grid
     return (grid.size[0] * grid.resolution_m, grid.size[1] * grid.resolution_m)
+
+
+def _composite_res(session) -> float:
+    """Cell size of a composite raster: the grid's, ``UPSAMPLE`` times finer."""
+    return session.base_settings.sim.grid.resolution_m / UPSAMPLE
 
 
 def agent_colors(view) -> np.ndarray:
@@ -86,10 +92,10 @@ def frame(
         start = np.broadcast_to(scan.sensor_pose[:2], end.shape)
         segs.append(np.stack([start, end], axis=1))
         cols.append(fade(sensor_color(i), RAY_FADE))
-        imgs.append(_up(class_rgba(ob.classes, {BevClass.SHADOW: shadow_rgba(i)})))
+        imgs.append(class_rgba(ob.classes, {BevClass.SHADOW: shadow_rgba(i)}))
         poses.append(ob.grid_pose)
     layers.draw_rays(segs, cols)
-    layers.draw_composite("shadow", imgs, poses, _grid_size_m(session))
+    layers.draw_composite("shadow", imgs, poses, _grid_size_m(session), _composite_res(session))
 
 
 def shadow_rgba(i: int) -> tuple[int, int, int, int]:
@@ -164,15 +170,13 @@ def result(layers, res, session, t: int) -> None:
             af = res.forecasts[a]
             c = sensor_color(i)
             imgs.append(
-                _up(
-                    class_rgba(
-                        af.forecast.M[k],
-                        {BevClass.OCCUPIED: FORECAST_OCCUPIED_RGBA, BevClass.SHADOW: (*c, 50)},
-                    )
+                class_rgba(
+                    af.forecast.M[k],
+                    {BevClass.OCCUPIED: FORECAST_OCCUPIED_RGBA, BevClass.SHADOW: (*c, 50)},
                 )
             )
             poses.append(af.pose)
-        layers.draw_composite("forecast", imgs, poses, size)
+        layers.draw_composite("forecast", imgs, poses, size, _composite_res(session))
     if layers.visible["sdf"] and layers.changed("sdf", (res, k)):
         af = res.forecasts[agents[0]]
         lo, hi = sdf_range(session.base_settings.d_max_m)

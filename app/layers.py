@@ -35,6 +35,7 @@ from cobev_app.style import (  # noqa: F401 - re-exported for cobev_app.draw, co
     Z,
     box_outline_segments,
     class_rgba,
+    close,
     composite_rgba,
     cross_segments,
     lift,
@@ -139,9 +140,9 @@ class Layers:
             return
         if data is not None and handle.glb_data != data:
             handle.glb_data = data
-        if not np.allclose(handle.position, position, atol=1e-4):
+        if not close(handle.position, position, 1e-4):
             handle.position = tuple(position)
-        if not np.allclose(handle.wxyz, wxyz, atol=1e-7):
+        if not close(handle.wxyz, wxyz, 1e-7):
             handle.wxyz = tuple(wxyz)
         if handle.visible != visible:
             handle.visible = visible
@@ -280,7 +281,7 @@ class Layers:
             if handle is not None:
                 if handle.text != text:
                     handle.text = text
-                if not np.allclose(handle.position, pos, atol=1e-3):
+                if not close(handle.position, pos, 1e-3):
                     handle.position = pos
                 continue
             handle = self.scene.add_label(
@@ -360,9 +361,9 @@ class Layers:
                     handle.render_width = size_m[1]
                 if handle.render_height != size_m[0]:
                     handle.render_height = size_m[0]
-                if not np.allclose(handle.position, pos, atol=1e-4):
+                if not close(handle.position, pos, 1e-4):
                     handle.position = pos
-                if not np.allclose(handle.wxyz, wxyz, atol=1e-7):
+                if not close(handle.wxyz, wxyz, 1e-7):
                     handle.wxyz = wxyz
                 if handle.visible != self.visible[layer]:
                     handle.visible = self.visible[layer]
@@ -387,15 +388,18 @@ class Layers:
         images: Sequence[np.ndarray],
         poses: Sequence[np.ndarray],
         size_m: tuple[float, float],
+        res_m: float | None = None,
     ) -> None:
         """Several agent-centred rasters of one layer (the shadows of the ego and its linked
         supporters, their forecasts) as one north-up raster node, cropped to what is not
-        transparent (``style.composite_rgba``; arguments as :meth:`draw_rasters`). A single
-        raster is drawn as it is (no resampling)."""
+        transparent (``style.composite_rgba``, in cells of ``res_m``; other arguments as
+        :meth:`draw_rasters`). A single raster is drawn as it is (no resampling)."""
         if len(images) == 1:
             self.draw_rasters(layer, images, poses, size_m)
             return
-        comp = composite_rgba(list(images), list(poses), size_m) if len(images) else None
+        comp = (
+            composite_rgba(list(images), list(poses), size_m, res_m) if len(images) else None
+        )
         if comp is None:
             self._clear(f"/{layer}/")
             return

@@ -6,6 +6,7 @@ here works on plain numpy arrays so it can be tested without a server.
 
 from __future__ import annotations
 
+import cv2
 import numpy as np
 
 from cobev.geometry import box_corners
@@ -148,6 +149,12 @@ def lift(segments: np.ndarray, z: float) -> np.ndarray:
     return out
 
 
+def close(a, b, atol: float) -> bool:
+    """Whether two short vectors (a pose, a position) agree within ``atol`` everywhere: the
+    redraw compares a few dozen of them per frame, and ``np.allclose`` costs ~50x as much."""
+    return all(abs(float(x) - float(y)) <= atol for x, y in zip(a, b, strict=True))
+
+
 def box_outline_segments(xy, yaw, length, width) -> np.ndarray:
     """(K, 5, 2, 2) outline (4 edges + heading tick) of K oriented boxes."""
     corners = box_corners(xy, yaw, length, width)  # Shape: (K, 4, 2)
@@ -175,33 +182,92 @@ def class_rgba(classes: np.ndarray, colors: dict[int, tuple[int, int, int, int]]
 
 #: A composite raster is at most this many pixels on a side (coarser cells beyond).
 COMPOSITE_MAX_PX = 1024
+#: Colours a raster's palette is collected for one at a time (``palette_indices``); beyond,
+#: a sort finds them.
+PALETTE_SCAN_MAX = 16
+
+
+def palette_indices(img: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The distinct colours of an RGBA raster's visible pixels, and each pixel's among them.
+
+    Args:
+        img: (H, W, 4) uint8.
+
+    Returns:
+        (palette, index): (P,) the RGBA colours whose alpha is not 0, as uint32 words (the
+        four bytes in memory order), first-seen order; (H, W) int index image, 0 where the
+        pixel is fully transparent, j + 1 where it is ``palette[j]``.
+    """
+    flat = np.ascontiguousarray(img, dtype=np.uint8).reshape(-1).view(np.uint32)
+    rest = np.flatnonzero(img[..., 3].reshape(-1))
+    index = np.zeros(flat.shape, np.int32)
+    palette: list[int] = []
+    # A shadow or forecast raster holds a handful of colours: peel them off one at a time
+    # (linear passes), and sort only what is left after PALETTE_SCAN_MAX of them.
+    while len(rest) and len(palette) < PALETTE_SCAN_MAX:
+        c = flat[rest[0]]
+        same = flat[rest] == c
+        index[rest[same]] = len(palette) + 1
+        palette.append(int(c))
+        rest = rest[~same]
+    pal = np.array(palette, np.uint32)
+    if len(rest):
+        more, inv = np.unique(flat[rest], return_inverse=True)
+        index[rest] = len(pal) + 1 + inv.reshape(-1)
+        pal = np.concatenate([pal, more.astype(np.uint32)])
+    return pal, index.reshape(img.shape[:2])
+
+
+def _over(colors: np.ndarray) -> np.ndarray:
+    """(K, 4) uint8 RGBA stacked bottom to top -> (4,) float32 (rgb, alpha) of "over", rgb not
+    premultiplied (alpha 0: all zeros)."""
+    acc = np.zeros(4, np.float32)
+    for pix in colors.astype(np.float32):
+        a = pix[3:4] / 255.0
+        acc[:3] = pix[:3] * a + acc[:3] * (1 - a)
+        acc[3:] = a + acc[3:] * (1 - a)
+    if acc[3] > 0:
+        acc[:3] /= acc[3:]
+    acc[3] *= 255.0
+    return acc
 
 
 def composite_rgba(
-    images: list[np.ndarray], poses: list[np.ndarray], size_m: tuple[float, float]
+    images: list[np.ndarray],
+    poses: list[np.ndarray],
+    size_m: tuple[float, float],
+    res_m: float | None = None,
 ) -> tuple[np.ndarray, np.ndarray] | None:
     """Several agent-centred RGBA rasters as one north-up image ("over", later on top),
     cropped to the cells that are not fully transparent: one node for the browser to fill
     instead of one per raster (overlaps filled once).
 
+    Each output cell takes, from every raster, the pixel under the cell's centre (nearest, no
+    interpolation), and blends them "over" in float32.
+
     Args:
         images: (H, W, 4) uint8 each, row 0 = the agent's +y (docs/conventions.md).
         poses: (3,) world pose of each raster's centre (x, y, heading).
         size_m: (height, width) of each raster in metres.
+        res_m: the composite's cell size (default: the rasters' finest pixel); a cell finer
+            than the rasters' keeps a rotated raster's edges from stair-stepping at its own
+            pixel size.
 
     Returns:
         (image, (x0, y0, x1, y1)): the (h, w, 4) image, row 0 = north, and its world
         bounds; None when every pixel is transparent.
     """
-    # On the time-step path: the sampling runs on 1-D coordinates broadcast to the output
-    # (no meshgrids), gathers whole RGBA pixels as uint32, and blends only the pixels a raster
-    # covers (elsewhere "over" leaves the float32 sums exactly as they are).
-    boxes = []
+    # On the time-step path. A shadow or forecast raster has a few colours: each raster
+    # becomes a palette and an index image (``palette_indices``), the index images are
+    # resampled (OpenCV, nearest) and combined into one code per cell (mixed radix), and
+    # "over" is worked out once per code that occurs, not once per cell.
+    boxes, layers = [], []
     for img, pose in zip(images, poses, strict=True):
-        opaque = img[..., 3] != 0
-        row_any, col_any = opaque.any(axis=1), opaque.any(axis=0)
-        if not row_any.any():
+        palette, index = palette_indices(img)
+        if not len(palette):
             continue
+        opaque = index != 0
+        row_any, col_any = opaque.any(axis=1), opaque.any(axis=0)
         h, w = img.shape[:2]
         r0, r1 = int(np.argmax(row_any)), h - 1 - int(np.argmax(row_any[::-1]))
         c0, c1 = int(np.argmax(col_any)), w - 1 - int(np.argmax(col_any[::-1]))
@@ -212,52 +278,51 @@ def composite_rgba(
         c, sn = np.cos(pose[2]), np.sin(pose[2])
         gx, gy = np.meshgrid(lx, ly)
         boxes.append(np.stack([pose[0] + c * gx - sn * gy, pose[1] + sn * gx + c * gy], -1))
+        layers.append((palette, index, pose, px, py))
     if not boxes:
         return None
     pts = np.concatenate([b.reshape(-1, 2) for b in boxes])
     res = min(size_m[1] / images[0].shape[1], size_m[0] / images[0].shape[0])
+    res = float(res_m) if res_m is not None else res
     lo, hi = pts.min(axis=0), pts.max(axis=0)
     res = max(res, float(np.max(hi - lo)) / COMPOSITE_MAX_PX)
     n = np.maximum(np.ceil((hi - lo) / res).astype(int), 1)  # (nx, ny)
     hi = lo + n * res
-    xs = lo[0] + (np.arange(n[0]) + 0.5) * res
-    ys = hi[1] - (np.arange(n[1]) + 0.5) * res  # row 0 = north
-    size = int(n[0]) * int(n[1])
-    acc = np.zeros((size, 4), np.float32)  # rgb premultiplied by alpha, then alpha
-    for img, pose in zip(images, poses, strict=True):
-        h, w = img.shape[:2]
+    nx, ny = int(n[0]), int(n[1])
+    code = np.zeros((ny, nx), np.int64)
+    radix = 1
+    for palette, index, pose, px, py in layers:
+        h, w = index.shape
         c, sn = np.cos(pose[2]), np.sin(pose[2])
-        dx, dy = xs - pose[0], ys - pose[1]
-        u = np.add.outer(sn * dy, c * dx)  # (ny, nx): c dx + sn dy
-        u /= size_m[1] / w
-        u += w / 2
-        col = np.floor(u, out=u).astype(np.int64).ravel()
-        v = np.add.outer(c * dy, -sn * dx)  # -sn dx + c dy
-        v /= size_m[0] / h
-        np.subtract(h / 2, v, out=v)
-        row = np.floor(v, out=v).astype(np.int64).ravel()
-        ok = (col >= 0) & (col < w) & (row >= 0) & (row < h)
-        flat = np.ascontiguousarray(img, dtype=np.uint8).reshape(-1).view(np.uint32)
-        idx = row * w + col
-        idx[~ok] = 0
-        src = flat.take(idx)
-        src[~ok] = 0
-        hit = np.flatnonzero(src.view(np.uint8).reshape(-1, 4)[:, 3])
-        if len(hit) == 0:
-            continue
-        pix = src.take(hit).view(np.uint8).reshape(-1, 4).astype(np.float32)
-        a = pix[:, 3:4] / 255.0
-        cur = acc.take(hit, axis=0)
-        cur[:, :3] = pix[:, :3] * a + cur[:, :3] * (1 - a)
-        cur[:, 3:] = a + cur[:, 3:] * (1 - a)
-        acc[hit] = cur
-    covered = np.flatnonzero(acc[:, 3] > 0)
-    cov = acc.take(covered, axis=0)
-    cov[:, :3] /= cov[:, 3:]
-    cov[:, 3:] *= 255.0
-    flat_out = np.zeros((size, 4), np.uint8)
-    flat_out[covered] = np.round(cov).clip(0, 255).astype(np.uint8)
-    image = flat_out.reshape(int(n[1]), int(n[0]), 4)
+        # Cell (i, j) centre: x = x0 + (j + 1/2) res, y = y1 - (i + 1/2) res; in the raster,
+        # column u = (c dx + sn dy) / px + w / 2 and row v = h / 2 - (-sn dx + c dy) / py,
+        # (dx, dy) from the raster's centre. OpenCV's nearest rounds: -1/2 makes it a floor.
+        dx0 = lo[0] + 0.5 * res - pose[0]
+        dy0 = hi[1] - 0.5 * res - pose[1]
+        m = np.array([
+            [c * res / px, -sn * res / px, (c * dx0 + sn * dy0) / px + w / 2 - 0.5],
+            [sn * res / py, c * res / py, h / 2 - (c * dy0 - sn * dx0) / py - 0.5],
+        ])
+        src = index.astype(np.uint8 if len(palette) < 256 else np.float32)
+        sampled = cv2.warpAffine(
+            src, m, (nx, ny), flags=cv2.INTER_NEAREST | cv2.WARP_INVERSE_MAP,
+            borderMode=cv2.BORDER_CONSTANT, borderValue=0,
+        )
+        code += sampled.astype(np.int64) * radix
+        radix *= len(palette) + 1
+    codes, cells = np.unique(code, return_inverse=True) if radix > 1 << 16 else (None, code)
+    present = codes if codes is not None else np.flatnonzero(np.bincount(code.ravel()))
+    lut = np.zeros((len(present) if codes is not None else radix, 4), np.uint8)
+    for j, k in enumerate(present):
+        stack, r = [], 1
+        for palette, *_ in layers:
+            i = (int(k) // r) % (len(palette) + 1)
+            if i:
+                stack.append(palette[i - 1 : i].view(np.uint8))
+            r *= len(palette) + 1
+        if stack:
+            lut[j if codes is not None else k] = np.round(_over(np.stack(stack))).clip(0, 255)
+    image = lut.take(cells.reshape(ny, nx), axis=0)
     return image, np.array([lo[0], lo[1], hi[0], hi[1]])
 
 

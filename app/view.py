@@ -17,7 +17,7 @@ from cobev.geometry import box_corners
 from cobev_app import draw
 from cobev_app.camera import TopDown, Viewport, fit_top_down
 from cobev_app.glb import quads_glb
-from cobev_app.layers import BOX_HEIGHT_M, Layers, yaw_wxyz
+from cobev_app.layers import BOX_HEIGHT_M, Layers, close, yaw_wxyz
 
 log = logging.getLogger("cobev.app")
 
@@ -81,15 +81,20 @@ class SceneView:
             pass
 
     # ------------------------------------------------------------------ drawing
-    def redraw(self, what: str = "all") -> None:
+    def redraw(self, what: str = "all", moved: bool = True) -> None:
         """Redraw the scene for the session's state: ``all`` (a new scenario: every layer and
         the camera), ``result`` (an edit) or ``frame`` (a time step). Layers whose content did
-        not change are not re-sent (``Layers.changed``)."""
+        not change are not re-sent (``Layers.changed``).
+
+        ``moved``: for ``result``, whether the edit changed what the simulator sees (an agent
+        added, moved or removed): then what it alone decides is sent first
+        (``_redraw_scene_first``). A communicator or mode change leaves the scene as it is and
+        sends one window."""
         t0 = time.perf_counter()
         s = self.session
         with s.lock:
             view = s.frame_view()
-            if what == "result" and self.layers is not None:
+            if what == "result" and moved and self.layers is not None:
                 self._redraw_scene_first(view)
                 self.timings["scene"] = time.perf_counter() - t0
             result = s.result(all_modes=False)
@@ -217,7 +222,7 @@ class SceneView:
         look = (float(cam.look_at[0]), float(cam.look_at[1]), 0.0)
         pos = tuple(float(v) for v in cam.position)
         last = getattr(self, "_reset_sent", None)
-        if last is not None and np.allclose(last, pos + look, atol=0.5):
+        if last is not None and close(last, pos + look, 0.5):
             return
         conn = self.client._websock_connection
         for msg in (
@@ -391,9 +396,9 @@ class SceneView:
                 self._gizmos[i] = g
             else:  # only when it differs: an echo would fight the user's drag
                 g = self._gizmos[i]
-                if not np.allclose(g.position, pos, atol=1e-4):
+                if not close(g.position, pos, 1e-4):
                     g.position = pos
-                if not np.allclose(g.wxyz, yaw_wxyz(pose[2]), atol=1e-6):
+                if not close(g.wxyz, yaw_wxyz(pose[2]), 1e-6):
                     g.wxyz = yaw_wxyz(pose[2])
 
     def _on_gizmo_event(self, index: int, event) -> None:

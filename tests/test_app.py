@@ -108,6 +108,57 @@ def test_rasters_composite_into_one_cropped_north_up_image():
     assert composite_rgba([np.zeros_like(img)], [np.zeros(3)], size) is None
 
 
+@pytest.mark.parametrize("colours", [1, 7, 300])
+def test_composite_matches_a_cell_by_cell_reference(colours):
+    """Every cell of the composite is the "over" of what each raster holds under the cell's
+    centre, on rotated rasters with one, a few (the palette scan) and many (the sort) colours;
+    cells whose centre lies within 1e-6 of a raster pixel's edge are skipped (either side is
+    right)."""
+    from cobev_app.style import composite_rgba
+
+    rng = np.random.default_rng(colours)
+    size, (h, w) = (12.0, 9.0), (24, 18)
+    images, poses = [], []
+    for _ in range(3):
+        palette = rng.integers(0, 256, (colours, 4)).astype(np.uint8)
+        palette[:, 3] = rng.integers(1, 256, colours)
+        img = np.zeros((h, w, 4), np.uint8)
+        hit = rng.random((h, w)) < 0.6
+        img[hit] = palette[rng.integers(0, colours, int(hit.sum()))]
+        images.append(img)
+        poses.append(np.array([*rng.normal(0, 2, 2), rng.uniform(-np.pi, np.pi)]))
+    out, (x0, y0, x1, y1) = composite_rgba(images, poses, size)
+    rows, cols = out.shape[:2]
+    res = (x1 - x0) / cols
+    assert np.isclose((y1 - y0) / rows, res)
+    checked = 0
+    for i in range(rows):
+        for j in range(cols):
+            x, y = x0 + (j + 0.5) * res, y1 - (i + 0.5) * res
+            acc, ambiguous = np.zeros(4, np.float32), False
+            for img, (px, py, yaw) in zip(images, poses, strict=True):
+                c, s = np.cos(yaw), np.sin(yaw)
+                u = (c * (x - px) + s * (y - py)) / (size[1] / w) + w / 2
+                v = h / 2 - (-s * (x - px) + c * (y - py)) / (size[0] / h)
+                ambiguous |= min(abs(u - round(u)), abs(v - round(v))) < 1e-6
+                r, q = int(np.floor(v)), int(np.floor(u))
+                if 0 <= r < h and 0 <= q < w and img[r, q, 3]:
+                    pix = img[r, q].astype(np.float32)
+                    a = pix[3:4] / 255.0
+                    acc[:3] = pix[:3] * a + acc[:3] * (1 - a)
+                    acc[3:] = a + acc[3:] * (1 - a)
+            if ambiguous:
+                continue
+            want = np.zeros(4, np.uint8)
+            if acc[3] > 0:
+                acc[:3] /= acc[3:]
+                acc[3] *= 255.0
+                want = np.round(acc).clip(0, 255).astype(np.uint8)
+            assert (out[i, j] == want).all(), (i, j, out[i, j], want)
+            checked += 1
+    assert checked > 0.99 * rows * cols and (out[..., 3] > 0).mean() > 0.3
+
+
 def test_occluder_on_line_of_sight_changes_shadow_and_ranking(client_app):
     _, app = client_app
     app.on_mode("ego")
