@@ -103,6 +103,7 @@ class ClientApp(SceneView, LinkMixin):
         self.user_camera = False
         self.selected: int | None = None
         self._gizmos: dict[int, viser.TransformControlsHandle] = {}
+        self._keepers: list[viser.GlbHandle] = []  # SceneView._keep_programs
         self._drag_pending: dict[int, tuple[float, float, float]] = {}
         self._drag_lock = threading.Lock()
         self._rescale_cond = threading.Lock()  # the ribbons' scale (SceneView._rescale_ribbons)

@@ -271,6 +271,32 @@ def quads_glb(corners: np.ndarray, colors: np.ndarray) -> bytes | None:
     return glb_bytes(quads.reshape(-1, 3), col.reshape(-1, 4), idx, TRIANGLES)
 
 
+#: Half-extent (metres) of the degenerate primitives of :func:`keeper_glbs`: their bounding
+#: sphere meets any view of a scenario, so three.js draws them (and keeps their programs).
+KEEPER_EXTENT_M = 1.0e5
+
+
+def keeper_glbs() -> dict[str, bytes]:
+    """One GLB per material variant the writers here produce (triangles and lines, opaque and
+    blended), each a degenerate primitive that covers no pixel: a zero-area triangle whose
+    corners lie on one line ``KEEPER_EXTENT_M`` either side of the origin, a zero-length line.
+
+    three.js frees a shader program once no material uses it: when an update replaces the only
+    node of a variant (the shadow is the one blended mesh), the glTF loader's new material then
+    compiles and links it again, which on software WebGL delays the frame that shows the
+    update. A node of each variant that stays for the client's life keeps every program alive.
+    """
+    e = KEEPER_EXTENT_M
+    tri = np.array([[-e, 0.0, 0.0], [e, 0.0, 0.0], [0.0, 0.0, 0.0]])
+    line = np.zeros((2, 3))
+    out = {}
+    for name, pos, mode in (("triangles", tri, TRIANGLES), ("lines", line, LINES)):
+        col = np.ones((len(pos), 4))
+        out[f"{name}-opaque"] = glb_bytes(pos, col, None, mode)
+        out[f"{name}-blend"] = glb_bytes(pos, col * 0.5, None, mode, blend=True)
+    return out
+
+
 def ribbon_quads(segments: np.ndarray, width: np.ndarray | float) -> np.ndarray:
     """(N, 4, 3) flat quads drawing (N, 2, 3) segments as ribbons ``width`` wide (scalar or
     (N,)), each end extended by half the width (square caps: consecutive segments of a

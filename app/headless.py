@@ -190,16 +190,33 @@ CHROMIUM_FLAGS = (
 )
 
 #: Page instrumentation, installed before viser's own scripts (``page.add_init_script``):
-#: the WebGL canvas keeps its drawing buffer (so it can be read back between frames), trusted
-#: input events are time-stamped, and ``__cobevArm`` watches every animation frame for the
-#: first one whose pixels differ from a snapshot taken when armed (at half resolution).
+#: the WebGL canvas keeps its drawing buffer (so it can be read back between frames) and counts
+#: its draw calls, trusted input events are time-stamped, and ``__cobevArm`` watches the
+#: animation frames for the first one whose pixels differ from a snapshot taken when armed (the
+#: whole drawing buffer, read back only after a frame drew something).
 PROBE_JS = r"""
 (() => {
+  // Every WebGL context keeps its drawing buffer (viser asks for it too) and counts its draw
+  // calls: the watcher reads the canvas back only after something was drawn into it.
+  const DRAWS = ["drawArrays", "drawElements", "drawArraysInstanced", "drawElementsInstanced",
+                 "drawRangeElements", "clear"];
   const getContext = HTMLCanvasElement.prototype.getContext;
   HTMLCanvasElement.prototype.getContext = function (type, attrs) {
-    if (type === "webgl2" || type === "webgl")
-      attrs = Object.assign({}, attrs || {}, { preserveDrawingBuffer: true });
-    return getContext.call(this, type, attrs);
+    if (type !== "webgl2" && type !== "webgl") return getContext.call(this, type, attrs);
+    attrs = Object.assign({}, attrs || {}, { preserveDrawingBuffer: true });
+    const gl = getContext.call(this, type, attrs);
+    if (gl && gl.__cobevDraws === undefined) {
+      gl.__cobevDraws = 0;
+      for (const f of DRAWS) {
+        const orig = gl[f];
+        if (orig) gl[f] = function () { gl.__cobevDraws++; return orig.apply(gl, arguments); };
+      }
+      gl.__cobevLinks = 0;  // shader programs linked (a test: updates compile none)
+      const link = gl.linkProgram;
+      gl.linkProgram = function (p) { gl.__cobevLinks++; return link.call(gl, p); };
+      this.__cobevGL = gl;
+    }
+    return gl;
   };
   window.__cobevInput = 0;
   for (const ev of ["pointerdown", "keydown", "pointermove"])
@@ -209,29 +226,42 @@ PROBE_JS = r"""
     [...document.querySelectorAll("canvas")].sort(
       (a, b) => b.clientWidth * b.clientHeight - a.clientWidth * a.clientHeight)[0];
   window.__cobevCanvas = sceneCanvas;
+  // The whole drawing buffer, straight from the WebGL context (rows bottom-up), into st.buf.
+  // A 2D-canvas copy (drawImage + getImageData) cost the page's main thread 30-70 ms a frame on
+  // software WebGL, and ran every animation frame whether or not anything was drawn: the probe
+  // delayed the very frames it timed.
   const grab = (st) => {
-    st.ctx.globalCompositeOperation = "copy";  // replace, never blend with the last grab
-    st.ctx.drawImage(st.src, 0, 0, st.w, st.h);
-    return new Uint32Array(st.ctx.getImageData(0, 0, st.w, st.h).data.buffer.slice(0));
+    const gl = st.gl;
+    const read = gl.getParameter(gl.READ_FRAMEBUFFER_BINDING);
+    const pack = gl.getParameter(gl.PIXEL_PACK_BUFFER_BINDING);
+    if (read !== null) gl.bindFramebuffer(gl.READ_FRAMEBUFFER, null);
+    if (pack !== null) gl.bindBuffer(gl.PIXEL_PACK_BUFFER, null);
+    gl.readPixels(0, 0, st.w, st.h, gl.RGBA, gl.UNSIGNED_BYTE, st.bytes);
+    if (read !== null) gl.bindFramebuffer(gl.READ_FRAMEBUFFER, read);
+    if (pack !== null) gl.bindBuffer(gl.PIXEL_PACK_BUFFER, pack);
+    st.draws = gl.__cobevDraws;
+    window.__cobevGrabs++;
+    return new Uint32Array(st.bytes.buffer);
   };
   // mask: null, or [cx, cy, r] in CSS pixels: changes inside the disc are ignored. mask2 (or
   // null): a second, larger disc, watched in the same frames (__cobevChanged2); with sat, also
   // the first frame whose pixels changed outside mask2 *to* a saturated colour (max - min
   // channel >= sat, seen over the white page: the canvas is transparent), __cobevChanged3.
+  // minPixels: changed pixels that count as a change, in CSS pixels at half resolution (the
+  // unit of earlier releases of this probe; 4 device pixels each at a pixel ratio of 1).
   // Only the latest armed watcher runs: an earlier one (its snapshot stale) stops at its next
-  // frame, so watchers never pile up (each grab is a full-canvas readback on the main thread,
-  // and a pile of them delayed the page's own frames) nor report against an old snapshot.
+  // frame, so watchers never pile up nor report against an old snapshot.
   window.__cobevGen = 0;
+  window.__cobevGrabs = 0;  // read-backs so far
   window.__cobevArm = (mask, minPixels, mask2, sat) => {
     const gen = ++window.__cobevGen;
     const src = sceneCanvas();
-    const scale = 0.5;
-    const w = Math.max(1, Math.floor(src.clientWidth * scale));
-    const h = Math.max(1, Math.floor(src.clientHeight * scale));
-    const c = document.createElement("canvas");
-    c.width = w; c.height = h;
-    const st = { src, w, h, ctx: c.getContext("2d", { willReadFrequently: true }) };
-    const base = grab(st);
+    const gl = src.__cobevGL;
+    const w = gl.drawingBufferWidth, h = gl.drawingBufferHeight;
+    const scale = w / Math.max(1, src.clientWidth);  // device pixels per CSS pixel
+    const st = { gl, w, h, bytes: new Uint8Array(w * h * 4), draws: 0 };
+    const base = grab(st).slice();
+    const least = Math.max(1, Math.round((minPixels || 20) * 4 * scale * scale));
     const m = mask ? mask.map((v) => v * scale) : null;
     const m2 = mask2 ? mask2.map((v) => v * scale) : null;
     const inside = (d, x, y) => d && (x - d[0]) ** 2 + (y - d[1]) ** 2 < d[2] ** 2;
@@ -247,11 +277,12 @@ PROBE_JS = r"""
     const armed = performance.now();
     const tick = () => {
       if (gen !== window.__cobevGen || performance.now() - armed > 15000) return;
+      if (gl.__cobevDraws === st.draws) { requestAnimationFrame(tick); return; }  // nothing new
       const cur = grab(st);
       let n = 0, n2 = 0, n3 = 0;
       for (let i = 0; i < cur.length; i++) {
         if (cur[i] === base[i]) continue;
-        const x = i % w, y = (i / w) | 0;
+        const x = i % w, y = h - 1 - ((i / w) | 0);  // rows are bottom-up
         if (!inside(m, x, y)) n++;
         if (m2 && !inside(m2, x, y)) {
           n2++;
@@ -259,13 +290,13 @@ PROBE_JS = r"""
         }
       }
       const now = performance.now();
-      if (n >= (minPixels || 20)) {
+      if (n >= least) {
         if (window.__cobevChanged === null) window.__cobevChanged = now;
         window.__cobevLastChange = now;
       }
-      if (m2 && n2 >= (minPixels || 20) && window.__cobevChanged2 === null)
+      if (m2 && n2 >= least && window.__cobevChanged2 === null)
         window.__cobevChanged2 = now;
-      if (sat && n3 >= (minPixels || 20) && window.__cobevChanged3 === null)
+      if (sat && n3 >= least && window.__cobevChanged3 === null)
         window.__cobevChanged3 = now;
       const waiting = window.__cobevChanged === null || (m2 && window.__cobevChanged2 === null)
         || (sat && window.__cobevChanged3 === null);

@@ -16,7 +16,7 @@ from viser import _messages
 from cobev.geometry import box_corners
 from cobev_app import draw
 from cobev_app.camera import TopDown, Viewport, fit_top_down
-from cobev_app.glb import quads_glb
+from cobev_app.glb import keeper_glbs, quads_glb
 from cobev_app.layers import BOX_HEIGHT_M, Layers, close, yaw_wxyz
 
 log = logging.getLogger("cobev.app")
@@ -139,7 +139,17 @@ class SceneView:
             self._sync_gizmo_boxes(view)
         self.client.flush()
 
+    def _keep_programs(self) -> None:
+        """The client's program keepers (``cobev_app.glb.keeper_glbs``), added once: they
+        outlive every scenario's layers."""
+        if self._keepers:
+            return
+        for name, data in keeper_glbs().items():
+            self._keepers.append(self.client.scene.add_glb(
+                f"/keep/{name}", data, cast_shadow=False, receive_shadow=False))
+
     def _reset_layers(self) -> None:
+        self._keep_programs()
         s = self.session
         visible = self.layers.visible if self.layers is not None else None
         if self.layers is not None:

@@ -303,6 +303,41 @@ def test_candidate_ribbons_keep_their_width_in_pixels_when_zooming(demo):
     assert app.errors == []
 
 
+def test_updates_link_no_shader_and_the_probe_sees_them(demo):
+    """Time steps, a mode switch and a communicator toggle replace the shadow, rays and boxes
+    (new glTF nodes) without linking a shader program: the program keepers
+    (``cobev_app.glb.keeper_glbs``) hold every variant, where a replaced shadow, the only
+    blended mesh, used to free its program and compile it again. The latency probe
+    (``cobev_app.headless.PROBE_JS``) reports each update's first changed frame, and reads
+    nothing back while the page draws nothing."""
+    from cobev_app.headless import first_changed_pixels
+
+    _, _, page, app = demo
+    settle(page, app)
+    links = "() => window.__cobevCanvas().__cobevGL.__cobevLinks"
+    before = page.evaluate(links)
+    mode = app.session.state.mode
+    actions = [lambda: app.on_step_time(-1), lambda: app.on_step_time(1),
+               lambda: app.on_mode("ego" if mode != "ego" else "naive"),
+               lambda: app.on_mode(mode)]
+    if app.session.comm_choices:
+        a = app.session.comm_choices[0]
+        actions += [lambda: app.on_toggle_comm(a, a not in app.session.state.comm)] * 2
+    stamp = "() => { window.__cobevInput = performance.now(); }"  # no trusted input here
+    for act in actions:
+        r = first_changed_pixels(page, lambda act=act: (page.evaluate(stamp), act()))
+        assert 0 < r["pixels_ms"] < 10_000, r
+        settle(page, app)
+    assert page.evaluate(links) == before
+    # Armed on a still page: the watcher reads back only frames that drew something (the
+    # heartbeat's, about one a second), not every animation frame (60 a second).
+    page.evaluate("() => window.__cobevArm(null, 1)")
+    grabs = page.evaluate("() => window.__cobevGrabs")
+    time.sleep(2.0)
+    assert page.evaluate("() => window.__cobevGrabs") - grabs <= 4
+    assert app.errors == []
+
+
 def test_guided_sequence_steps_from_blind_ego_to_fused_plan(demo):
     _, _, page, app = demo
     page.get_by_role("button", name="1 Blind ego").click()

@@ -151,3 +151,22 @@ def test_ribbons_by_hand():
     np.testing.assert_allclose(q[1, :, :2], [[0.8, 0.8], [1.2, 0.8], [1.2, 1.2], [0.8, 1.2]])
     cross = np.cross(q[:, 1] - q[:, 0], q[:, 2] - q[:, 0])
     assert (cross[:, 2] > 0).all()
+
+
+def test_keepers_cover_every_variant_and_no_pixel():
+    """One keeper per (primitive, alpha mode) the writers produce; each covers no pixel (a
+    zero-area triangle whose bounds still span any view, a zero-length line)."""
+    from cobev_app.glb import KEEPER_EXTENT_M, TRIANGLES, keeper_glbs
+
+    seen = set()
+    for data in keeper_glbs().values():
+        doc, binary = read_glb(data)
+        prim = doc["meshes"][0]["primitives"][0]
+        pos = accessor(doc, binary, prim["attributes"]["POSITION"]).astype(float)
+        seen.add((prim["mode"], doc["materials"][0]["alphaMode"]))
+        if prim["mode"] == TRIANGLES:
+            assert np.cross(pos[1] - pos[0], pos[2] - pos[0]) == pytest.approx(np.zeros(3))
+            assert np.ptp(pos[:, 0]) == pytest.approx(2 * KEEPER_EXTENT_M)
+        else:
+            assert (pos[0] == pos[1]).all()
+    assert seen == {(m, a) for m in (TRIANGLES, LINES) for a in ("OPAQUE", "BLEND")}
