@@ -110,6 +110,9 @@ class ClientApp(SceneView, LinkMixin):
         self._rescale_px: float | None = None
         self._rescale_busy = False
         self.panels = None
+        # Every material of the dashboard is unlit: the environment map lights nothing, yet
+        # costs a software-WebGL frame about 17 ms of 150 (identical pixels without it).
+        client.scene.configure_environment_map(None)
         client.camera.on_update(self._on_camera)
         client.scene.on_click()(self._on_agent_click)  # anywhere on the canvas
         if build_gui:

@@ -329,6 +329,8 @@ def test_updates_link_no_shader_and_the_probe_sees_them(demo):
         assert 0 < r["pixels_ms"] < 10_000, r
         settle(page, app)
     assert page.evaluate(links) == before
+    # Nothing is lit: no environment map to pay for (``ClientApp``).
+    assert page.evaluate("() => window.__viserMutable.scene.environment") is None
     # Armed on a still page: the watcher reads back only frames that drew something (the
     # heartbeat's, about one a second), not every animation frame (60 a second).
     page.evaluate("() => window.__cobevArm(null, 1)")
