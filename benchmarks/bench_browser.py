@@ -3,10 +3,13 @@
 Debian's headless chromium (SwiftShader WebGL, software rendering) opens the dashboard on the
 synthetic root, on the opening scenario it chooses by outcome (shipped CNN forecaster). A probe
 installed before viser's scripts (``cobev_app.headless.PROBE_JS``) time-stamps each trusted input
-event and watches every animation frame for the first one whose canvas pixels differ from a
-snapshot taken just before the input; the canvas keeps its drawing buffer so it can be read
-back, and the page runs at a fixed device-pixel ratio of 1 (``?fixedDpr=1``, viser's own
-switch: no adaptive resolution changing pixels by itself; the full-resolution cost).
+event and watches the animation frames for the first one whose canvas pixels differ from a
+snapshot taken just before the input: the whole WebGL drawing buffer, read back with
+``readPixels`` and only after a frame drew something (the canvas keeps its drawing buffer, and
+the probe counts draw calls; an earlier probe copied the canvas through a 2D canvas on every
+animation frame, 30-70 ms of the page's main thread each, and so delayed the frames it timed).
+The page runs at a fixed device-pixel ratio of 1 (``?fixedDpr=1``, viser's own switch: no
+adaptive resolution changing pixels by itself; the full-resolution cost).
 
 Measured through the GUI itself, like a user: fusion-mode switch (dropdown, ego only <->
 uncertainty-aware, whose plans differ in the opening scenario), communicator toggle (checkbox),
