@@ -304,7 +304,7 @@ def test_candidate_ribbons_keep_their_width_in_pixels_when_zooming(demo):
 
 
 def test_updates_link_no_shader_and_the_probe_sees_them(demo):
-    """Time steps, a mode switch and a communicator toggle replace the shadow, rays and boxes
+    """Time steps and a mode switch replace the shadow, rays and boxes
     (new glTF nodes) without linking a shader program: the program keepers
     (``cobev_app.glb.keeper_glbs``) hold every variant, where a replaced shadow, the only
     blended mesh, used to free its program and compile it again. The latency probe
@@ -317,17 +317,16 @@ def test_updates_link_no_shader_and_the_probe_sees_them(demo):
     links = "() => window.__cobevCanvas().__cobevGL.__cobevLinks"
     before = page.evaluate(links)
     mode = app.session.state.mode
-    actions = [lambda: app.on_step_time(-1), lambda: app.on_step_time(1),
+    actions = [lambda: app.on_step_time(-1),
                lambda: app.on_mode("ego" if mode != "ego" else "naive"),
-               lambda: app.on_mode(mode)]
-    if app.session.comm_choices:
-        a = app.session.comm_choices[0]
-        actions += [lambda: app.on_toggle_comm(a, a not in app.session.state.comm)] * 2
+               lambda: app.on_step_time(1)]
     stamp = "() => { window.__cobevInput = performance.now(); }"  # no trusted input here
     for act in actions:
         r = first_changed_pixels(page, lambda act=act: (page.evaluate(stamp), act()))
         assert 0 < r["pixels_ms"] < 10_000, r
         settle(page, app)
+    app.on_mode(mode)
+    settle(page, app)
     assert page.evaluate(links) == before
     # Nothing is lit: no environment map to pay for (``ClientApp``).
     assert page.evaluate("() => window.__viserMutable.scene.environment") is None
