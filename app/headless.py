@@ -226,7 +226,7 @@ PROBE_JS = r"""
     [...document.querySelectorAll("canvas")].sort(
       (a, b) => b.clientWidth * b.clientHeight - a.clientWidth * a.clientHeight)[0];
   window.__cobevCanvas = sceneCanvas;
-  // The whole drawing buffer, straight from the WebGL context (rows bottom-up), into st.buf.
+  // The whole drawing buffer, straight from the WebGL context (rows bottom-up), into st.bytes.
   // A 2D-canvas copy (drawImage + getImageData) cost the page's main thread 30-70 ms a frame on
   // software WebGL, and ran every animation frame whether or not anything was drawn: the probe
   // delayed the very frames it timed.

@@ -34,7 +34,7 @@ PANEL_DEBOUNCE_S = 0.15
 class SceneView:
     """Redraw, camera and gizmo methods of ``ClientApp`` (needs ``session``, ``client``,
     ``layers``, ``panels``, ``lock``, ``timings``, ``follow_ego``, ``rays_all``, ``_gizmos``,
-    ``user_camera``, ``selected`` and ``on_select_at``)."""
+    ``_keepers``, ``user_camera``, ``selected`` and ``on_select_at``)."""
 
     # ------------------------------------------------------------------ results panel
     def _refresh_panels(self, what: str = "all") -> None:
