@@ -41,6 +41,7 @@ import websockets.asyncio.server as _ws_server
 from cobev_app import index as idx
 from cobev_app.catalog import Catalog
 from cobev_app.controller import ClientApp
+from cobev_app.page import page_response
 from cobev_app.paper import TABLE_SCENARIOS, LiveTable1
 
 log = logging.getLogger("cobev.app")
@@ -154,8 +155,9 @@ _STARTING: list[Door | None] = [None]
 
 
 def _guarded_serve(handler, *args, process_request=None, **kwargs):
-    """``websockets`` ``serve`` with the starting dashboard's door in front of viser's handler
-    (servers started outside :func:`_start_viser` are passed through unchanged)."""
+    """``websockets`` ``serve`` with the starting dashboard's door in front of viser's handler,
+    and viser's page served with the software-WebGL script (:mod:`cobev_app.page`); servers
+    started outside :func:`_start_viser` are passed through unchanged."""
     door = _STARTING[0]
     if door is None:
         return _ORIGINAL_SERVE(handler, *args, process_request=process_request, **kwargs)
@@ -165,7 +167,7 @@ def _guarded_serve(handler, *args, process_request=None, **kwargs):
         if refused is not None:
             return refused
         response = process_request(connection, request) if process_request else None
-        return door.decorate(request, response)
+        return door.decorate(request, page_response(request, response))
 
     return _ORIGINAL_SERVE(handler, *args, process_request=process, **kwargs)
 

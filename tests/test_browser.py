@@ -339,6 +339,67 @@ def test_updates_link_no_shader_and_the_probe_sees_them(demo):
     assert app.errors == []
 
 
+#: Render one frame after the page went still and compare its whole drawing buffer with the
+#: one kept by the previous call (``keep``: this frame becomes the reference). Returns the
+#: number of differing pixels, or -1 for the first call.
+SAME_FRAME_JS = r"""async (keep) => {
+  const gl = window.__cobevCanvas().__cobevGL, m = window.__viserMutable;
+  const draws = gl.__cobevDraws;
+  m.requestRender();
+  await new Promise((res) => { const t = () => (gl.__cobevDraws > draws ? res()
+                                                 : requestAnimationFrame(t));
+                               requestAnimationFrame(t); });
+  await new Promise((res) => requestAnimationFrame(res));
+  const w = gl.drawingBufferWidth, h = gl.drawingBufferHeight, px = new Uint8Array(w * h * 4);
+  gl.bindFramebuffer(gl.READ_FRAMEBUFFER, null);
+  gl.readPixels(0, 0, w, h, gl.RGBA, gl.UNSIGNED_BYTE, px);
+  const ref = window.__cobevRef;
+  if (keep) window.__cobevRef = px;
+  if (!ref) return -1;
+  const a = new Uint32Array(px.buffer), b = new Uint32Array(ref.buffer);
+  let n = 0; for (let i = 0; i < a.length; i++) if (a[i] !== b[i]) n++;
+  return n;
+}"""
+
+
+def test_software_gl_script_drops_multisampling_and_the_idle_background_quad(demo):
+    """Under SwiftShader the page's script (``cobev_app.page``) creates the canvas without
+    multisampling and skips viser's background quad while it has no image, and the skip
+    changes no pixel: the same frame with and without it is identical. ``?gl=stock`` leaves
+    viser's canvas as it is."""
+    dash, browser, page, app = demo
+    gl = page.evaluate("() => window.__cobevGL")
+    assert gl["software"] is True and gl["active"] is True, gl
+    assert "swiftshader" in gl["renderer"].lower()
+    attrs = "() => window.__cobevCanvas().__cobevGL.getContextAttributes()"
+    assert page.evaluate(attrs)["antialias"] is False
+    settle(page, app)
+    skipped = "() => window.__cobevGL.skipped"
+    page.evaluate("() => { window.__cobevGL.skip = false; }")
+    wait_still(page, quiet_s=0.6)
+    n0 = page.evaluate(skipped)
+    assert page.evaluate(SAME_FRAME_JS, True) in (-1, 0)  # the reference: the quad drawn
+    assert page.evaluate(skipped) == n0
+    page.evaluate("() => { window.__cobevGL.skip = true; }")
+    wait_still(page, quiet_s=0.6)
+    assert page.evaluate(SAME_FRAME_JS, False) == 0  # the quad skipped: the same pixels
+    assert page.evaluate(skipped) > n0
+    page.evaluate("() => { window.__cobevRef = undefined; }")
+
+    from cobev_app.headless import PROBE_JS
+
+    stock = browser.new_page(viewport={"width": VIEW[0], "height": VIEW[1]})
+    try:
+        stock.add_init_script(PROBE_JS)
+        open_page(stock, dash, "?gl=stock")
+        gl = stock.evaluate("() => window.__cobevGL")
+        assert gl["active"] is False and gl["software"] is None and gl["skipped"] == 0, gl
+        assert stock.evaluate(attrs)["antialias"] is True
+    finally:
+        stock.close()
+    assert app.errors == []
+
+
 def test_guided_sequence_steps_from_blind_ego_to_fused_plan(demo):
     _, _, page, app = demo
     page.get_by_role("button", name="1 Blind ego").click()
