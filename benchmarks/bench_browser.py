@@ -11,23 +11,31 @@ animation frame, 30-70 ms of the page's main thread each, and so delayed the fra
 The page runs at a fixed device-pixel ratio of 1 (``?fixedDpr=1``, viser's own switch: no
 adaptive resolution changing pixels by itself; the full-resolution cost).
 
+Two page variants, each a fresh page per pass, in alternation in the same run (served, stock,
+served, stock with the default two passes): **served**, the dashboard as it serves itself (its
+software-WebGL script, :mod:`cobev_app.page`, active: no multisampling, no background quad), and
+**stock**, viser's canvas as viser makes it (``?gl=stock``), the peer. This VM's speed moves by
+a third within the hour, so only figures of the same run are compared.
+
 Measured through the GUI itself, like a user: fusion-mode switch (dropdown, ego only <->
 uncertainty-aware, whose plans differ in the opening scenario), communicator toggle (checkbox),
 one time step (the K hotkey), and a drag of an added occluder's gizmo (mouse down on its x
-arrow, moves of about 1 m). Two figures per move, from the same frames: ``drag move``, the
+arrow, moves of about 1 m). Three figures per move, from the same frames: ``drag move``, the
 first change outside the gizmo's own disc (the browser moves the gizmo, and the occluder's box
-that rides on it, by itself: this is the box following the mouse), and ``drag redraw``, the
+that rides on it, by itself: this is the box following the mouse), ``drag redraw``, the
 first change outside a disc that also covers the box where it was and where it goes (the
 server's first window: an edit sends what the simulator decides, shadows, rays and outlines,
 before the pipeline runs), and ``drag plan``, the first change there to a saturated colour
-(``PLAN_SATURATION``: the candidates recoloured, the server's second window). Beside
+(``PLAN_SATURATION``: the candidates recoloured, the server's second window; a move that does
+not change the candidates' colours has no such frame). Beside
 each: the server-side redraw time of the same action (``ClientApp.timings``) and the 1-minute
 load average. Every action is measured on the opening scenario, except the toggle when the
 opening has no communicator to switch (an augmented twin without supporters): then the user
 picks, in the Scenario dropdown, the highest-ranked entry that has supporters, the toggles are
 measured there, and the opening is picked again. The results name the scenario of each action.
 
-Usage: ``python benchmarks/bench_browser.py [--repeats N]``; writes
+Usage: ``python benchmarks/bench_browser.py [--repeats N] [--passes P]`` (N inputs per action
+and page, default 5; P pages per variant, default 2); writes
 ``benchmarks/results/browser.json`` and ``browser.md``.
 """
 
@@ -88,13 +96,16 @@ def summary(rows: list[dict], key: str = "pixels_ms", server: str = "server_ms")
     }
 
 
-def open_dashboard(page, dash, timeout_s: float = 300.0):
-    page.goto(f"http://127.0.0.1:{dash.port}/?fixedDpr=1")
+def open_dashboard(page, dash, timeout_s: float = 300.0, stock: bool = False):
+    """A new page of the dashboard on its opening scenario (``stock``: viser's stock canvas,
+    ``?gl=stock``), ready to measure; its :class:`~cobev_app.controller.ClientApp`."""
+    known = set(dash.apps)
+    page.goto(f"http://127.0.0.1:{dash.port}/?fixedDpr=1" + ("&gl=stock" if stock else ""))
     page.wait_for_function(
         "() => window.__viserMutable?.nodeRefFromName?.['/candidates/all'] !== undefined",
         timeout=timeout_s * 1000,
     )
-    app = dash.wait_for_new_app(set(), timeout_s=timeout_s)
+    app = dash.wait_for_new_app(known, timeout_s=timeout_s)
     t0 = time.monotonic()
     while app.session.entry != app.opening() and time.monotonic() - t0 < timeout_s:
         time.sleep(0.2)
@@ -326,6 +337,85 @@ def frame_costs(page, app, reps: int = 4, frames: int = 12) -> dict:
             "load_1min": round(os.getloadavg()[0], 2)}
 
 
+#: The page variants, measured in alternation in the same run: the dashboard as served (its
+#: software-WebGL script active: no multisampling, no background quad) and viser's stock canvas
+#: (``?gl=stock``: the script does nothing), the peer.
+VARIANTS = ("served", "stock")
+
+
+def measure_page(p, dash, variant: str, repeats: int) -> dict:
+    """Every action on a fresh page of ``variant`` (see :data:`VARIANTS`)."""
+    browser, page = launch_chromium(p, *VIEWPORT)
+    out: dict = {"results": {}}
+    try:
+        app = open_dashboard(page, dash, stock=variant == "stock")
+        e = app.session.entry
+        out["scenario"] = [e.scene, e.recording, e.frame0, e.ego_id, e.augmented]
+        out["chromium"] = browser.version
+        out["gl"] = page.evaluate("() => window.__cobevGL")
+        out["frame"] = frame_costs(page, app)
+        print(variant, "frame", out["frame"], flush=True)
+        wait_still(page)
+        for name, fn in (
+            ("mode_switch", mode_switches),
+            ("toggle_communicator", comm_toggles),
+            ("time_step", time_steps),
+            ("drag_move", drags),
+        ):
+            try:
+                rows = fn(page, app, repeats)
+            except Exception as exc:  # noqa: BLE001 - recorded, the others still run
+                out["results"][name] = {"error": f"{type(exc).__name__}: {exc}"[:300]}
+                print(variant, name, "failed:", out["results"][name]["error"], flush=True)
+                continue
+            out["results"][name] = {"rows": rows, "scenario": rows[0]["scenario"]}
+            print(variant, name, summary(rows), flush=True)
+        out["errors"] = list(app.errors)
+    finally:
+        browser.close()
+    return out
+
+
+#: The drag's three figures, from the same moves: (result name, pixel key, server key).
+DRAG_FIGURES = (("drag_move", "pixels_ms", "server_ms"),
+                ("drag_redraw", "pixels2_ms", "server_scene_ms"),
+                ("drag_plan", "pixels3_ms", "server_ms"))
+
+
+def combine(passes: list[dict]) -> dict:
+    """The passes of one variant pooled: frame medians and action summaries."""
+    frames = [q["frame"] for q in passes if "frame" in q]
+    res: dict = {}
+    names = [n for n in passes[0]["results"]]
+    for name in names:
+        parts = [q["results"].get(name, {}) for q in passes]
+        errors = [x["error"] for x in parts if "error" in x]
+        rows = [r for x in parts for r in x.get("rows", [])]
+        if not rows:
+            res[name] = {"error": errors[0] if errors else "no rows"}
+            continue
+        figures = DRAG_FIGURES if name == "drag_move" else ((name, "pixels_ms", "server_ms"),)
+        for what, key, srv in figures:
+            res[what] = {"summary": summary(rows, key, srv), "scenario": rows[0]["scenario"],
+                         "errors": errors}
+            if what == name:
+                res[what]["rows"] = rows
+    return {
+        "frame": {
+            "glb_median_ms": round(statistics.median(f["glb_median_ms"] for f in frames), 1),
+            "peer_median_ms": round(statistics.median(f["peer_median_ms"] for f in frames), 1),
+            "ratio": round(statistics.median(f["ratio"] for f in frames), 2),
+            "n": sum(f["n"] for f in frames),
+            "load_1min": round(statistics.median(f["load_1min"] for f in frames), 2),
+        } if frames else {},
+        "results": res,
+        "gl": passes[0].get("gl"),
+        "scenario": passes[0].get("scenario"),
+        "chromium": passes[0].get("chromium"),
+        "errors": [e for q in passes for e in q.get("errors", [])],
+    }
+
+
 def main() -> int:
     import torch
     from playwright.sync_api import sync_playwright
@@ -335,7 +425,9 @@ def main() -> int:
     from cobev_app.server import Dashboard
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--repeats", type=int, default=10)
+    parser.add_argument("--repeats", type=int, default=5, help="inputs per action and page")
+    parser.add_argument("--passes", type=int, default=2,
+                        help="pages per variant; the variants alternate (served, stock, ...)")
     parser.add_argument("--data", default=None, help="data root (default: the synthetic root)")
     args = parser.parse_args()
     torch.set_num_threads(1)
@@ -346,95 +438,96 @@ def main() -> int:
     from bench_app import machine
 
     out = {"machine": machine(), "load_avg_before": os.getloadavg(), "data": root,
-           "viewport": VIEWPORT, "bar_ms": BAR_MS, "results": {}}
+           "viewport": VIEWPORT, "bar_ms": BAR_MS, "repeats": args.repeats,
+           "passes": args.passes}
+    pages: dict[str, list[dict]] = {v: [] for v in VARIANTS}
     try:
         with sync_playwright() as p:
-            browser, page = launch_chromium(p, *VIEWPORT)
-            try:
-                app = open_dashboard(page, dash)
-                e = app.session.entry
-                out["scenario"] = [e.scene, e.recording, e.frame0, e.ego_id, e.augmented]
-                out["chromium"] = browser.version
-                out["frame"] = frame_costs(page, app)
-                print("frame", out["frame"], flush=True)
-                wait_still(page)
-                for name, fn in (
-                    ("mode_switch", mode_switches),
-                    ("toggle_communicator", comm_toggles),
-                    ("time_step", time_steps),
-                    ("drag_move", drags),
-                ):
-                    try:
-                        rows = fn(page, app, args.repeats)
-                    except Exception as exc:  # noqa: BLE001 - recorded, the others still run
-                        out["results"][name] = {"error": f"{type(exc).__name__}: {exc}"[:300]}
-                        print(name, "failed:", out["results"][name]["error"], flush=True)
-                        continue
-                    out["results"][name] = {"summary": summary(rows), "rows": rows,
-                                            "scenario": rows[0]["scenario"]}
-                    print(name, out["results"][name]["summary"], flush=True)
-                    if name == "drag_move":  # the same moves: the server's two windows
-                        for what, key, srv in (("drag_redraw", "pixels2_ms", "server_scene_ms"),
-                                               ("drag_plan", "pixels3_ms", "server_ms")):
-                            out["results"][what] = {"summary": summary(rows, key, srv),
-                                                    "scenario": rows[0]["scenario"]}
-                            print(what, out["results"][what]["summary"], flush=True)
-                out["errors"] = list(app.errors)
-            finally:
-                browser.close()
+            for _ in range(args.passes):
+                for variant in VARIANTS:
+                    pages[variant].append(measure_page(p, dash, variant, args.repeats))
     finally:
         dash.stop()
     out["load_avg_after"] = os.getloadavg()
+    out["variants"] = {v: combine(q) for v, q in pages.items()}
+    served = out["variants"]["served"]
+    out.update(scenario=served["scenario"], chromium=served["chromium"])
     res = HERE / "results"
     res.mkdir(exist_ok=True)
     (res / "browser.json").write_text(json.dumps(out, indent=1))
     (res / "browser.md").write_text(markdown(out))
+    print(markdown(out))
     return 0
 
 
+def _where(v: dict, opening) -> str:
+    where = v.get("scenario")
+    if not where:
+        return "?"
+    return "opening" if where == opening else f"{where[0]}/{where[1]} f{where[2]} ego {where[3]}"
+
+
 def markdown(r: dict) -> str:
-    fr = r.get("frame", {})
+    served, stock = r["variants"]["served"], r["variants"]["stock"]
+    gl = served.get("gl") or {}
     lines = [
         "# browser: input to first changed pixels, real headless Chromium",
         "",
-        f"Machine: {r['machine']}; Chromium {r.get('chromium', '?')} headless, SwiftShader "
-        f"(software WebGL), viewport {r['viewport'][0]} x {r['viewport'][1]}, fixedDpr=1. "
-        f"Load average before/after: {', '.join(f'{x:.2f}' for x in r['load_avg_before'])} / "
+        f"Machine: {r['machine']}; Chromium {r.get('chromium', '?')} headless, renderer "
+        f"{gl.get('renderer', '?')}, viewport {r['viewport'][0]} x {r['viewport'][1]}, "
+        f"fixedDpr=1. Load average before/after: "
+        f"{', '.join(f'{x:.2f}' for x in r['load_avg_before'])} / "
         f"{', '.join(f'{x:.2f}' for x in r['load_avg_after'])}.",
         f"Data: `{r['data']}`, opening scenario {r.get('scenario')} (scene, recording, frame0, "
         "ego, augmented), shipped CNN forecaster. Pixels: from the trusted input event to the "
         "first animation frame whose canvas differs; server: the redraw of the same action on "
         "the server (pipeline + scene messages queued).",
+        f"Two page variants, {r['passes']} fresh page(s) each, in alternation (served, stock, "
+        f"...), {r['repeats']} inputs per action and page: **served**, the dashboard as it "
+        "serves itself (its software-WebGL script active: no multisampling, no background "
+        "quad, `cobev_app.page`), and **stock**, viser's canvas as viser makes it (`?gl=stock`), "
+        "the peer.",
         "",
-        "",
-        "| frame interval, continuous rendering, opening scene | median | n | load (1 min) |",
+        "| frame interval, continuous rendering, opening scene | served | stock | n per cell |",
         "| --- | --- | --- | --- |",
-        f"| as drawn (unlit GLB nodes: cells, GL lines, flat boxes, ribbons) | "
-        f"{fr.get('glb_median_ms', float('nan')):.0f} ms | {fr.get('n', 0)} | "
-        f"{fr.get('load_1min', float('nan')):.2f} |",
-        f"| peer: viser's own nodes (image, screen-unit lines, lit boxes), same page, "
-        f"interleaved | {fr.get('peer_median_ms', float('nan')):.0f} ms "
-        f"(x{fr.get('ratio', float('nan')):.2f} as drawn / peer) | {fr.get('n', 0)} | |",
-        "",
-        "| action | median | p90 | max | settled (median) | server redraw (median) | n | "
-        "load (1 min) | bar | scenario |",
-        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
-    for name, v in r["results"].items():
+    fs, fk = served.get("frame", {}), stock.get("frame", {})
+    nan = float("nan")
+    lines += [
+        f"| as drawn (unlit GLB nodes: cells, GL lines, flat boxes, ribbons) | "
+        f"{fs.get('glb_median_ms', nan):.0f} ms | {fk.get('glb_median_ms', nan):.0f} ms "
+        f"(served / stock x{fs.get('glb_median_ms', nan) / fk.get('glb_median_ms', nan):.2f}) "
+        f"| {fs.get('n', 0)} |",
+        f"| viser's own nodes (image, screen-unit lines, lit boxes), same page, interleaved | "
+        f"{fs.get('peer_median_ms', nan):.0f} ms (GLB / own x{fs.get('ratio', nan):.2f}) | "
+        f"{fk.get('peer_median_ms', nan):.0f} ms (x{fk.get('ratio', nan):.2f}) | "
+        f"{fs.get('n', 0)} |",
+        "",
+        "| action | served: median | p90 | max | stock: median | served / stock | "
+        "server redraw (median, served) | n | load (1 min) | bar (served) | scenario |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+    ]
+    for name, v in served["results"].items():
+        label = name.replace("_", " ")
         if "error" in v:
-            lines.append(f"| {name.replace('_', ' ')} | not measured: {' '.join(v['error'].split())} |"
-                         " | | | | | | | |")
+            lines.append(f"| {label} | not measured: {' '.join(v['error'].split())} |"
+                         + " |" * 9)
             continue
-        where = v.get("scenario")
-        where = ("opening" if where == r.get("scenario") else
-                 f"{where[0]}/{where[1]} f{where[2]} ego {where[3]}") if where else "?"
         s = v["summary"]
+        k = stock["results"].get(name, {}).get("summary")
+        if s["n"] == 0:
+            lines.append(f"| {label} | no such frame in {r['passes'] * r['repeats']} inputs |"
+                         + " |" * 9)
+            continue
         ok = "ok" if s["median_ms"] <= r["bar_ms"] else "**over**"
         srv = f"{s['server_median_ms']:.1f} ms" if s["server_median_ms"] is not None else "-"
+        ks = f"{k['median_ms']:.0f} ms" if k else "-"
+        ratio = f"x{s['median_ms'] / k['median_ms']:.2f}" if k and k["n"] else "-"
+        ks = ks if k and k["n"] else "-"
         lines.append(
-            f"| {name.replace('_', ' ')} | {s['median_ms']:.0f} ms | {s['p90_ms']:.0f} ms | "
-            f"{s['max_ms']:.0f} ms | {s['settled_median_ms']:.0f} ms | {srv} | {s['n']} | "
-            f"{s['load_1min']:.2f} | <= {r['bar_ms']:.0f} ms {ok} | {where} |"
+            f"| {label} | {s['median_ms']:.0f} ms | {s['p90_ms']:.0f} ms | {s['max_ms']:.0f} ms "
+            f"| {ks} | {ratio} | {srv} | {s['n']} | {s['load_1min']:.2f} | "
+            f"<= {r['bar_ms']:.0f} ms {ok} | {_where(v, r.get('scenario'))} |"
         )
     return "\n".join(lines) + "\n"
 
