@@ -418,6 +418,10 @@ class ClientApp(SceneView, LinkMixin):
         self.playing = False
         self.closed = True
         self.panels = None
+        cond = getattr(self, "_panel_cond", None)
+        if cond is not None:  # the results-panel worker exits now, not at its next poll
+            with cond:
+                cond.notify_all()
         session = getattr(self, "session", None)
         if session is not None:
             session.cache.clear()

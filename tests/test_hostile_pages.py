@@ -4,10 +4,12 @@ start-up and a bad recording found in the background."""
 
 from __future__ import annotations
 
+import gc
 import http.server
 import socket
 import threading
 import time
+import weakref
 from pathlib import Path
 
 import pytest
@@ -202,6 +204,22 @@ def test_eight_sessions_keep_their_own_state_and_a_killed_client_hurts_nobody():
         late = HeadlessClient(d.port)
         clients.append(late)
         assert d.wait_for_new_app(known, timeout_s=60).session is not None
+        # Nothing keeps a session once its browser has left (GUI callbacks, gizmo handlers,
+        # worker threads and the server's client table included): every app and session is
+        # garbage within moments.
+        gone = [(weakref.ref(a), weakref.ref(a.session)) for a in apps]
+        del app, apps
+        for c in clients:
+            c.close()
+        wait_for = time.monotonic() + 30
+        while d.apps and time.monotonic() < wait_for:
+            time.sleep(0.1)
+        assert d.apps == {}
+        alive = lambda: [(a() is not None, s() is not None) for a, s in gone]  # noqa: E731
+        until = time.monotonic() + 5  # the per-client panel worker exits on close
+        while gc.collect() is not None and any(map(any, alive())) and time.monotonic() < until:
+            time.sleep(0.05)
+        assert alive() == [(False, False)] * 8
     finally:
         for c in clients:
             c.close()
