@@ -24,6 +24,8 @@ every browser gets a notification naming it (:attr:`Dashboard.notices`).
 
 from __future__ import annotations
 
+import ctypes
+import gc
 import hmac
 import http
 import ipaddress
@@ -172,6 +174,25 @@ def _guarded_serve(handler, *args, process_request=None, **kwargs):
     return _ORIGINAL_SERVE(handler, *args, process_request=process, **kwargs)
 
 
+def release_memory() -> bool:
+    """Collect garbage and hand the freed heap back to the system (glibc ``malloc_trim``).
+
+    A session's stage cache holds hundreds of MB (forecasts, results); once its browser has
+    left, the session is garbage, but glibc keeps the freed memory in its heap: in a soak with
+    a new session every 50 edits the process grew from 0.6 to 2.3 GB in 3 minutes with no
+    session alive but the current one (``benchmarks/bench_soak.py``). Returns whether the heap
+    was trimmed (False where there is no glibc)."""
+    gc.collect()
+    try:
+        libc = ctypes.CDLL(None)
+        trim = libc.malloc_trim
+    except (OSError, AttributeError):
+        return False
+    trim.argtypes = [ctypes.c_size_t]
+    trim(0)
+    return True
+
+
 def _start_viser(host: str, port: int, door: Door) -> viser.ViserServer:
     """A ViserServer whose websocket (every port it tries) is guarded by ``door``."""
     with _START_LOCK:
@@ -300,6 +321,8 @@ class Dashboard:
             app = self.apps.pop(client.client_id, None)
         if app is not None:
             app.close()
+            del app
+            release_memory()
 
     def wait_for_clients(self, n: int, timeout_s: float = 30.0) -> list[ClientApp]:
         """Block until ``n`` clients have an app with a loaded scenario (tests, benchmarks)."""

@@ -272,3 +272,27 @@ def test_bad_recording_in_the_background_is_skipped_and_notified(tmp_path, monke
         if c is not None:
             c.close()
         d.stop()
+
+
+def _rss_mb() -> float:
+    for line in Path("/proc/self/status").read_text().splitlines():
+        if line.startswith("VmRSS:"):
+            return int(line.split()[1]) / 1024.0
+    raise AssertionError("no VmRSS in /proc/self/status")
+
+
+@pytest.mark.skipif(not Path("/proc/self/status").exists(), reason="needs Linux /proc")
+def test_release_memory_hands_the_freed_heap_back():
+    """What a closed session leaves: a heap of freed blocks pinned by a few live ones, which
+    glibc keeps (RSS stays up) until ``release_memory`` trims it."""
+    from cobev_app.server import release_memory
+
+    blocks = [bytes(4000) + k.to_bytes(4, "little") for k in range(60_000)]  # ~240 MB
+    pinned = blocks[::64]  # one live block every 256 KB: free() alone cannot shrink the heap
+    del blocks
+    gc.collect()
+    before = _rss_mb()
+    assert release_memory() is True
+    after = _rss_mb()
+    assert before - after > 120, (before, after)
+    assert len(pinned) == 938
