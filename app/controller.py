@@ -48,8 +48,12 @@ def guarded(method=None, *, exclusive: bool = True):
         try:
             if not exclusive:
                 return method(self, *args, **kwargs)
-            with self.lock:
-                return method(self, *args, **kwargs)
+            self._action_begins()
+            try:
+                with self.lock:
+                    return method(self, *args, **kwargs)
+            finally:
+                self._action_ends()
         except Exception as exc:  # noqa: BLE001 - the server must survive any user action
             log.warning("action %s failed: %s\n%s", method.__name__, exc, traceback.format_exc())
             self.errors.append(f"{method.__name__}: {exc}")
@@ -93,6 +97,8 @@ class ClientApp(SceneView, LinkMixin):
         self._panel_cond = threading.Condition()
         self._panel_dirty = False
         self._panel_stamp = 0.0
+        self._busy = 0  # exclusive actions running or waiting for the lock
+        self._idle_since = 0.0  # when the last one ended
         self._panel_worker: threading.Thread | None = None
         self.timings: dict[str, float] = {}
         self.follow_ego = False

@@ -34,7 +34,8 @@ PANEL_DEBOUNCE_S = 0.15
 class SceneView:
     """Redraw, camera and gizmo methods of ``ClientApp`` (needs ``session``, ``client``,
     ``layers``, ``panels``, ``lock``, ``timings``, ``follow_ego``, ``rays_all``, ``_gizmos``,
-    ``_keepers``, ``user_camera``, ``selected`` and ``on_select_at``)."""
+    ``_keepers``, ``user_camera``, ``selected``, ``on_select_at`` and the results-panel
+    worker's ``_panel_cond``, ``_panel_dirty``, ``_panel_stamp``, ``_busy``, ``_idle_since``)."""
 
     # ------------------------------------------------------------------ results panel
     def _refresh_panels(self, what: str = "all") -> None:
@@ -53,6 +54,23 @@ class SceneView:
                 self._panel_worker = threading.Thread(target=self._panel_loop, daemon=True)
                 self._panel_worker.start()
 
+    def _action_begins(self) -> None:
+        with self._panel_cond:
+            self._busy += 1
+
+    def _action_ends(self) -> None:
+        with self._panel_cond:
+            self._busy -= 1
+            self._idle_since = time.monotonic()
+
+    def _paused(self) -> bool:
+        """No action running or waiting, none for ``PANEL_DEBOUNCE_S``, and no refresh asked
+        for within it: a drag's edits come back to back, and a refresh taken between two of
+        them (it holds the lock for 100-200 ms) would delay the next."""
+        with self._panel_cond:
+            last = max(self._panel_stamp, self._idle_since)
+            return self._busy == 0 and time.monotonic() - last >= PANEL_DEBOUNCE_S
+
     def _panel_loop(self) -> None:
         while self.panels is not None:
             with self._panel_cond:
@@ -60,7 +78,9 @@ class SceneView:
                     self._panel_cond.wait(timeout=1.0)
                     if self.panels is None:
                         return
-            while time.monotonic() - self._panel_stamp < PANEL_DEBOUNCE_S:
+            while not self._paused():
+                if self.panels is None:
+                    return
                 time.sleep(PANEL_DEBOUNCE_S / 3)
             with self._panel_cond:
                 self._panel_dirty = False

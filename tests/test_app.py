@@ -267,6 +267,43 @@ def test_generate_adversarial_says_in_one_sentence_why_nothing_fits(client_app, 
     assert told[-1][0] == "Adversarial augmentation"
 
 
+def test_results_panel_waits_for_back_to_back_edits_to_pause(client_app, monkeypatch):
+    """A drag's edits come back to back; the results panel (every mode: 100-200 ms under the
+    app's lock with the CNN) is refreshed once they pause, never between two of them, where
+    it would delay the next. Each edit here takes over 0.2 s (a slowed pipeline), longer than
+    the panel's debounce."""
+    _, app = client_app
+    app.on_add_occluder()
+    app.flush_panels()
+    session = app.session
+    result = session.result
+
+    def slow_result(*a, **k):
+        time.sleep(0.25)
+        return result(*a, **k)
+
+    monkeypatch.setattr(session, "result", slow_result)
+    refreshes: list[float] = []
+    refresh = app.panels.refresh
+
+    def counted(what="all"):
+        if what == "result":
+            refreshes.append(time.monotonic())
+        return refresh(what)
+
+    monkeypatch.setattr(app.panels, "refresh", counted)
+    t0 = time.monotonic()
+    for k in range(5):
+        x, y, yaw = session.state.placed[0].pose_at(session.scenario0.frame0)[:3]
+        app.on_move_placed(0, x + 0.3 * (1 if k % 2 else -1), y, yaw)
+    t1 = time.monotonic()
+    assert t1 - t0 > 5 * 0.25
+    wait_until(lambda: refreshes, timeout_s=10, what="the results panel refreshed")
+    time.sleep(0.5)
+    assert len(refreshes) == 1 and refreshes[0] >= t1, (t0, t1, refreshes)
+    assert app.errors == []
+
+
 def test_time_scrub_moves_boxes_and_keeps_forecast_until_its_step_changes(client_app):
     c, app = client_app
     import time
