@@ -325,12 +325,17 @@ PROBE_JS = r"""
 """
 
 
+def probed_page(browser, width: int = 1400, height: int = 900):
+    """A new page of ``browser`` with :data:`PROBE_JS` installed before any page script."""
+    page = browser.new_page(viewport={"width": width, "height": height})
+    page.add_init_script(PROBE_JS)
+    return page
+
+
 def launch_chromium(playwright, width: int = 1400, height: int = 900):
     """(browser, page) of Debian's headless chromium with :data:`PROBE_JS` installed."""
     browser = playwright.chromium.launch(executable_path=CHROMIUM, args=list(CHROMIUM_FLAGS))
-    page = browser.new_page(viewport={"width": width, "height": height})
-    page.add_init_script(PROBE_JS)
-    return browser, page
+    return browser, probed_page(browser, width, height)
 
 
 def first_changed_pixels(

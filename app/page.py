@@ -5,10 +5,11 @@ There, two costs of viser's stock canvas dominate a frame and neither is reachab
 (measured in ``benchmarks/bench_browser.py`` and diagnostic pages, Chromium 150, 1400 x 900):
 
 - **Multisampling.** viser's canvas asks for an antialiased context (react-three-fiber's
-  default), and resolving 4 samples per pixel is about a third of every software frame.
+  default); resolving the samples made a frame of the opening scene 217 instead of 133 ms.
 - **The background quad.** viser draws a full-screen quad every frame for its background image;
   without one (``enabled`` false) its fragment shader discards every fragment, so it changes no
-  pixel and no depth, yet shades the whole canvas: about 20 ms a frame.
+  pixel and no depth, yet shades the whole canvas: 133 instead of 92 ms a frame (after the
+  multisampling was gone, in the next A/B run).
 
 :data:`SOFTWARE_GL_JS` wraps ``HTMLCanvasElement.getContext``. At the first WebGL context it
 asks the renderer's name (``WEBGL_debug_renderer_info``, on a throwaway context); when that is a

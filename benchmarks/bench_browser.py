@@ -386,8 +386,7 @@ def combine(passes: list[dict]) -> dict:
     """The passes of one variant pooled: frame medians and action summaries."""
     frames = [q["frame"] for q in passes if "frame" in q]
     res: dict = {}
-    names = [n for n in passes[0]["results"]]
-    for name in names:
+    for name in passes[0]["results"]:
         parts = [q["results"].get(name, {}) for q in passes]
         errors = [x["error"] for x in parts if "error" in x]
         rows = [r for x in parts for r in x.get("rows", [])]

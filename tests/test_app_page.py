@@ -63,7 +63,7 @@ def test_page_response_injects_only_the_page_and_keeps_its_encoding():
     assert pg.page_response(Request("/", Headers()), broken) is broken
 
 
-def test_the_served_page_is_viser_page_with_the_script(tmp_path):
+def test_the_served_page_is_viser_page_with_the_script():
     dash = Dashboard(road_catalog(), port=free_port(), settings=TEST_SETTINGS, build_gui=False)
     try:
         base = f"http://127.0.0.1:{dash.port}/"

@@ -28,7 +28,7 @@ from cobev.pipeline import MODE_LABELS
 from cobev_app import headless
 from cobev_app.camera import Viewport
 from cobev_app.catalog import Catalog, InMemorySource
-from cobev_app.headless import launch_chromium, project, wait_still
+from cobev_app.headless import launch_chromium, probed_page, project, wait_still
 from cobev_app.style import BOX_HEIGHT_M
 
 pytestmark = pytest.mark.browser
@@ -386,11 +386,8 @@ def test_software_gl_script_drops_multisampling_and_the_idle_background_quad(dem
     assert page.evaluate(skipped) > n0
     page.evaluate("() => { window.__cobevRef = undefined; }")
 
-    from cobev_app.headless import PROBE_JS
-
-    stock = browser.new_page(viewport={"width": VIEW[0], "height": VIEW[1]})
+    stock = probed_page(browser, *VIEW)
     try:
-        stock.add_init_script(PROBE_JS)
         open_page(stock, dash, "?gl=stock")
         gl = stock.evaluate("() => window.__cobevGL")
         assert gl["active"] is False and gl["software"] is None and gl["skipped"] == 0, gl
@@ -609,11 +606,8 @@ def test_url_encodes_the_view_and_restores_it(demo):
     wait_until(lambda: "view=" in page.evaluate("() => location.href"), what="the URL")
     time.sleep(0.5)
     url = page.evaluate("() => location.href")
-    other = browser.new_page(viewport={"width": VIEW[0], "height": VIEW[1]})
+    other = probed_page(browser, *VIEW)
     try:
-        from cobev_app.headless import PROBE_JS
-
-        other.add_init_script(PROBE_JS)
         known = set(dash.apps)
         other.goto(url)
         other.wait_for_function(node_js("/candidates/all"), timeout=60_000)
@@ -667,11 +661,8 @@ def test_exported_zip_reopens_the_scenario_in_the_browser(demo, tmp_path, monkey
     monkeypatch.setenv("COBEV_CACHE", str(tmp_path / "cache"))
     dash2 = Dashboard(Catalog(check_roots([resolve_data(z)])), port=free_port(),
                       settings=TEST_SETTINGS)
-    page2 = browser.new_page(viewport={"width": VIEW[0], "height": VIEW[1]})
+    page2 = probed_page(browser, *VIEW)
     try:
-        from cobev_app.headless import PROBE_JS
-
-        page2.add_init_script(PROBE_JS)
         page2.bring_to_front()
         app2 = open_page(page2, dash2)
         s2 = app2.session
@@ -717,7 +708,6 @@ def test_dropdown_grows_while_the_loaded_title_stays(demo, tmp_path, monkeypatch
     come later extend the dropdown and the story title on the canvas stays the same."""
     from test_app_progressive import RECORDINGS, hold_after_first, write_story_root
 
-    from cobev_app.headless import PROBE_JS
     from cobev_app.server import Dashboard
 
     _, browser, _, _ = demo
@@ -726,7 +716,7 @@ def test_dropdown_grows_while_the_loaded_title_stays(demo, tmp_path, monkeypatch
     gate = hold_after_first(monkeypatch)
     cat = Catalog([root], quick_windows=2, first_batch=1)
     dash2 = Dashboard(cat, port=free_port(), settings=TEST_SETTINGS)
-    page2 = browser.new_page(viewport={"width": VIEW[0], "height": VIEW[1]})
+    page2 = probed_page(browser, *VIEW)
 
     def options() -> list[str]:
         page2.get_by_label("Scenario", exact=True).click()
@@ -736,7 +726,6 @@ def test_dropdown_grows_while_the_loaded_title_stays(demo, tmp_path, monkeypatch
         return names
 
     try:
-        page2.add_init_script(PROBE_JS)
         page2.bring_to_front()
         app2 = open_page(page2, dash2)
         e = app2.session.entry
