@@ -14,6 +14,11 @@ The rule:
 - The new files are written into a staging folder inside ``--out`` and renamed into place only
   once all of them are complete (:class:`Staged`): a failure (a full disk, Ctrl-C) leaves the old
   state.
+- One writer per ``--out``: every command holds an exclusive lock on ``DIR/.cobev-lock``
+  (:class:`OutLock`, taken by :func:`cobev.cli.main.main`) for its whole run, so a second run into
+  the same folder, from this machine or any sharing its file system's locks, is refused (exit
+  2) instead of interleaving with the first and losing rows. The lock file is removed when the
+  run ends, and a ``--out`` the run created is removed again when it fails leaving it empty.
 """
 
 from __future__ import annotations
@@ -23,10 +28,18 @@ import json
 import os
 import shutil
 import tempfile
+import warnings
 from pathlib import Path
+
+try:
+    import fcntl
+except ImportError:  # not POSIX: runs into one --out are not serialised
+    fcntl = None
 
 #: Data folders of a root, which no output may be written into.
 DATA_FOLDERS = ("maps", "recorded_trackfiles", "train", "val")
+#: The lock file a running command holds in its ``--out`` (:class:`OutLock`).
+LOCK_NAME = ".cobev-lock"
 
 
 def add_data_option(parser: argparse.ArgumentParser, multiple: bool = False) -> None:
@@ -120,6 +133,148 @@ def write_json_atomic(path: Path, data: object) -> None:
         raise
 
 
+def out_entries(out: Path) -> list[Path]:
+    """What ``out`` holds, less this package's bookkeeping of a run in progress or interrupted
+    (staging folders ``.cobev-stage-*`` and the lock file :data:`LOCK_NAME`)."""
+    return [p for p in Path(out).iterdir()
+            if not p.name.startswith(".cobev-stage-") and p.name != LOCK_NAME]
+
+
+class OutBusy(FileExistsError):
+    """Another cobev run holds the lock of this ``--out``."""
+
+
+class OutLock:
+    """An exclusive lock on an ``--out`` folder, held for one command's whole run.
+
+    Usage::
+
+        with OutLock(args.out, "identify") as lock:
+            ...
+            lock.succeeded = True
+
+    Entering creates ``out`` if missing (remembering which folders it created), creates
+    ``out/.cobev-lock`` and takes ``fcntl.flock(LOCK_EX | LOCK_NB)`` on it, then writes this
+    process's pid and command into it. A lock held elsewhere raises :class:`OutBusy` naming the
+    folder and the holder's pid at once, never waiting and never touching ``out``. Leaving the
+    block (also on an error or Ctrl-C) deletes the lock file while still holding the lock,
+    unlocks it and, unless ``succeeded`` was set, removes the folders it created if they are
+    empty again, so a refused run leaves no trace. A run that finds the lock file replaced
+    after it locked it (the holder deleted it on finishing) locks the new one instead, so two
+    runs can never both hold a lock on the same folder.
+
+    The kernel drops a ``flock`` when its holder dies, so a killed run leaves at most a stale,
+    unlocked ``.cobev-lock`` that the next run takes over (:func:`out_entries` ignores it).
+    Without ``fcntl`` (not POSIX), or on a file system without ``flock``, the run goes on
+    unlocked (with a warning in the second case). When ``out`` cannot be created or is not a
+    folder, nothing is locked and the command reports that in its own words.
+    """
+
+    def __init__(self, out: Path, command: str) -> None:
+        self.out = Path(out)
+        self.command = command
+        self.fd: int | None = None
+        self.created: list[Path] = []
+        self.succeeded = False
+
+    @property
+    def path(self) -> Path:
+        return self.out / LOCK_NAME
+
+    def __enter__(self) -> OutLock:
+        if fcntl is None:
+            return self
+        for _ in range(20):  # a holder finishing may delete the file between open and flock
+            if not self._mkdirs():
+                return self
+            try:
+                fd = os.open(self.path, os.O_RDWR | os.O_CREAT | getattr(os, "O_CLOEXEC", 0),
+                             0o644)
+            except FileNotFoundError:  # the folder went away meanwhile: create it again
+                continue
+            except OSError:
+                return self  # unwritable: the command's own write fails and says so
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                holder = self._holder(fd)
+                os.close(fd)
+                self._rmdirs()
+                raise OutBusy(f"--out {self.out} is being written by another cobev run"
+                              f"{holder}; wait for it to end or choose another --out") from None
+            except OSError as exc:  # ENOLCK, EOPNOTSUPP: a file system without flock
+                os.close(fd)
+                self._unlink()
+                warnings.warn(f"--out {self.out}: cannot lock it ({exc.strerror or exc}); "
+                              "another run writing there at the same time would not be "
+                              "refused", RuntimeWarning, stacklevel=2)
+                return self
+            if self._same_file(fd):
+                self.fd = fd
+                os.ftruncate(fd, 0)
+                os.write(fd, f"{os.getpid()} cobev {self.command}\n".encode())
+                return self
+            os.close(fd)  # locked a file its holder had just deleted: take the new one
+        raise OutBusy(f"--out {self.out}: could not take its lock ({self.path.name}); "
+                      "another cobev run keeps starting and ending there")
+
+    def __exit__(self, *exc) -> None:
+        if self.fd is not None:
+            try:
+                self._unlink()
+            finally:
+                fcntl.flock(self.fd, fcntl.LOCK_UN)
+                os.close(self.fd)
+                self.fd = None
+        if not self.succeeded:
+            self._rmdirs()
+
+    def _mkdirs(self) -> bool:
+        """Create ``out`` and its missing parents; False when it cannot be a folder."""
+        missing = []
+        p = self.out
+        while not os.path.lexists(p) and p != p.parent:
+            missing.append(p)
+            p = p.parent
+        try:
+            self.out.mkdir(parents=True, exist_ok=True)
+        except OSError:
+            return False
+        self.created += [m for m in reversed(missing) if m not in self.created]
+        return self.out.is_dir()
+
+    def _rmdirs(self) -> None:
+        for d in reversed(self.created):
+            try:
+                d.rmdir()
+            except OSError:  # not empty (or gone): left as it is
+                break
+        self.created = []
+
+    def _unlink(self) -> None:
+        try:
+            self.path.unlink()
+        except FileNotFoundError:
+            pass
+
+    def _same_file(self, fd: int) -> bool:
+        try:
+            a, b = os.fstat(fd), os.stat(self.path)
+        except OSError:
+            return False
+        return (a.st_dev, a.st_ino) == (b.st_dev, b.st_ino)
+
+    @staticmethod
+    def _holder(fd: int) -> str:
+        try:
+            text = os.pread(fd, 200, 0).decode("utf-8", "replace").split()
+        except OSError:
+            return ""
+        if text and text[0].isdigit():
+            return f" (pid {text[0]}{', ' + ' '.join(text[1:3]) if len(text) > 1 else ''})"
+        return ""
+
+
 def prepare_out_dir(
     out: Path, force: bool, command: str | None = None, inputs: list[Path] = ()
 ) -> Path:
@@ -132,8 +287,7 @@ def prepare_out_dir(
     if out.exists() and not out.is_dir():
         raise FileExistsError(f"--out {out} exists and is not a directory")
     if out.exists() and not force:
-        entries = [p for p in out.iterdir() if not p.name.startswith(".cobev-stage-")]
-        if entries:
+        if out_entries(out):
             earlier = command is not None and read_manifest(out, command) is not None
             what = f" (it holds an earlier `cobev {command}` output)" if earlier else ""
             raise FileExistsError(f"--out {out} is not empty{what}; pass --force to replace "

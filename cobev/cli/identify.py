@@ -49,7 +49,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from cobev.cli.common import check_out_vs_inputs, input_paths, open_root
+    from cobev.cli.common import check_out_vs_inputs, input_paths, open_root, out_entries
     from cobev.scenarios.histogram import histogram_counts, share_positive
     from cobev.scenarios.mining import MANIFEST, MiningConfig, mine, read_index
     from cobev.scenarios.windows import WindowConfig
@@ -68,7 +68,7 @@ def run(args: argparse.Namespace) -> int:
     root = open_root(args.data)
     check_out_vs_inputs(out, input_paths(args) + [root.path])
     resumable = (out / MANIFEST).is_file()
-    if out.is_dir() and any(out.iterdir()) and not resumable and not args.force:
+    if out.is_dir() and out_entries(out) and not resumable and not args.force:
         raise FileExistsError(f"--out {out} is not empty and holds no earlier `cobev identify` "
                               "output to resume; pass --force to write there anyway")
     cfg = MiningConfig(window=WindowConfig(stride_frames=args.stride), seed=args.seed,

@@ -4,9 +4,11 @@ Each subcommand module ``cobev.cli.<name>`` exposes ``add_parser(subparsers)`` a
 ``run(args) -> int``; heavy imports (torch, viser) happen inside ``run`` so ``--help`` stays fast.
 
 Every command with ``--out`` is refused (exit 2) when ``--out`` is, contains or lies in the data
-folders of an input (:func:`cobev.cli.common.check_out_vs_inputs`). Bad input (``DataError``,
-``ValueError``, ``KeyError``) and system errors (``OSError``: a full disk, a permission) print one
-``cobev <command>: error: ...`` line and exit 2; Ctrl-C prints ``interrupted`` and exits 130.
+folders of an input (:func:`cobev.cli.common.check_out_vs_inputs`), and runs holding the lock of
+``--out`` (:class:`cobev.cli.common.OutLock`): a second run into a folder another run is writing
+exits 2 at once. Bad input (``DataError``, ``ValueError``, ``KeyError``) and system errors
+(``OSError``: a full disk, a permission) print one ``cobev <command>: error: ...`` line and exit
+2; Ctrl-C prints ``interrupted`` and exits 130.
 """
 
 from __future__ import annotations
@@ -50,9 +52,13 @@ def main(argv: list[str] | None = None) -> int:
     warnings.simplefilter("default")
     try:
         if getattr(args, "out", None) is not None:
-            from cobev.cli.common import check_out_vs_inputs, input_paths
+            from cobev.cli.common import OutLock, check_out_vs_inputs, input_paths
 
             check_out_vs_inputs(args.out, input_paths(args))
+            with OutLock(args.out, args.command) as lock:  # one writer per --out
+                rc = int(args.run(args) or 0)
+                lock.succeeded = rc == 0
+                return rc
         return int(args.run(args) or 0)
     except (DataError, ValueError, KeyError, OSError) as exc:
         message = exc.args[0] if isinstance(exc, KeyError) and exc.args else exc

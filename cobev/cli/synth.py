@@ -26,6 +26,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from cobev.cli.common import out_entries
     from cobev.data.synthetic import SCENES, write_synthetic_root
 
     scenes = tuple(args.scenes or SCENES)
@@ -33,7 +34,7 @@ def run(args: argparse.Namespace) -> int:
     if unknown:
         raise ValueError(f"--scenes: unknown {unknown}; choose from {list(SCENES)}")
     out = Path(args.out)
-    if out.exists() and any(out.iterdir()):
+    if out.exists() and out_entries(out):
         raise FileExistsError(f"--out {out} exists and is not empty")
     write_synthetic_root(out, seed=args.seed, duration_s=args.duration_s, scenes=scenes)
     print(f"wrote {len(scenes)} synthetic scenes to {out}")
