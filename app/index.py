@@ -8,8 +8,10 @@ loaded at a time, so the first rows come within seconds on a new root); the fini
 written under the cache dir (``$COBEV_CACHE`` or ``~/.cache/cobev``, beside the synthetic root),
 never into the data root, so the next start reads it at once. The cache folder's name holds the
 fingerprint of the inputs (every map and track file's SHA-256): data changed in place is mined
-again. A recording that fails to load is skipped and named (``skipped.json`` in the cache; the
-dashboard shows each as a browser notification).
+again. The cached index carries a content fingerprint of its own files (``cobev.data.stamp``,
+written last) that is checked on use: an index changed after it was written is mined again,
+with a warning. A recording that fails to load is skipped and named (``skipped.json`` in the
+cache; the dashboard shows each as a browser notification).
 """
 
 from __future__ import annotations
@@ -26,6 +28,7 @@ from pathlib import Path
 
 from cobev.data.errors import DataError
 from cobev.data.names import file_name
+from cobev.data.stamp import stamp_problem, write_stamp
 from cobev.scenarios.augment import REQUIRED_CHECKS
 from cobev.scenarios.mining import COLUMNS, MiningConfig, finalize, recording_windows, window_rows
 from cobev.scenarios.windows import WindowConfig, scenario_rng
@@ -63,7 +66,24 @@ def quick_index_dir(root_path: str | Path, cfg: MiningConfig) -> Path:
     tag = (f"{_VERSION}|{code_version()}|{root}|{cfg.max_windows}|{cfg.seed}|{cfg.window}|"
            f"{cfg.candidates}|{','.join(REQUIRED_CHECKS)}|{json.dumps(data, sort_keys=True)}")
     digest = hashlib.sha1(tag.encode()).hexdigest()[:12]
-    return cache_base() / "dashboard-index" / f"{file_name(root.name)}-{digest}"
+    out = cache_base() / "dashboard-index" / f"{file_name(root.name)}-{digest}"
+    _discard_if_changed(out)
+    return out
+
+
+def _discard_if_changed(out_dir: Path) -> None:
+    """Remove a cached index whose content fingerprint (``cobev.data.stamp``, written last by
+    :func:`save_rows`) does not match its files, with a warning, so that it is mined again: a
+    file changed, removed or added since it was written, or no fingerprint at all."""
+    if not out_dir.is_dir() or (problem := stamp_problem(out_dir, _VERSION)) is None:
+        return
+    log.warning("cached scenario index %s: %s; mining it again", out_dir, problem)
+    stale = out_dir.with_name(f".{out_dir.name}.stale-{os.getpid()}")
+    try:
+        os.replace(out_dir, stale)  # gone at once; a reader never sees half of it
+    except OSError:
+        stale = out_dir
+    shutil.rmtree(stale, ignore_errors=True)
 
 
 def _skip(root_path: str, what: str, exc: Exception, skipped: list) -> None:
@@ -166,6 +186,7 @@ def save_rows(rows: list[dict], out_dir: Path) -> Path | None:
         finalize(tmp)
         if _SKIPPED.get(out_dir):
             (tmp / "skipped.json").write_text(json.dumps(_SKIPPED[out_dir], indent=1))
+        write_stamp(tmp, _VERSION)  # last: the content fingerprint checked on every use
         if out_dir.exists():
             shutil.rmtree(out_dir, ignore_errors=True)
         os.replace(tmp, out_dir)
@@ -188,9 +209,27 @@ def skipped_recordings(root_path: str | Path, catalog) -> list[tuple[str, str]]:
     return list(dict.fromkeys((str(a), str(b)) for a, b in found))
 
 
+def read_numbered(path: Path) -> list[tuple[int, dict]]:
+    """(1-based line of the row's end, row) of every row of an index CSV (header: line 1).
+
+    Raises:
+        DataError: the file cannot be read as CSV (naming it and the line).
+    """
+    out = []
+    try:
+        with open(path, newline="", encoding="utf-8", errors="replace") as fh:
+            reader = csv.DictReader(fh)
+            for row in reader:
+                out.append((reader.line_num, row))
+    except csv.Error as exc:
+        raise DataError(f"not a readable index ({exc})", path, len(out) + 2) from None
+    except OSError as exc:
+        raise DataError(f"cannot read the index ({exc.strerror or exc})", path) from None
+    return out
+
+
 def read_rows(path: Path) -> list[dict]:
-    with open(path, newline="") as fh:
-        return list(csv.DictReader(fh))
+    return [row for _, row in read_numbered(path)]
 
 
 def scenes_in(path: Path) -> set[str]:

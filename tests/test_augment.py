@@ -118,17 +118,20 @@ def test_bad_requests_raise_clear_errors(make_recording):
 
 
 def test_no_room_for_an_occluder(make_recording):
-    # A stopped target boxed in by parked cars on every side: no truck fits in front of it.
+    # A moving ego (8 m/s: eligible) between two rows of cars parked bumper to bumper on both
+    # sides of its lane: no truck (nor van) fits beside its path clear of every agent. The
+    # reason is the parked cars: without them the same window gets an augmentation (the control).
     f = np.arange(1, 81)
     park = [
         {"id": str(10 + i), "type": "car", "length": 4.5, "width": 1.9, "frames": f,
          "state": np.tile([x, y, 0, 0, 0], (80, 1))}
-        for i, (x, y) in enumerate([(5.0, 0.0), (-5.0, 0.0), (0.0, 2.6), (5.0, 2.6),
-                                    (-5.0, 2.6), (0.0, -2.6), (5.0, -2.6), (-5.0, -2.6)])
+        for i, (x, y) in enumerate((x, y) for y in (-2.6, 2.6) for x in np.arange(-20.0, 61.0, 5.0))
     ]
-    rec = _ego_scene(make_recording, speed=0.0, extra=park)
-    with pytest.raises(AugmentationError, match="target 7.*0.0 m/s"):
-        generate_augmentation(rec, _road(), "7", 40, seed=0, max_attempts=10)
+    assert generate_augmentation(_ego_scene(make_recording), _road(), "7", 40, seed=0).ok
+    rec = _ego_scene(make_recording, extra=park)
+    with pytest.raises(AugmentationError, match="none keeps clear of every agent") as err:
+        generate_augmentation(rec, _road(), "7", 40, seed=0)
+    assert err.value.constraint == "geometry:clearance"
 
 
 def test_id_clash_is_refused(make_recording):

@@ -94,10 +94,10 @@ def run(args) -> int:
             if not path.is_file():
                 raise ValueError(f"--lolo-weights {args.lolo_weights}: no {scene}/forecaster.pt "
                                  f"(the model trained with {scene} left out)")
-            load_forecaster(path)
+            load_forecaster(path, for_pipeline=True)
             by_scene[scene] = str(path)
     elif args.forecaster == "cnn":
-        load_forecaster(args.weights)  # fail early, with the file named, on bad weights
+        load_forecaster(args.weights, for_pipeline=True)  # fail early, naming the file
     deg = args.pose_noise_m if args.pose_noise_deg is None else args.pose_noise_deg
     settings = PipelineSettings(
         extraction=args.strategy, selection=args.rule, forecaster=args.forecaster,
@@ -109,11 +109,16 @@ def run(args) -> int:
                          max_scenarios=None, seed=args.seed)
     # Written into a staging folder and moved into place together (cobev.cli.common.Staged):
     # a failure or Ctrl-C leaves --out as it was; --force replaces what evaluate wrote there.
-    with Staged(out, "evaluate") as stage:
-        rows = run_evaluation(root, args.scene, settings, ccfg, stage.dir, args.title,
-                              progress=not args.quiet, workers=args.workers, engine=args.engine,
-                              max_per_location=args.max_scenarios, weights_by_scene=by_scene)
-        stage.commit()
+    try:
+        with Staged(out, "evaluate") as stage:
+            rows = run_evaluation(root, args.scene, settings, ccfg, stage.dir, args.title,
+                                  progress=not args.quiet, workers=args.workers,
+                                  engine=args.engine, max_per_location=args.max_scenarios,
+                                  weights_by_scene=by_scene)
+            stage.commit()
+    except KeyboardInterrupt:  # main prints it: exit 130, one line, no worker tracebacks
+        raise KeyboardInterrupt(f"{out} is as it was; rerun the same command to "
+                                "evaluate again") from None
     print((out / "table.md").read_text())
     print((out / "figure4.md").read_text())
     return 0 if rows else 1

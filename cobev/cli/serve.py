@@ -60,6 +60,10 @@ def run(args: argparse.Namespace) -> int:
     n = TABLE_SCENARIOS if args.table_scenarios is None else args.table_scenarios
     if n < 0:
         raise ValueError(f"--table-scenarios must be 0 or more, got {n}")
+    if args.weights is not None:  # validated first: a bad file is one line, nothing started
+        from cobev.forecast import load_forecaster
+
+        load_forecaster(args.weights, for_pipeline=True)
     roots = [resolve_data(p) for p in args.data] if args.data else None
     serve(roots, host=args.host, port=args.port, results=args.results, weights=args.weights,
           table_scenarios=n)

@@ -271,10 +271,18 @@ def default_data_root(regenerate: bool = False) -> Path:
 
     The scenes are written into a temporary folder beside the target and renamed into place,
     so a half-written root is never used; if another process wins the race, its root is used.
+    A content fingerprint (``cobev.data.stamp``) is written last and checked on every use: a
+    root changed since it was generated is regenerated, with a ``DataWarning`` saying so.
     """
+    from cobev.data.stamp import check_stamp, write_stamp
+
     root = synthetic_cache_dir()
     if root.is_dir() and not regenerate:
-        return root
+        # Its content fingerprint (written last) must match: a file changed, removed or added
+        # since it was generated regenerates it, with a warning saying so.
+        if check_stamp(root, "synthetic-root", "the built-in synthetic root"):
+            return root
+        regenerate = True
     from cobev.data.synthetic import write_synthetic_root
 
     root.parent.mkdir(parents=True, exist_ok=True)
@@ -282,6 +290,7 @@ def default_data_root(regenerate: bool = False) -> Path:
     try:
         out = tmp / root.name
         write_synthetic_root(out, seed=0)
+        write_stamp(out, "synthetic-root")
         if regenerate and root.exists():
             os.replace(root, tmp / "old")
         try:

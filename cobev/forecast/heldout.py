@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 import time
 from pathlib import Path
 
@@ -268,4 +269,8 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    try:
+        raise SystemExit(main())
+    except (ValueError, OSError) as exc:  # bad weights or data (DataError): one line, exit 2
+        print(f"cobev.forecast.heldout: error: {exc}", file=sys.stderr)
+        raise SystemExit(2) from None
