@@ -21,10 +21,12 @@ import logging
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 from cobev.data import DataError, DataRoot, Recording, RoadMap
+from cobev.data.bounds import LIMITS
+from cobev.data.names import id_problem, shown_id
 from cobev.scenarios import Augmentation, AugmentationError, generate_augmentation
 from cobev.scenarios.augment import apply_augmentation
 from cobev.scenarios.constructive import twin_seed
@@ -54,6 +56,8 @@ class ScenarioEntry:
         n_resolvable: colliding candidates some supporter can see the obstacle of.
         twin: the row is an augmented twin to regenerate when opened (a mined index row with
             ``aug_ok`` = 1; False for a root that already holds its augmentation).
+        origin: where the row came from (``".../criticality.csv, line 7"``; "" for a row
+            mined here), for the notice when it turns out not to open.
     """
 
     source: int
@@ -67,6 +71,7 @@ class ScenarioEntry:
     augmented: bool = False
     n_resolvable: int = 0
     twin: bool = False
+    origin: str = field(default="", compare=False)
 
     @property
     def label(self) -> str:
@@ -143,6 +148,44 @@ class Catalog:
         self._index_dirs: list[Path] = []
         self.version = 0
         self.progress = 0.0
+        #: (title, body) of every row or source the index skipped, in order.
+        self.notices: list[tuple[str, str]] = []
+        self._listeners: list[Callable[[str, str], None]] = []
+
+    # ------------------------------------------------------------------ notices
+    def on_notice(self, listener: Callable[[str, str], None]) -> None:
+        """Call ``listener(title, body)`` for every notice from now on (and the ones so far)."""
+        with self._lock:
+            self._listeners.append(listener)
+            past = list(self.notices)
+        for title, body in past:
+            listener(title, body)
+
+    def notice(self, title: str, body: str) -> None:
+        """Record a notice (a skipped row or source) and tell the listeners."""
+        log.warning("%s: %s", title, body)
+        with self._lock:
+            self.notices.append((title, body))
+            listeners = list(self._listeners)
+        for listener in listeners:
+            try:
+                listener(title, body)
+            except Exception:  # noqa: BLE001 - a listener's failure is not the index's
+                log.exception("notice listener failed")
+
+    def drop(self, entry: ScenarioEntry, reason: str) -> None:
+        """Take ``entry`` out of the index (it does not open: ``reason``) and say so."""
+        with self._changed:
+            found = entry in self._partial or (self._entries is not None and entry in self._entries)
+            self._partial = [e for e in self._partial if e != entry]
+            if self._entries is not None:
+                self._entries = [e for e in self._entries if e != entry]
+            self.version += 1
+            self._changed.notify_all()
+        if found:
+            where = f"{entry.origin}: " if entry.origin else ""
+            self.notice(f"Skipped scenario {entry.scene}/{entry.recording} f{entry.frame0} "
+                        f"ego {entry.ego_id}", f"{where}{reason}")
 
     # ------------------------------------------------------------------ data
     def load(self, source: int, scene: str, recording: str) -> Recording:
@@ -229,8 +272,28 @@ class Catalog:
                 dirs += [Path(src.path), Path(src.path) / "identify", Path(src.path) / "evaluate"]
         for d in dirs:
             if (d / name).is_file():
-                return d / name
+                why = output_refusal(d / name)
+                if why is None:
+                    return d / name
+                self._refused_output(d / name, why)
         return None
+
+    def _refused_output(self, path: Path, why: str) -> None:
+        """Log a refused results file once (its size and time stamp); the dashboard forwards
+        the record to every browser as a notification (``cobev_refused``)."""
+        try:
+            st = path.stat()
+            key = (str(path), st.st_size, st.st_mtime_ns)
+        except OSError:
+            key = (str(path), None, None)
+        with self._lock:
+            told = getattr(self, "_refused", set())
+            self._refused = told
+            if key in told:
+                return
+            told.add(key)
+        log.warning("%s refused: %s", path, why,
+                    extra={"cobev_refused": (id(self), f"{path.name} not shown", f"{path}: {why}")})
 
     def index_files(self, source: int) -> list[Path]:
         """Identify outputs covering a source (``criticality.csv`` in a results folder whose rows
@@ -295,43 +358,81 @@ class Catalog:
     def _build(self, progress: Callable[[float], None] | None) -> None:
         t0 = time.monotonic()
         jobs = []
-        for i, src in enumerate(self.sources):
-            files = self.index_files(i)
-            if self.exported(i)[0] is not None:
-                self._publish([self._pinned_entry(i)], 0.0, None)
-            elif files:
-                rows = idx.read_rows(files[0])
-                self._publish(_entries(rows, i, self.is_augmented(i), set(src.scenes())), 0.0, None)
-            elif getattr(src, "path", None) is not None:
-                self._quick_index(i, src, progress)
-            else:
-                jobs += [(i, sc, rec) for sc in src.scenes() for rec in src.recordings(sc)]
-        for j, (i, scene, rec_name) in enumerate(jobs):
-            rec = self.load(i, scene, rec_name)
-            rows = []
-            for s in make_scenarios(rec, self.window, self.seed):
-                c = identify(rec, s)
-                rows.append(
-                    ScenarioEntry(
-                        i,
-                        scene,
-                        rec_name,
-                        int(s.frame0),
-                        s.ego_id,
-                        s.comm_ids,
-                        c.n_collide_unseen,
-                        c.n_collide,
-                        self.is_augmented(i),
-                        len({k for v in c.resolvable_by.values() for k in v}),
-                    )
-                )
-            self._publish(rows, (j + 1) / len(jobs), progress)
-        with self._changed:
-            self._entries = list(self._partial)
-            self.progress = 1.0
-            self.version += 1
-            self._changed.notify_all()
+        try:
+            for i, src in enumerate(self.sources):
+                try:
+                    jobs += self._build_source(i, src, progress)
+                except Exception as exc:  # noqa: BLE001 - one bad source must not stop the index
+                    log.exception("index of source %d failed", i)
+                    self.notice(f"Skipped data source {_source_name(src)}", str(exc))
+            for j, (i, scene, rec_name) in enumerate(jobs):
+                try:
+                    self._identify_recording(i, scene, rec_name)
+                except Exception as exc:  # noqa: BLE001
+                    log.exception("index of %s/%s failed", scene, rec_name)
+                    self.notice(f"Skipped recording {scene}/{rec_name}", str(exc))
+                self._publish([], (j + 1) / len(jobs), progress)
+        finally:  # the index is complete whatever failed: no page waits for it forever
+            with self._changed:
+                self._entries = list(self._partial)
+                self.progress = 1.0
+                self.version += 1
+                self._changed.notify_all()
         log.info("scenario index: %d rows in %.1f s", len(self._entries), time.monotonic() - t0)
+
+    def _build_source(self, i: int, src, progress) -> list[tuple[int, str, str]]:
+        """Index source ``i`` (its pinned scenario, an identify output or a quick index); the
+        (source, scene, recording) jobs still to identify for an in-memory source."""
+        files = self.index_files(i)
+        if self.exported(i)[0] is not None:
+            self._publish([self._pinned_entry(i)], 0.0, None)
+        elif files:
+            self._publish(self._file_entries(files[0], i, src), 0.0, None)
+        elif getattr(src, "path", None) is not None:
+            self._quick_index(i, src, progress)
+        else:
+            return [(i, sc, rec) for sc in src.scenes() for rec in src.recordings(sc)]
+        return []
+
+    def _file_entries(self, path: Path, i: int, src) -> list[ScenarioEntry]:
+        """The rows of an identify output for source ``i``; each bad row skipped with a notice
+        naming the file and its line."""
+        out = []
+        scenes = set(src.scenes())
+        known: dict[str, set[str]] = {}
+        for line, row in idx.read_numbered(path):
+            if row.get("scene") not in scenes:
+                continue
+            try:
+                if row["scene"] not in known:
+                    known[row["scene"]] = set(src.recordings(row["scene"]))
+                out.append(_row_entry(row, i, self.is_augmented(i), known[row["scene"]],
+                                      path, line))
+            except DataError as exc:
+                self.notice(f"Skipped index row {path.name}, line {line}", str(exc))
+        return out
+
+    def _identify_recording(self, i: int, scene: str, rec_name: str) -> None:
+        """Identify every window of one in-memory recording and publish the rows."""
+        rec = self.load(i, scene, rec_name)
+        rows = []
+        for s in make_scenarios(rec, self.window, self.seed):
+            c = identify(rec, s)
+            rows.append(
+                ScenarioEntry(
+                    i,
+                    scene,
+                    rec_name,
+                    int(s.frame0),
+                    s.ego_id,
+                    s.comm_ids,
+                    c.n_collide_unseen,
+                    c.n_collide,
+                    self.is_augmented(i),
+                    len({k for v in c.resolvable_by.values() for k in v}),
+                )
+            )
+        self._publish(rows, self.progress, None)
 
     def _pinned_entry(self, i: int) -> ScenarioEntry:
         """The one row of a pinned root: its scenario, scored on the recording it holds."""
@@ -402,29 +503,102 @@ def rank_key(e: ScenarioEntry) -> tuple:
     )
 
 
+def _source_name(src) -> str:
+    path = getattr(src, "path", None)
+    return str(path) if path is not None else "in memory"
+
+
+def _count(row: dict, column: str, path, line, default=None) -> int:
+    value = row.get(column)
+    text = "" if value is None else str(value).strip()
+    if not text and default is not None:
+        return default
+    try:
+        value = int(text)
+    except ValueError:
+        raise DataError(f"{shown_id(text)} is not a whole number", path, line, column) from None
+    if not 0 <= value <= LIMITS.max_frame:
+        raise DataError(f"{value} is outside 0..{LIMITS.max_frame}", path, line, column)
+    return value
+
+
+def _row_entry(
+    row: dict, source: int, augmented: bool, recordings: set[str] | None = None,
+    path: Path | None = None, line: int | None = None,
+) -> ScenarioEntry:
+    """One row of a ``Criticality.to_row`` CSV (``cobev identify`` output) as an entry.
+
+    Raises:
+        DataError: a recording the source does not hold, an id that is not an id, a count or
+            frame that is not a whole number in range (naming ``path``, ``line`` and the column).
+    """
+    if recordings is not None and row.get("recording") not in recordings:
+        raise DataError(f"recording {shown_id(row.get('recording'))} is not in scene "
+                        f"{shown_id(row.get('scene'))} of the data", path, line, "recording")
+    ego = row.get("ego_id")
+    comm = tuple(c for c in str(row.get("comm_ids") or "").split(";") if c)  # None / "": none
+    for column, value in [("ego_id", ego)] + [("comm_ids", c) for c in comm]:
+        problem = id_problem(value)
+        if problem is not None:
+            raise DataError(f"{shown_id(value)} {problem}", path, line, column)
+    aug_row = str(row.get("augmented", "")).lower() in ("1", "true")
+    ok = str(row.get("aug_ok", "1")).strip() not in ("0", "False", "false")
+    return ScenarioEntry(
+        source,
+        row["scene"],
+        str(row["recording"]),
+        _count(row, "frame0", path, line),
+        str(ego),
+        comm,
+        _count(row, "n_collide_unseen", path, line),
+        _count(row, "n_collide", path, line, 0),
+        augmented or aug_row,
+        _count(row, "n_resolvable", path, line, 0),
+        twin=aug_row and ok and not augmented,
+        origin=f"{path}, line {line}" if path is not None else "",
+    )
+
+
 def _entries(
     rows: list[dict], source: int, augmented: bool, scenes: set[str]
 ) -> list[ScenarioEntry]:
-    """Rows of a ``Criticality.to_row`` CSV (``cobev identify`` output) for ``scenes``."""
-    out = []
-    for row in rows:
-        if row.get("scene") not in scenes:
-            continue
-        aug_row = str(row.get("augmented", "")).lower() in ("1", "true")
-        ok = str(row.get("aug_ok", "1")).strip() not in ("0", "False", "false")
-        out.append(
-            ScenarioEntry(
-                source,
-                row["scene"],
-                row["recording"],
-                int(row["frame0"]),
-                str(row["ego_id"]),
-                tuple(c for c in str(row.get("comm_ids", "")).split(";") if c),
-                int(row["n_collide_unseen"]),
-                int(row.get("n_collide", 0) or 0),
-                augmented or aug_row,
-                int(row.get("n_resolvable", 0) or 0),
-                twin=aug_row and ok and not augmented,
-            )
-        )
-    return out
+    """Rows of an index the dashboard mined itself (``cobev_app.index``) for ``scenes``."""
+    return [_row_entry(row, source, augmented) for row in rows if row.get("scene") in scenes]
+
+
+#: Results files the dashboard reads (``output_file``): their largest size in bytes, and a
+#: PNG's largest width and height in pixels, read from its header before anything decodes it
+#: (a 20000 x 20000 ``histogram.png`` would cost 1.2 GB decoded).
+OUTPUT_MAX_BYTES = {".md": 1 << 20, ".png": 16 << 20}
+OUTPUT_DEFAULT_MAX_BYTES = 16 << 20
+PNG_MAX_SIDE = 4096
+PNG_MAX_PIXELS = 4096 * 4096
+_PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+
+
+def png_refusal(head: bytes) -> str | None:
+    """Why the PNG whose first bytes are ``head`` is refused (None: its header is a PNG of at
+    most ``PNG_MAX_SIDE`` pixels a side and ``PNG_MAX_PIXELS`` in all)."""
+    if len(head) < 24 or head[:8] != _PNG_SIGNATURE or head[12:16] != b"IHDR":
+        return "not a PNG image"
+    w, h = int.from_bytes(head[16:20], "big"), int.from_bytes(head[20:24], "big")
+    if w < 1 or h < 1 or w > PNG_MAX_SIDE or h > PNG_MAX_SIDE or w * h > PNG_MAX_PIXELS:
+        return (f"{w} x {h} pixels, over the {PNG_MAX_SIDE} x {PNG_MAX_SIDE} the dashboard "
+                "shows")
+    return None
+
+
+def output_refusal(path: Path) -> str | None:
+    """Why a results file is refused (None: it is within ``OUTPUT_MAX_BYTES`` and, a PNG,
+    within the pixel bounds of :func:`png_refusal`)."""
+    limit = OUTPUT_MAX_BYTES.get(path.suffix.lower(), OUTPUT_DEFAULT_MAX_BYTES)
+    try:
+        size = path.stat().st_size
+        if size > limit:
+            return f"{size} bytes, over the {limit} the dashboard reads"
+        if path.suffix.lower() == ".png":
+            with open(path, "rb") as fh:
+                return png_refusal(fh.read(24))
+    except OSError as exc:
+        return f"not readable ({exc.strerror or exc})"
+    return None

@@ -20,9 +20,10 @@ import viser
 from cobev_app.catalog import Catalog, ScenarioEntry
 from cobev_app.edits import no_augmentation_sentence
 from cobev_app.layers import LAYERS, Layers
-from cobev_app.link import LinkMixin
+from cobev_app.link import LinkMixin, check_pose
 from cobev_app.panels import clock_markdown
 from cobev_app.session import T_MAX, T_MIN, Session
+from cobev_app.textsafe import md, set_markdown
 from cobev_app.view import SceneView, pick_agent
 
 log = logging.getLogger("cobev.app")
@@ -163,13 +164,13 @@ class ClientApp(SceneView, LinkMixin):
     @guarded
     def on_time(self, t: int) -> None:
         """Move to time offset ``t`` (frames from frame0)."""
-        self.session.set_time(t)
+        self.session.set_time(whole_number("time", t, T_MIN, T_MAX))
         with self.client.atomic():  # the scene, the clock and the URL in one message window
             self.redraw("frame")
             if self.panels is not None:
-                self.panels.clock.content = clock_markdown(
+                set_markdown(self.panels.clock, clock_markdown(
                     self.session.scenario0.frame0, self.session.t
-                )
+                ))
             self.sync_url()
         self.client.flush()
 
@@ -192,7 +193,8 @@ class ClientApp(SceneView, LinkMixin):
 
     @guarded
     def on_num_comm(self, n: int) -> None:
-        self.session.set_num_comm(n)
+        self.session.set_num_comm(whole_number("number of communicators", n, 0,
+                                               len(self.session.comm_choices)))
         self.redraw("result", moved=False)
         self._refresh_panels("comm")
 
@@ -248,14 +250,18 @@ class ClientApp(SceneView, LinkMixin):
 
     @guarded
     def on_move_placed(self, index: int, x: float, y: float, yaw: float) -> None:
-        """Move placed agent ``index`` so its frame0 pose is (x, y, yaw), world frame."""
-        self.session.move_placed(index, x, y, yaw)
+        """Move placed agent ``index`` so its frame0 pose is (x, y, yaw), world frame (refused,
+        changing nothing, unless finite and near the ego: ``cobev_app.link.check_pose``)."""
+        x, y, yaw = check_pose(self.session, x, y, yaw, what="move")
+        self.session.move_placed(whole_number("agent", index, 0,
+                                              len(self.session.state.placed) - 1), x, y, yaw)
         self.redraw("result")
 
     @guarded(exclusive=False)
     def on_drag_placed(self, index: int, x: float, y: float, yaw: float) -> None:
-        """A gizmo drag update: coalesced, so only the latest pose of a burst is computed."""
-        self._drag_pending[index] = (x, y, yaw)
+        """A gizmo drag update: coalesced, so only the latest pose of a burst is computed (a
+        pose that is not finite or not near the ego is refused before it is queued)."""
+        self._drag_pending[index] = check_pose(self.session, x, y, yaw, what="drag")
         while self._drag_pending:
             if not self._drag_lock.acquire(blocking=False):
                 return  # the running drag loop picks up the pending pose
@@ -274,6 +280,7 @@ class ClientApp(SceneView, LinkMixin):
         when none fits, one sentence says why (``no_augmentation_sentence``). True on success."""
         from cobev.scenarios.augment import AugmentationError
 
+        seed = whole_number("seed", seed, 0, 2**32 - 1)
         try:
             aug = self.session.generate_adversarial(seed)
         except AugmentationError as exc:
@@ -357,7 +364,7 @@ class ClientApp(SceneView, LinkMixin):
         if a == s.scenario0.ego:
             seen = "- (it is the ego)"
         return (
-            f"**selected {rec.track_ids[a]}**: {role}, {speed} at frame {view.frame}; "
+            f"**selected {md(rec.track_ids[a])}**: {md(role)}, {speed} at frame {view.frame}; "
             f"seen by the ego: {seen}"
         )
 
@@ -399,6 +406,10 @@ class ClientApp(SceneView, LinkMixin):
                 t0 = time.perf_counter()
                 self.on_step_time(+1)
                 time.sleep(max(0.0, 0.1 / self.speed - (time.perf_counter() - t0)))
+        except Exception as exc:  # noqa: BLE001 - a background thread ends with word, not silently
+            log.exception("playback stopped")
+            self.playing = False
+            self.notify("Playback stopped", str(exc), color="red")
         finally:
             self._player = None
 
@@ -431,3 +442,16 @@ class ClientApp(SceneView, LinkMixin):
         session = getattr(self, "session", None)
         if session is not None:
             session.cache.clear()
+
+
+def whole_number(what: str, value, lo: int, hi: int) -> int:
+    """``value`` as an int when it is a whole number within ``lo..hi`` (a client's slider,
+    number box or a test); else a ValueError naming it (no NaN, no 1e308 silently clipped)."""
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise ValueError(f"{what} {str(value)[:40]!r} is not a number")
+    v = float(value)
+    if not np.isfinite(v) or v != int(v):
+        raise ValueError(f"{what} {v} is not a whole number")
+    if not lo <= int(v) <= hi:
+        raise ValueError(f"{what} {int(v) if abs(v) < 1e15 else v:g} is outside {lo}..{hi}")
+    return int(v)

@@ -9,6 +9,7 @@ import threading
 import numpy as np
 
 from cobev_app.catalog import Catalog
+from cobev_app.textsafe import untrusted_markdown
 
 _NO_TABLE = (
     "**Table 1** appears here once `cobev evaluate --out DIR` has run; start the dashboard "
@@ -20,8 +21,8 @@ def table1_markdown(catalog: Catalog, live=None) -> str:
     """``table.md`` written by ``cobev evaluate``, else the table computed in the background
     (``live``, a :class:`cobev_app.paper.LiveTable1`), else a hint where it would come from."""
     path = catalog.output_file("table.md")
-    if path is not None:
-        return path.read_text()
+    if path is not None:  # a file of a results folder: its tables, no markup of its own
+        return untrusted_markdown(path.read_text(errors="replace"))
     return live.markdown() if live is not None else _NO_TABLE
 
 
@@ -33,16 +34,39 @@ def figure4_image(catalog: Catalog, large: bool = False) -> np.ndarray | None:
     """Figure 4 as an RGB image: ``histogram.png`` of ``cobev identify``, else drawn from the
     catalog index (None while the index is still being built); ``large``: a bigger drawing
     with larger type, for the full-size window."""
-    path = catalog.output_file("histogram.png")
+    path = catalog.output_file("histogram.png")  # within its bytes and pixels, or None
     if path is not None:
-        import cv2
-
-        img = cv2.imread(str(path), cv2.IMREAD_COLOR)
+        img = _bounded_png(path)
         if img is not None:
-            return img[:, :, ::-1].copy()
+            return img
     if not catalog.ready:
         return None
     return histogram_image(catalog, large)
+
+
+def _bounded_png(path) -> np.ndarray | None:
+    """The RGB image of a results PNG, read once (at most its byte bound) and decoded only when
+    the header read from those same bytes is within the pixel bounds
+    (``cobev_app.catalog.png_refusal``); None otherwise (logged)."""
+    import logging
+
+    import cv2
+
+    from cobev_app.catalog import OUTPUT_MAX_BYTES, png_refusal
+
+    limit = OUTPUT_MAX_BYTES[".png"]
+    try:
+        with open(path, "rb") as fh:
+            data = fh.read(limit + 1)
+    except OSError as exc:
+        logging.getLogger("cobev.app").warning("%s not read: %s", path, exc)
+        return None
+    why = "over its byte bound" if len(data) > limit else png_refusal(data[:24])
+    if why is not None:  # it changed since output_file checked it
+        logging.getLogger("cobev.app").warning("%s refused: %s", path, why)
+        return None
+    img = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_COLOR)
+    return None if img is None else img[:, :, ::-1].copy()
 
 
 def histogram_image(catalog: Catalog, large: bool = False) -> np.ndarray:

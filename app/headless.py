@@ -19,13 +19,15 @@ from websockets.sync.client import connect
 @dataclass(frozen=True)
 class Received:
     """One message from the server: arrival time (``time.perf_counter``), type, node name or
-    GUI uuid, owner stamp, and the GUI label when it has one."""
+    GUI uuid, owner stamp, the GUI label when it has one, and the text content a GUI element
+    is created or updated with (markdown, HTML; "" for others)."""
 
     time: float
     type: str
     name: str
     owner: str
     label: str
+    content: str = ""
 
 
 def decode_bundle(data: bytes) -> list[dict]:
@@ -90,6 +92,9 @@ class HeadlessClient:
                     if m.get("type") == "LocalStorageGetItemRequestMessage":
                         self._answer_storage(m)
                     props = m.get("props") if isinstance(m.get("props"), dict) else {}
+                    updates = m.get("updates") if isinstance(m.get("updates"), dict) else {}
+                    content = next((d[k] for d in (props, updates) for k in ("content", "_markdown")
+                                    if k in d), "")
                     rows.append(
                         Received(
                             now,
@@ -97,6 +102,7 @@ class HeadlessClient:
                             str(m.get("name") or m.get("uuid") or ""),
                             str(m.get("owner", "")),
                             str(props.get("label", "")),
+                            content if isinstance(content, str) else "",
                         )
                     )
                 with self._cond:

@@ -21,6 +21,7 @@ import threading
 from cobev.evaluation.scenario import evaluate_scenario
 from cobev.evaluation.table1 import PAPER, Row, aggregate
 from cobev.pipeline import PipelineSettings, StageCache
+from cobev_app.textsafe import md
 
 log = logging.getLogger("cobev.app")
 
@@ -121,12 +122,12 @@ class LiveTable1:
             state = "complete"
         else:
             state = f"computing: {done} of {total} scenarios done"
-        fc = f", forecaster **{forecaster}**" if forecaster else ""
+        fc = f", forecaster **{md(forecaster)}**" if forecaster else ""
         head = [f"**Table 1**, computed on {done if rows else 0} scenario(s) of this root "
                 f"(the first {total if total is not None else self.n} critical ones of the "
                 f"index){fc}; {state}."]
         if error:
-            head.append(f"Stopped: {error}")
+            head.append(f"Stopped: {md(error)}")
         if total == 0:
             head.append("The index holds no critical scenario (no candidate hits an agent the "
                         "ego never saw), so there is nothing to score.")
@@ -145,11 +146,6 @@ class LiveTable1:
                   "paper's Table 1 on INTERACTION. `cobev evaluate --out DIR` computes the full "
                   "table; `cobev serve --results DIR` shows it here."]
         return "\n\n".join(head) + "\n" + "\n".join(lines)
-
-
-def md(text: str) -> str:
-    """``text`` with markdown's emphasis characters escaped (``ego*`` stays literal)."""
-    return text.replace("*", "\\*").replace("_", "\\_")
 
 
 def lower_priority() -> None:

@@ -25,6 +25,10 @@ from pathlib import Path
 import numpy as np
 
 from cobev.data import DataError, Recording
+from cobev.data.bounds import LIMITS
+from cobev.data.names import id_problem, shown_id
+from cobev.pipeline import MODES
+from cobev.planning import EXTRACTION_STRATEGIES, SELECTION_RULES
 from cobev.scenarios.augment import Augmentation
 from cobev_app.edits import placed_from_augmentation
 from cobev_app.state import Placed
@@ -66,8 +70,11 @@ def read_pinned(root: str | Path) -> Pinned | None:
     """``<root>/scenario.json`` as a :class:`Pinned` (None when the root has none).
 
     Raises:
-        DataError: not JSON, or a field missing or of the wrong type (named).
+        DataError: not JSON, or a field missing, of the wrong type, out of range, an unknown
+            mode or rule, or an id that is not an id (named).
     """
+    from cobev_app.session import T_MAX, T_MIN  # (session imports the catalog, which imports us)
+
     path = Path(root) / "scenario.json"
     if not path.is_file():
         return None
@@ -89,26 +96,60 @@ def read_pinned(root: str | Path) -> Pinned | None:
                             f"{value!r}", path, column=name)
         return value
 
-    placed = []
+    def track_id(value, name):
+        problem = id_problem(value)
+        if problem is not None:
+            raise DataError(f"{name} {shown_id(value)} {problem}", path, column=name)
+        return value
+
+    def one_of(name, default, known):
+        value = field(name, str, default)
+        if value not in known:
+            raise DataError(f"field {name!r} is {shown_id(value)}, not one of "
+                            f"{', '.join(known)}", path, column=name)
+        return value
+
+    def whole(name, low, high, default=None):
+        value = int(field(name, int, default, required=default is None))
+        if not low <= value <= high:
+            raise DataError(f"field {name!r} is {value}, outside {low}..{high}", path,
+                            column=name)
+        return value
+
+    placed, seen = [], set()
     for i, row in enumerate(field("placed", list, [])):
         if (not isinstance(row, dict) or not isinstance(row.get("track_id"), str)
                 or row.get("kind") not in ("occluder", "pedestrian")):
             raise DataError(f"placed agent {i} needs a track_id and a kind (occluder or "
                             "pedestrian)", path, column="placed")
-        placed.append((row["track_id"], row["kind"], str(row.get("origin", "manual"))))
+        tid = track_id(row["track_id"], "placed track_id")
+        origin = row.get("origin", "manual")
+        if origin not in ("manual", "adversarial"):
+            raise DataError(f"placed agent {tid}: origin must be manual or adversarial",
+                            path, column="placed")
+        if tid in seen:
+            raise DataError(f"placed agent {tid} is listed twice", path, column="placed")
+        seen.add(tid)
+        placed.append((tid, row["kind"], origin))
     comm = field("comm_ids", list, [])
     if not all(isinstance(c, str) for c in comm):
         raise DataError("field 'comm_ids' must list track ids (strings)", path, column="comm_ids")
+    ego = track_id(field("ego_id", str, required=True), "ego_id")
+    for c in comm:
+        track_id(c, "comm_ids")
+    if ego in comm:
+        raise DataError(f"the ego {ego} is listed as its own communicator", path,
+                        column="comm_ids")
     return Pinned(
         scene=field("scene", str, required=True),
         recording=field("recording", str, required=True),
-        frame0=int(field("frame0", int, required=True)),
-        ego_id=field("ego_id", str, required=True),
+        frame0=whole("frame0", 0, LIMITS.max_frame),
+        ego_id=ego,
         comm_ids=tuple(comm),
-        mode=field("mode", str, "uncertainty"),
-        selection=field("selection", str, "more_concerned"),
-        extraction=field("extraction", str, "min"),
-        t=int(field("t", int, 0)),
+        mode=one_of("mode", "uncertainty", MODES),
+        selection=one_of("selection", "more_concerned", tuple(SELECTION_RULES)),
+        extraction=one_of("extraction", "min", tuple(EXTRACTION_STRATEGIES)),
+        t=whole("t", T_MIN, T_MAX, 0),
         placed=tuple(placed),
     )
 

@@ -1,6 +1,11 @@
 """What the numbers say, in words: the results table, the story title and outcome banner,
 and the summary of agents the ego never saw. Text only (markdown); every number comes from
-``Session.result`` (``cobev.pipeline.run_scenario``) and ``Session.collisions``."""
+``Session.result`` (``cobev.pipeline.run_scenario``) and ``Session.collisions``.
+
+Ids, scene and recording names come from data: inside markdown they go through
+:func:`cobev_app.textsafe.md`, inside the banner's HTML through :func:`cobev_app.textsafe.html`;
+:func:`plan_phrase` and :func:`unseen_summary` pass each id through their ``esc`` argument
+(``md`` where the phrase goes into markdown; the banner escapes the whole phrase as HTML)."""
 
 from __future__ import annotations
 
@@ -9,6 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from cobev.pipeline import MODE_LABELS, MODES
+from cobev_app.textsafe import html, md
 
 #: The paper's method, the mode the story ends on.
 PAPER_MODE = "uncertainty"
@@ -74,11 +80,11 @@ def decision(session, mode: str) -> Decision:
     )
 
 
-def plan_phrase(d: Decision) -> str:
-    """"collides with PA1 (never seen) after 0.6 s" or "safe"."""
+def plan_phrase(d: Decision, esc=str) -> str:
+    """"collides with PA1 (never seen) after 0.6 s" or "safe" (each id through ``esc``)."""
     if d.safe:
         return "safe"
-    names = ", ".join(f"{h} (never seen)" if h in d.hit_unseen else h for h in d.hits)
+    names = ", ".join(f"{esc(h)} (never seen)" if h in d.hit_unseen else esc(h) for h in d.hits)
     return f"collides with {names} after {d.first_s:.1f} s"
 
 
@@ -87,7 +93,7 @@ def title_markdown(session) -> str:
     e, sc = session.entry, session.scenario0
     kind = " · augmented twin (an inserted occluder hides a pedestrian)" if e.augmented else ""
     return (
-        f"**{md_escape(sc.scene)}/{sc.recording} · frame {sc.frame0} · ego {sc.ego_id}**"
+        f"**{md(sc.scene)}/{md(sc.recording)} · frame {sc.frame0} · ego {md(sc.ego_id)}**"
         f"{kind} · {len(session.state.comm)} communicator(s) on"
     )
 
@@ -99,30 +105,23 @@ BAD_CSS, GOOD_CSS = "#c62828", "#2e7d32"
 def banner_html(session) -> str:
     """What each mode's top plan does, one coloured badge per mode (red: collides, green:
     safe; the mode on screen outlined)."""
-    from html import escape
-
     parts = []
     for m in MODES:
         d = decision(session, m)
         talk = f", {d.links} link(s), {d.bytes} B" if d.links else ""
         ring = "outline:3px solid #1e88e5;" if m == session.state.mode else ""
         parts.append(
-            f'<span data-mode="{escape(m)}" data-safe="{int(d.safe)}" style="display:inline-block;'
+            f'<span data-mode="{html(m)}" data-safe="{int(d.safe)}" style="display:inline-block;'
             f"margin:2px 4px 2px 0;padding:1px 7px;border-radius:4px;color:white;{ring}"
-            f'background:{GOOD_CSS if d.safe else BAD_CSS}"><b>{escape(MODE_LABELS[m])}</b>: '
-            f"{escape(plan_phrase(d))}{escape(talk)}</span>"
+            f'background:{GOOD_CSS if d.safe else BAD_CSS}"><b>{html(MODE_LABELS[m])}</b>: '
+            f"{html(plan_phrase(d))}{html(talk)}</span>"
         )
     return '<div style="font-size:12.5px;line-height:1.5">' + "".join(parts) + "</div>"
 
 
-def md_escape(text: str) -> str:
-    """``text`` with markdown's emphasis characters escaped (``ego*`` stays literal)."""
-    return text.replace("*", "\\*").replace("_", "\\_")
-
-
-def unseen_summary(session) -> str:
+def unseen_summary(session, esc=str) -> str:
     """"never seen by the ego: 42 agents in the window; near it (<= 30 m): P2, PA1; hit by a
-    candidate: PA1" instead of every id."""
+    candidate: PA1" instead of every id (each id through ``esc``)."""
     rec, sc = session.recording, session.scenario0
     ids = rec.track_ids
     agents = unseen_present(session)
@@ -134,10 +133,10 @@ def unseen_summary(session) -> str:
         st = rec.state_at(int(a), int(sc.frame0))
         dist.append(np.inf if st is None else float(np.linalg.norm(st[:2] - ego_xy)))
     order = np.argsort(dist, kind="stable")
-    near = [str(ids[agents[i]]) for i in order if dist[i] <= NEAR_M]
+    near = [esc(str(ids[agents[i]])) for i in order if dist[i] <= NEAR_M]
     col = session.collisions()
     hit = {int(col.agents[k]) for k in np.flatnonzero(col.collides.any(axis=0))}
-    hit_unseen = [str(ids[a]) for a in agents if int(a) in hit]
+    hit_unseen = [esc(str(ids[a])) for a in agents if int(a) in hit]
     more = f" (+{len(near) - MAX_NAMED} more)" if len(near) > MAX_NAMED else ""
     text = f"never seen by the ego: {len(agents)} agent(s) in the window"
     text += f"; within {NEAR_M:.0f} m: {', '.join(near[:MAX_NAMED]) or 'none'}{more}"
@@ -152,7 +151,7 @@ def results_markdown(session) -> str:
     sc = res.scenario
     ids = session.recording.track_ids
     lines = [
-        f"**{md_escape(sc.scene)}/{sc.recording}** frame {sc.frame0}, ego {sc.ego_id}: "
+        f"**{md(sc.scene)}/{md(sc.recording)}** frame {sc.frame0}, ego {md(sc.ego_id)}: "
         f"{int(res.colliding.sum())} of {len(res.colliding)} candidate plans collide",
         "",
         "| mode | top-1 collides | top-10 colliding | links | bytes |",
@@ -164,7 +163,7 @@ def results_markdown(session) -> str:
             continue
         mark = " **(on)**" if m == res.mode else ""
         lines.append(
-            f"| {md_escape(MODE_LABELS[m])}{mark} | {'yes' if o.topk_collision[1] > 0 else 'no'} | "
+            f"| {md(MODE_LABELS[m])}{mark} | {'yes' if o.topk_collision[1] > 0 else 'no'} | "
             f"{100 * o.topk_collision[10]:.0f}% | {o.links} | {o.bytes} |"
         )
     lines += [
@@ -177,15 +176,15 @@ def results_markdown(session) -> str:
     ]
     for a, w in res.concern.items():
         role = "ego" if a == sc.ego else ("linked" if a in res.links else "supporter")
-        lines.append(f"| {ids[a]} | {role} | {w:.1f} |")
+        lines.append(f"| {md(ids[a])} | {role} | {w:.1f} |")
     src = {af.source for af in res.forecasts.values()}
     best = int(res.ranking[0])
     lines += [
         "",
         f"Chosen candidate {best} ({'collides' if res.colliding[best] else 'safe'}); "
-        f"links: {', '.join(str(ids[a]) for a in res.links) or 'none'}; {res.bytes} bytes; "
-        f"forecaster: {', '.join(sorted(src))}",
+        f"links: {', '.join(md(ids[a]) for a in res.links) or 'none'}; {res.bytes} bytes; "
+        f"forecaster: {', '.join(md(x) for x in sorted(src))}",
         "",
-        unseen_summary(session),
+        unseen_summary(session, md),
     ]
     return "\n".join(lines)

@@ -11,10 +11,12 @@ itself is refused with 403, and so is one without the per-run token when the das
 ``serve`` always makes a token (``secrets.token_urlsafe``) and prints it in the URL, as Jupyter
 does: the page request ``/?token=...`` sets an ``HttpOnly; SameSite=Strict`` cookie that the
 page's websocket then carries; a page request without it gets a 403 page saying where the token
-is. ``--host`` beyond this machine is only allowed with the token. Without a token (tests,
-benchmarks, in-process use) the websocket also needs a loopback ``Host``, so a DNS-rebound name
-cannot reach it. Non-browser clients send no ``Origin`` and pass the Origin check (a web page
-cannot omit it).
+is. ``--host`` beyond this machine is only allowed with the token. Every request, token or
+not, must name the server in its ``Host`` header (:meth:`Door.host_ok`: the bound address,
+``localhost`` or a loopback address, with the bound port), so a DNS-rebound name cannot reach it
+(421). Non-browser clients send no ``Origin`` and pass the Origin check (a web page cannot omit
+it). Once the page is in, the token leaves its address bar (the cookie carries it), so the
+address a user copies as a shareable ``?view=`` link never carries the key.
 
 Start-up: :func:`serve` checks every data root (layout, scenes, maps, recording lists) before it
 binds; a bad root raises :class:`cobev.data.DataError` (the CLI prints one line, exit 2). A bad
@@ -49,6 +51,10 @@ from cobev_app.paper import TABLE_SCENARIOS, LiveTable1
 log = logging.getLogger("cobev.app")
 
 _LOOPBACK_NAMES = {"localhost", "127.0.0.1", "::1", "[::1]"}
+#: Longest request line (bytes) the dashboard's server reads: a page request with a view link
+#: of up to four times ``cobev_app.link.MAX_LINK_CHARS`` is served (the link then refused with
+#: a notification above that bound); longer lines get websockets' empty response.
+REQUEST_LINE_BYTES = 64 * 1024
 
 
 def is_loopback(host: str) -> bool:
@@ -62,6 +68,14 @@ def is_loopback(host: str) -> bool:
         return False
 
 
+def _is_ip(name: str) -> bool:
+    try:
+        ipaddress.ip_address(name.strip("[]"))
+    except ValueError:
+        return False
+    return True
+
+
 def _split_host(value: str) -> tuple[str, int | None]:
     parts = urlsplit(f"//{value}")
     try:
@@ -73,17 +87,43 @@ def _split_host(value: str) -> tuple[str, int | None]:
 class Door:
     """Who may open a dashboard's websocket (see the module docstring).
 
+    Every request (page or websocket, token or not) must name the server in its ``Host``
+    header: the bound address, ``localhost`` or a loopback address, and the bound port; for
+    a wildcard ``--host`` (``0.0.0.0``, ``::``) any IP address or this machine's own name.
+    Any other name is a DNS-rebinding page (its name now points at this machine) and gets
+    421, valid token or not.
+
     Attributes:
         token: the per-run token, or None (then only loopback ``Host`` names are served).
+        host: the address the server bound (``--host``).
         refused: (reason, origin, host) of every refused handshake, newest last.
         accepted: number of websocket handshakes let through.
     """
 
-    def __init__(self, token: str | None) -> None:
+    def __init__(self, token: str | None, host: str = "127.0.0.1") -> None:
         self.token = token
+        self.host = host
         self.refused: list[tuple[str, str, str]] = []
         self.accepted = 0
         self._lock = threading.Lock()
+
+    def host_ok(self, host_header: str, port: int | None) -> bool:
+        """``Host`` names this server (see the class docstring); ``port``: the bound one
+        (None: not checked)."""
+        name, got = _split_host(host_header)
+        if not name or (port is not None and (got or 80) != port):
+            return False
+        bound = self.host.strip("[]").lower()
+        if is_loopback(name) and (name == "localhost" or _is_ip(name)):
+            return True
+        if name == bound:
+            return True
+        if bound in ("", "0.0.0.0", "::"):
+            import socket
+
+            return _is_ip(name) or name in {socket.gethostname().lower(),
+                                            socket.getfqdn().lower()}
+        return False
 
     def cookie_name(self, host_header: str) -> str:
         return f"cobev-token-{_split_host(host_header)[1] or 0}"
@@ -103,13 +143,16 @@ class Door:
                     return True, False
         return False, False
 
-    def _refuse(self, connection, request, reason: str):
+    def _refuse(self, connection, request, reason: str,
+                status: http.HTTPStatus = http.HTTPStatus.FORBIDDEN):
         with self._lock:
             self.refused.append((reason, request.headers.get("Origin", ""),
                                  request.headers.get("Host", "")))
-        log.info("refused %s %s: %s", request.headers.get("Origin", "-"), request.path, reason)
-        if request.headers.get("Upgrade", "").lower() == "websocket":
-            return connection.respond(http.HTTPStatus.FORBIDDEN, f"refused: {reason}\n")
+        log.info("refused %s %s: %s", request.headers.get("Origin", "-"),
+                 request.path[:200], reason)
+        if status != http.HTTPStatus.FORBIDDEN or (
+                request.headers.get("Upgrade", "").lower() == "websocket"):
+            return connection.respond(status, f"refused: {reason}\n")
         page = ("<!doctype html><title>cobev: token needed</title><p>This cobev dashboard needs "
                 "its access token: open the URL that <code>cobev serve</code> printed (it ends "
                 "in <code>?token=...</code>).</p>\n")
@@ -117,9 +160,15 @@ class Door:
         response.headers["Content-Type"] = "text/html; charset=utf-8"
         return response
 
-    def check(self, connection, request):
-        """A 403 response for a refused request, else None (viser then serves it)."""
+    def check(self, connection, request, port: int | None = None):
+        """A 403 (421 for a ``Host`` that is not this server: ``host_ok``) response for a
+        refused request, else None (viser then serves it); ``port``: the bound port."""
         host = request.headers.get("Host", "")
+        if not self.host_ok(host, port):
+            return self._refuse(connection, request,
+                                f"host {host[:100]} is not this machine (served as {self.host}"
+                                f"{'' if port is None else f' port {port}'})",
+                                http.HTTPStatus.MISDIRECTED_REQUEST)
         ok, _ = self._token_ok(request)
         if request.headers.get("Upgrade", "").lower() != "websocket":
             return None if ok else self._refuse(connection, request, "no valid token")
@@ -163,9 +212,11 @@ def _guarded_serve(handler, *args, process_request=None, **kwargs):
     door = _STARTING[0]
     if door is None:
         return _ORIGINAL_SERVE(handler, *args, process_request=process_request, **kwargs)
+    port = kwargs.get("port", args[1] if len(args) > 1 else None)  # the port this try binds
+    port = int(port) if isinstance(port, int) and port > 0 else None
 
     def process(connection, request):
-        refused = door.check(connection, request)
+        refused = door.check(connection, request, port)
         if refused is not None:
             return refused
         response = process_request(connection, request) if process_request else None
@@ -195,6 +246,12 @@ def release_memory() -> bool:
 
 def _start_viser(host: str, port: int, door: Door) -> viser.ViserServer:
     """A ViserServer whose websocket (every port it tries) is guarded by ``door``."""
+    import websockets.http11 as _http11
+
+    # A page request carries the view link (cobev_app.link.MAX_LINK_CHARS) in its first line:
+    # room for it and more, so an over-long link gets the page and a notification saying it
+    # was refused, not an empty response (websockets' default line limit is 8 KiB).
+    _http11.MAX_LINE_LENGTH = max(_http11.MAX_LINE_LENGTH, REQUEST_LINE_BYTES)
     with _START_LOCK:
         _ws_server.serve = _guarded_serve
         _STARTING[0] = door
@@ -235,7 +292,7 @@ class Dashboard:
         if token is None and not is_loopback(host):
             raise ValueError(f"--host {host} lets other machines connect: only with a token")
         self.catalog = catalog
-        self.door = Door(token)
+        self.door = Door(token, host)
         self.notices: list[tuple[str, str]] = []
         self._notice_handler = _NoticeHandler(self)
         logging.getLogger("cobev.app").addHandler(self._notice_handler)
@@ -257,6 +314,9 @@ class Dashboard:
         self._lock = threading.Lock()
         self.server.on_client_connect(self._on_connect)
         self.server.on_client_disconnect(self._on_disconnect)
+        # Rows and sources the index skips (a bad criticality.csv row, a scenario that does
+        # not open) reach every browser as notices.
+        catalog.on_notice(self.notice)
         #: Builds the scenario index in the background (skipped recordings become notices).
         self.index_thread = threading.Thread(target=self._warm_index, daemon=True)
         self.index_thread.start()
@@ -370,7 +430,8 @@ def _notify(client, title: str, body: str) -> None:
 
 class _NoticeHandler(logging.Handler):
     """Forwards the ``cobev_skipped`` log records of :mod:`cobev_app.index` about this dashboard's
-    roots to its browsers."""
+    roots, and the ``cobev_refused`` ones of its catalog (a results file over its bounds,
+    ``Catalog.output_file``), to its browsers."""
 
     def __init__(self, dash: Dashboard) -> None:
         super().__init__(logging.WARNING)
@@ -380,6 +441,9 @@ class _NoticeHandler(logging.Handler):
         skipped = getattr(record, "cobev_skipped", None)
         if skipped and skipped[0] in self.dash.roots:
             self.dash.notice(f"Skipped recording {skipped[1]}", skipped[2])
+        refused = getattr(record, "cobev_refused", None)  # Catalog.output_file
+        if refused and refused[0] == id(self.dash.catalog):
+            self.dash.notice(refused[1], refused[2])
 
 
 def check_roots(data_roots: Sequence[str | Path]) -> list[Path]:
@@ -457,7 +521,7 @@ def serve(
         from cobev.forecast import load_forecaster
         from cobev.pipeline import PipelineSettings
 
-        load_forecaster(Path(weights))  # fail at start-up, naming the file, on bad weights
+        load_forecaster(Path(weights), for_pipeline=True)  # fail at start-up, naming the file
         settings = PipelineSettings(forecaster="cnn", weights=str(weights))
     dash = Dashboard(catalog, host=host, port=port, token=token, settings=settings,
                      table_scenarios=table_scenarios)

@@ -68,20 +68,30 @@ class Session(EditsMixin):
         opens with its supporters, mode, rule, strategy and time (``Catalog.pinned``).
         """
         with self.lock:
-            rec, placed = self.catalog.opened(entry)
+            try:  # everything the scenario needs, before the session changes (all or nothing)
+                rec, placed = self.catalog.opened(entry)
+                roadmap = self.catalog.map(entry.source, entry.scene)
+                ego = rec.index_of(entry.ego_id)
+                scenario0 = make_scenario(
+                    rec, entry.frame0, ego, self.catalog.window, self.catalog.seed
+                )
+                pin = self.catalog.pinned(entry)
+                if pin is not None:
+                    comm = tuple(sorted(rec.index_of(c) for c in pin.comm_ids))
+            except (KeyError, ValueError) as exc:  # a row that names what is not there
+                reason = exc.args[0] if isinstance(exc, KeyError) and exc.args else str(exc)
+                self.catalog.drop(entry, str(reason))
+                raise ValueError(f"scenario {entry.scene}/{entry.recording} frame0 "
+                                 f"{entry.frame0} ego {entry.ego_id} does not open: "
+                                 f"{reason}") from None
             self.base = rec
-            self.roadmap: RoadMap = self.catalog.map(entry.source, entry.scene)
-            ego = rec.index_of(entry.ego_id)
-            self.scenario0: Scenario = make_scenario(
-                rec, entry.frame0, ego, self.catalog.window, self.catalog.seed
-            )
+            self.roadmap: RoadMap = roadmap
+            self.scenario0: Scenario = scenario0
             self.entry = entry
             self.comm_choices = self._comm_choices()
             self.state = EditState(comm=tuple(self.scenario0.comm), placed=placed)
             self.t = 0
-            pin = self.catalog.pinned(entry)
             if pin is not None:  # an exported scenario: as the user left it
-                comm = tuple(sorted(rec.index_of(c) for c in pin.comm_ids))
                 self.state = EditState(comm, pin.mode, pin.selection, pin.extraction, placed)
                 self.set_time(pin.t)
             self.undo_stack.clear()

@@ -16,11 +16,11 @@ from cobev_app.results import (
     PAPER_MODE,
     banner_html,
     decision,
-    md_escape,
     plan_phrase,
     title_markdown,
     unseen_summary,
 )
+from cobev_app.textsafe import add_html, add_markdown, md, set_html, set_markdown
 
 #: Width of the floating story panel, CSS pixels (the camera frames below it).
 STORY_WIDTH_PX = 900
@@ -67,19 +67,19 @@ def step_markdown(session, index: int) -> str:
         d = decision(session, "ego")
         return (
             f"**{step.label}.** The ego (red) sees only its own lidar; grey is its shadow. "
-            f"{unseen_summary(session).capitalize()}. Alone, its best plan (blue) "
-            f"**{plan_phrase(d)}**."
+            f"{unseen_summary(session, md).capitalize()}. Alone, its best plan (blue) "
+            f"**{plan_phrase(d, md)}**."
         )
     res = session.result(all_modes=False, mode=PAPER_MODE)
     if step.key == "concern":
         ws = ", ".join(
-            f"{'ego' if a == sc.ego else ids[a]} {w:.1f}" for a, w in res.concern.items()
+            f"{'ego' if a == sc.ego else md(ids[a])} {w:.1f}" for a, w in res.concern.items()
         )
-        linked = ", ".join(str(ids[a]) for a in res.links) or "nobody"
+        linked = ", ".join(md(ids[a]) for a in res.links) or "nobody"
         return (
             f"**{step.label}.** Every communicator forecasts its own view, scores the ego's 64 "
             f"plans in it and broadcasts one number, its concern w (Eq. 11): {ws}. "
-            f"Rule *{session.state.selection}*: the ego talks to **{linked}**."
+            f"Rule *{md(session.state.selection)}*: the ego talks to **{linked}**."
         )
     if step.key == "talk":
         from cobev.planning import raster_bytes
@@ -87,7 +87,7 @@ def step_markdown(session, index: int) -> str:
         grid = session.base_settings.sim.grid
         horizon = res.forecasts[sc.ego].forecast.horizon
         raw = len(res.links) * raster_bytes(horizon, *grid.size)
-        linked = ", ".join(str(ids[a]) for a in res.links) or "nobody"
+        linked = ", ".join(md(ids[a]) for a in res.links) or "nobody"
         return (
             f"**{step.label}.** The ego exchanges candidate scores with **{linked}** "
             f"({len(res.links)} link(s), **{res.bytes} B** on the channel; sending the raw "
@@ -95,9 +95,9 @@ def step_markdown(session, index: int) -> str:
         )
     d, alone = decision(session, PAPER_MODE), decision(session, "ego")
     return (
-        f"**{step.label}.** Fusing their scores ({md_escape(MODE_LABELS[PAPER_MODE])}, "
+        f"**{step.label}.** Fusing their scores ({md(MODE_LABELS[PAPER_MODE])}, "
         f"Eq. 13-16), the "
-        f"ego's best plan is **{plan_phrase(d)}**; alone it {plan_phrase(alone)}."
+        f"ego's best plan is **{plan_phrase(d, md)}**; alone it {plan_phrase(alone, md)}."
     )
 
 
@@ -111,13 +111,13 @@ class StoryPanel:
         self.step: int | None = None
         self.panel = gui.add_panel()
         with self.panel.add_tab("Story", icon="movie"):
-            self.title = gui.add_markdown("*loading...*")
-            self.banner = gui.add_html("")
+            self.title = add_markdown(gui, "*loading...*")
+            self.banner = add_html(gui, "")
             self.tour = gui.add_button_group("Guided tour", STEP_LABELS)
-            self.text = gui.add_markdown("")
+            self.text = add_markdown(gui, "")
             self.frames = gui.add_button_group("View", ("Frame ego", "Frame scene", "Next step"))
         with self.panel.add_tab("Legend", icon="palette"):
-            self.legend = gui.add_html("")
+            self.legend = add_html(gui, "")
         self.panel.float(x=15, y=15, width=STORY_WIDTH_PX)
         self.tour.on_click(lambda e: app.on_story_step(STEP_LABELS.index(e.target.value)))
         self.frames.on_click(lambda e: self._view(e.target.value))
@@ -134,12 +134,12 @@ class StoryPanel:
         s = self.app.session
         if s.entry is None:
             return
-        self.title.content = title_markdown(s)
-        self.banner.content = banner_html(s)
-        self.text.content = (
+        set_markdown(self.title, title_markdown(s))
+        set_html(self.banner, banner_html(s))
+        set_markdown(self.text, (
             step_markdown(s, self.step) if self.step is not None
             else "*Guided tour: press 1-4 or Next step to walk through the paper's Figure 1.*"
-        )
+        ))
         self.refresh_legend()
 
     def refresh_legend(self) -> None:
@@ -148,7 +148,7 @@ class StoryPanel:
         ids = s.recording.track_ids
         supporters = [(str(ids[a]), a in res.links) for a in res.scenario.comm]
         visible = dict(layers.visible) if layers is not None else {}
-        self.legend.content = legend_html(supporters, visible, s.base_settings.d_max_m)
+        set_html(self.legend, legend_html(supporters, visible, s.base_settings.d_max_m))
 
 
 #: How many of the most critical scenarios ``choose_opening`` runs the pipeline on.
@@ -186,12 +186,16 @@ def choose_opening(catalog, settings, limit: int = OPENING_CANDIDATES):
         for e in rows[:limit]:
             if fallback is not None and not e.comm_ids:
                 continue
-            s.load(e)
+            try:
+                s.load(e)
+            except ValueError:  # a row naming what is not in the data: dropped and notified
+                continue
             if tells_the_story(s):
                 if e.comm_ids and decision(s, PAPER_MODE).links > 0:
                     talked = e
                     break
                 fallback = fallback or e
-        best = talked or fallback or rows[0]
+        left = catalog.snapshot()  # without the rows that did not open
+        best = talked or fallback or (left[0] if left else None)
         _OPENINGS[key] = best
     return _OPENINGS[key]

@@ -80,3 +80,36 @@ def hidden_pedestrian():
         return _recording_from_tracks(_hidden_pedestrian_tracks(truck, supporter))
 
     return build
+
+
+#: The access token of the ``guarded`` dashboard.
+TOKEN = "s3cret-token-for-tests"
+
+
+@pytest.fixture()
+def client_app(dash):
+    """One connected client and its app, on ego 1's scenario (the requesting module's ``dash``
+    fixture: a dashboard on ``test_app_scene.road_catalog``)."""
+    from test_app_scene import ego_entry
+
+    from cobev_app.headless import HeadlessClient
+
+    before = set(dash.apps)
+    c = HeadlessClient(dash.port)
+    app = dash.wait_for_new_app(before)
+    app.on_load(ego_entry(dash.catalog))
+    yield c, app
+    c.close()
+
+
+@pytest.fixture(scope="module")
+def guarded():
+    """A dashboard on the road catalog behind the door with :data:`TOKEN` (no GUI)."""
+    from test_app_scene import TEST_SETTINGS, free_port, road_catalog
+
+    from cobev_app.server import Dashboard
+
+    d = Dashboard(road_catalog(), port=free_port(), settings=TEST_SETTINGS, build_gui=False,
+                  token=TOKEN)
+    yield d
+    d.stop()

@@ -25,17 +25,6 @@ def dash():
     d.stop()
 
 
-@pytest.fixture()
-def client_app(dash):
-    """One connected client and its app, on ego 1's scenario, in ego-only mode."""
-    before = set(dash.apps)
-    c = HeadlessClient(dash.port)
-    app = dash.wait_for_new_app(before)
-    app.on_load(ego_entry(dash.catalog))
-    yield c, app
-    c.close()
-
-
 def shadow_cells(app) -> int:
     ob = app.session.frame_view().observations[0]
     return int((ob.classes == BevClass.SHADOW).sum())

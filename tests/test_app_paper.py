@@ -35,7 +35,7 @@ def test_live_table1_aggregates_the_first_critical_scenarios():
     text = live.markdown()
     assert f"computed on {live.done} scenario(s) of this root" in text
     assert "forecaster **truth**" in text and "complete" in text
-    assert "| ego | 0 |" in text and "| ego+all | 3 |" in text and "| ego\\* | 0 |" in text
+    assert "| ego | 0 |" in text and "| ego\\+all | 3 |" in text and "| ego\\* | 0 |" in text
 
 
 def test_paper_tab_shows_the_table_and_its_progress():
@@ -51,7 +51,7 @@ def test_paper_tab_shows_the_table_and_its_progress():
             assert time.monotonic() - t0 < 10, app.panels.table1.content
             time.sleep(0.05)
         text = app.panels.table1.content
-        assert "computed on 1 scenario(s) of this root" in text and "| ego+all | 3 |" in text
+        assert "computed on 1 scenario(s) of this root" in text and "| ego\\+all | 3 |" in text
         assert not app.panels.table1_progress.visible
     finally:
         client.close()

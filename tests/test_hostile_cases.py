@@ -6,7 +6,8 @@ pedestrian P3), cut line by line from the real track files, and the real ``.osm_
 holds the one communication-critical window of the real recording (frame0 1020, ego 49).
 
 Each case says what it expects: ``valid`` (every output byte-identical to the base's),
-``encoded`` (exit 0, names encoded, nothing outside --out) or an error: ``(level, pattern)``
+``encoded`` (exit 0, the renamed track's files named by :func:`cobev.data.names.file_name`,
+nothing outside --out) or an error: ``(level, pattern)``
 with ``level`` ``root`` (refused before anything loads: ``serve`` exits 2 too) or ``recording``
 (``serve`` starts and skips the recording with a notification), and ``pattern`` the regex the
 message must match, which names the file and its line, column or field.
@@ -252,14 +253,24 @@ def doctype(prolog: str, use: str):
     return edit
 
 
-def escape_id(root: Path) -> None:
-    """The first track at frame 1020 (not the ego) gets a path-like id."""
-    head, body = rows(root, VEH)
-    tid = next(r[0] for r in body if r[1] == str(FRAME0) and r[0] != EGO)
-    for r in body:
-        if r[0] == tid:
-            r[0] = "../../escaped"
-    put(root, VEH, head, body)
+#: The issue's stored-script payload: 59 characters, no comma (fits the loader's 64).
+SCRIPT_ID = '<iframe srcdoc="<img src=x onerror=top.name=top.location>">'
+
+
+#: An id with every punctuation character ids may hold (accepted; its file name is itself).
+DOTTED_ID = "v.1_a-2"
+
+
+def rename_track(new_id: str):
+    """The first track at frame 1020 (not the ego) gets the id ``new_id`` on every row."""
+    def edit(root: Path) -> None:
+        head, body = rows(root, VEH)
+        tid = next(r[0] for r in body if r[1] == str(FRAME0) and r[0] != EGO)
+        for r in body:
+            if r[0] == tid:
+                r[0] = new_id
+        put(root, VEH, head, body)
+    return edit
 
 
 def as_v12(edit_case=None):
@@ -330,8 +341,14 @@ CASES = [
     Case("map-comment", text_edit(MAP, lambda t: t.replace("<osm_xy>", "<osm_xy><!-- x -->", 1)),
          "valid"),
     Case("timestamps-off", set_cell(V, "timestamp_ms", "1"), "valid"),
-    # A path in a track id: encoded, never followed.
-    Case("track-id-path", escape_id, "encoded"),
+    # Ids are letters, digits, '_', '-', '.': a path or markup in a track id is refused.
+    Case("track-id-path", rename_track("../../escaped"),
+         pattern=_cell(_F, "track_id", "characters other than")),
+    Case("track-id-script", rename_track(SCRIPT_ID),
+         pattern=_cell(_F, "track_id", "characters other than")),
+    Case("track-id-markdown", rename_track("**bold**_[x](y)"),
+         pattern=_cell(_F, "track_id", "characters other than")),
+    Case("track-id-dotted", rename_track(DOTTED_ID), "encoded"),
     # Vehicle file: columns and values.
     Case("missing-column", drop_column(V, "x"), pattern=rf"{_F}, line 1, column 'x': missing"),
     Case("renamed-column", drop_column(V, "psi_rad", rename="yaw"),

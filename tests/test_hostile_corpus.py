@@ -23,10 +23,10 @@ import sys
 from pathlib import Path
 
 import pytest
-from test_hostile_cases import CASES, EGO, FRAME0, SCENE, SHARED, build_base
+from test_hostile_cases import CASES, DOTTED_ID, EGO, FRAME0, SCENE, SHARED, build_base
 
 COMMANDS = ("simulate", "identify", "augment", "evaluate", "serve")
-RESULTS: dict[str, dict[str, str]] = {}
+RESULTS: dict[str, dict[str, dict]] = {}
 pytestmark = pytest.mark.skipif(not SHARED.is_dir(), reason="real INTERACTION files not found")
 
 
@@ -139,51 +139,70 @@ def test_case_through_every_subcommand(case, sandbox, capsys, caplog):
         caplog.clear()
         rc, text, served = run(cmd, root, out, capsys)
         where = f"{case.name} / {cmd}: rc {rc}\n{text[-3000:]}"
+        # What this run did, recorded before anything is asserted, so that test_corpus_table
+        # computes its figures from every run (a failed run has no "outcome").
+        expected = 0 if case.expect in ("valid", "encoded") or (
+            cmd == "serve" and case.level == "recording") else 2
+        errors = [ln for ln in text.splitlines() if f"cobev {cmd}: error:" in ln]
+        facts = RESULTS[case.name][cmd] = {
+            "rc": rc, "expected": expected,
+            "traceback": "Traceback" in text or any(r.exc_info for r in caplog.records),
+            "outside": tree(box, skip=skip) != before,
+            "input_changed": tree(root, hashes=True) != root_before,
+            "half_written": bool(out.is_dir() and list(out.glob(".cobev-stage-*"))) or (
+                expected == 2 and out.exists() and any(out.iterdir())),
+            "clean_error": rc == 2 and len(errors) == 1 and bool(re.search(case.pattern, errors[0])),
+            "wrong_answer": rc == 0 and expected != 0,  # exit 0 on a bad case
+            "outcome": None,
+        }
         assert "Traceback" not in text, where
         assert not [r for r in caplog.records if r.exc_info], where
-        assert tree(box, skip=skip) == before, f"{where}\nwritten outside --out"
-        assert tree(root, hashes=True) == root_before, f"{where}\nthe data root changed"
+        assert not facts["outside"], f"{where}\nwritten outside --out"
+        assert not facts["input_changed"], f"{where}\nthe data root changed"
         if out.is_dir():
             assert not list(out.glob(".cobev-stage-*")), where
         if case.expect in ("valid", "encoded"):
             assert rc == 0, where
             if cmd == "serve":
+                facts["wrong_answer"] |= not (served["notices"] == [] and served["rows"] > 0)
                 assert served["notices"] == [] and served["rows"] > 0, where
         elif cmd == "serve" and case.level == "recording":
             assert rc == 0, where
             bodies = [f"{t}: {b}" for t, b in served["notices"]]
-            assert any(re.search(case.pattern, b) and "Skipped recording" in b for b in bodies), (
-                f"{where}\n{bodies}")
+            told = any(re.search(case.pattern, b) and "Skipped recording" in b for b in bodies)
+            facts["wrong_answer"] |= not told
+            assert told, f"{where}\n{bodies}"
         else:
             assert rc == 2, where
-            errors = [ln for ln in text.splitlines() if f"cobev {cmd}: error:" in ln]
-            assert len(errors) == 1 and re.search(case.pattern, errors[0]), where
+            assert facts["clean_error"], where
             assert not out.exists() or not any(out.iterdir()), f"{where}\nhalf-written --out"
         if case.expect == "valid":
             got = served_index(root) if cmd == "serve" else outputs(out)
             if case.name == "base":
                 sandbox["baseline"][cmd] = got
+                facts["wrong_answer"] |= not got
                 assert got, where
             elif cmd in sandbox["baseline"]:
+                facts["wrong_answer"] |= got != sandbox["baseline"][cmd]
                 assert got == sandbox["baseline"][cmd], f"{where}\noutputs differ from the base's"
-        RESULTS[case.name][cmd] = outcome(case, cmd, rc, text, served)
+        facts["outcome"] = outcome(case, cmd, rc, text, served)
     if case.expect == "encoded":
-        sim = folder / "out-simulate"
         import json
 
+        from cobev.data.names import file_name
+
+        sim = folder / "out-simulate"
         summary = json.loads((sim / "summary.json").read_text())
-        assert summary["agents"]["../../escaped"]["scan"] == "%2E%2E%2F%2E%2E%2Fescaped.npz"
-        assert (sim / "%2E%2E%2F%2E%2E%2Fescaped.npz").is_file()
-        strays = [p for p in box.rglob("*escaped*") if not any(
-            q.name.startswith("out-") for q in p.parents)]
-        assert strays == []
+        name = f"{file_name(DOTTED_ID)}.npz"
+        assert summary["agents"][DOTTED_ID]["scan"] == name
+        assert (sim / name).is_file()
 
 
 def test_real_processes_match_in_process(tmp_path):
     """A few cases through the installed ``cobev`` command in a real process."""
     env = {**os.environ, "COBEV_CACHE": str(tmp_path / "cache")}
     byname = {c.name: c for c in CASES}
-    for name, code in (("base", 0), ("nan-x", 2), ("track-id-path", 0), ("map-of-USA_Roundabout_SR", 2)):
+    for name, code in (("base", 0), ("nan-x", 2), ("track-id-path", 2), ("map-of-USA_Roundabout_SR", 2)):
         root = build_base(tmp_path / name / "root")
         byname[name].edit(root)
         out = tmp_path / name / "out"
@@ -196,18 +215,49 @@ def test_real_processes_match_in_process(tmp_path):
     shutil.rmtree(tmp_path / "cache", ignore_errors=True)
 
 
+def corpus_figures(results: dict[str, dict[str, dict]]) -> dict[str, int]:
+    """The corpus figures, counted from the recorded runs (``RESULTS``)."""
+    runs = [f for row in results.values() for f in row.values()]
+    return {
+        "cases": len(results),
+        "runs": len(runs),
+        "clean errors": sum(f["expected"] == 2 and f["clean_error"] for f in runs),
+        "correct results": sum(f["expected"] == 0 and f["rc"] == 0 and not f["wrong_answer"]
+                               for f in runs),
+        "tracebacks": sum(bool(f["traceback"]) for f in runs),
+        "wrong exit codes": sum(f["rc"] != f["expected"] for f in runs),
+        "silent wrong answers": sum(bool(f["wrong_answer"]) for f in runs),
+        "writes outside --out": sum(bool(f["outside"]) for f in runs),
+        "inputs changed": sum(bool(f["input_changed"]) for f in runs),
+        "half-written --out": sum(bool(f["half_written"]) for f in runs),
+        "unfinished runs": sum(f["outcome"] is None for f in runs)
+        + sum(len(COMMANDS) - len(row) for row in results.values()),
+    }
+
+
+#: Figures that must be zero (test_corpus_table asserts them).
+MUST_BE_ZERO = ("tracebacks", "wrong exit codes", "silent wrong answers", "writes outside --out",
+                "inputs changed", "half-written --out", "unfinished runs")
+
+
 def test_corpus_table():
-    """Print the case -> outcome table (the issue's closing note) and its totals."""
+    """Print the case -> outcome table (the issue's closing note) with its figures, counted
+    from the recorded runs, and assert them: no traceback, no wrong exit code, no silent wrong
+    answer, nothing written outside --out, no input changed, every run a clean error or a
+    correct result."""
     if not RESULTS:
         pytest.skip("no corpus case ran in this session")
     width = max(len(n) for n in RESULTS)
     lines = [f"| case | {' | '.join(COMMANDS)} |", "| --- |" + " --- |" * len(COMMANDS)]
     for name, row in RESULTS.items():
-        lines.append(f"| {name:<{width}} | " + " | ".join(row.get(c, "-") for c in COMMANDS) + " |")
-    runs = sum(len(r) for r in RESULTS.values())
-    lines.append(f"\n{len(RESULTS)} cases, {runs} runs: 0 tracebacks, 0 writes outside --out, "
-                 "0 roots changed, 0 silent wrong answers (asserted per run)")
+        cells = [(row[c]["outcome"] or "FAILED") if c in row else "-" for c in COMMANDS]
+        lines.append(f"| {name:<{width}} | " + " | ".join(cells) + " |")
+    fig = corpus_figures(RESULTS)
+    lines.append("\n" + ", ".join(f"{v} {k}" for k, v in fig.items()))
     table = "\n".join(lines)
     print("\n" + table)
     if os.environ.get("COBEV_CORPUS_TABLE"):
         Path(os.environ["COBEV_CORPUS_TABLE"]).write_text(table + "\n")
+    bad = {k: fig[k] for k in MUST_BE_ZERO if fig[k]}
+    assert not bad, f"{bad}\n{table}"
+    assert fig["clean errors"] + fig["correct results"] == fig["runs"], table

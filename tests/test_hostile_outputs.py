@@ -15,6 +15,7 @@ import zipfile
 from pathlib import Path
 
 import numpy as np
+import pytest
 from test_mining import _tiny_root
 
 from cobev.cli.main import main
@@ -289,12 +290,17 @@ def test_export_encodes_data_derived_names(tmp_path, monkeypatch):
 
     monkeypatch.setenv("COBEV_CACHE", str(tmp_path / "cache"))
     rec = road_recording()
+    # Ids are never paths (``cobev.data.names.id_problem``): a path-like id is refused outright.
     ids = np.array(["../../../escaped" if t == "1" else t for t in rec.track_ids], dtype=object)
-    hostile = Recording.from_rows("../../scene", "../rec", ids, rec.agent_types, rec.length,
-                                  rec.width, rec.is_pedestrian, rec.frame_ids, rec.agent_index,
-                                  rec.state)
+    with pytest.raises(ValueError, match="characters other than"):
+        Recording.from_rows("s", "r", ids, rec.agent_types, rec.length, rec.width,
+                            rec.is_pedestrian, rec.frame_ids, rec.agent_index, rec.state)
+    # Scene and recording names still may be anything: the export encodes them.
+    hostile = Recording.from_rows("../../scene", "../rec", rec.track_ids, rec.agent_types,
+                                  rec.length, rec.width, rec.is_pedestrian, rec.frame_ids,
+                                  rec.agent_index, rec.state)
     catalog = Catalog([InMemorySource({"../../scene": (road_map(), {"../rec": hostile})})])
-    entry = next(e for e in catalog.entries() if e.ego_id == "../../../escaped")
+    entry = next(e for e in catalog.entries() if e.ego_id == "1")
     s = Session(catalog, TEST_SETTINGS)
     s.load(entry)
     data, name = scenario_zip(s)
@@ -302,12 +308,14 @@ def test_export_encodes_data_derived_names(tmp_path, monkeypatch):
     names = zipfile.ZipFile(io.BytesIO(data)).namelist()
     assert all(not n.startswith("/") and ".." not in Path(n).parts for n in names)
     assert {Path(n).parts[0] for n in names} == {name[:-4]}
-    assert not list(Path("/tmp").glob("escaped*")) and not (tmp_path.parent / "escaped").exists()
+    assert not list(Path("/tmp").glob("scene*")) and not (tmp_path.parent / "rec").exists()
     z = tmp_path / name
     z.write_bytes(data)
     back = DataRoot(unpack_root(z))
-    loaded = back.load(back.scenes()[0], back.recordings(back.scenes()[0])[0])
-    assert "../../../escaped" in loaded.track_ids.tolist()
+    (scene,) = back.scenes()
+    assert scene == "%2E%2E%2F%2E%2E%2Fscene"
+    loaded = back.load(scene, back.recordings(scene)[0])
+    assert loaded.track_ids.tolist() == rec.track_ids.tolist()
 
 
 def test_index_cache_follows_the_data_in_place(tmp_path, make_recording, monkeypatch):

@@ -14,6 +14,7 @@ from pathlib import Path
 
 import pytest
 import viser
+from conftest import TOKEN
 from test_app_scene import TEST_SETTINGS, ego_entry, free_port, road_catalog
 from websockets.exceptions import InvalidStatus
 from websockets.sync.client import connect
@@ -22,7 +23,6 @@ from cobev.cli.main import main
 from cobev_app.headless import HeadlessClient
 from cobev_app.server import Dashboard
 
-TOKEN = "s3cret-token-for-tests"
 CHROMIUM = Path("/usr/bin/chromium")
 #: DESIGN.md section 10 (never --disable-software-rasterizer: WebGL needs SwiftShader).
 CHROMIUM_FLAGS = [
@@ -36,14 +36,6 @@ PROTOCOL = [f"viser-v{viser.__version__}"]
 def ws(port: int, path: str = "/", **headers):
     return connect(f"ws://127.0.0.1:{port}{path}", subprotocols=PROTOCOL, open_timeout=10,
                    additional_headers=headers or None)
-
-
-@pytest.fixture(scope="module")
-def guarded():
-    d = Dashboard(road_catalog(), port=free_port(), settings=TEST_SETTINGS, build_gui=False,
-                  token=TOKEN)
-    yield d
-    d.stop()
 
 
 def test_websocket_needs_own_origin_and_token(guarded):

@@ -13,6 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from cobev.data import names
 from cobev.data.errors import DataError
 
 
@@ -61,13 +62,14 @@ def check_range(
 
 
 def check_track_ids(ids: np.ndarray, lines: np.ndarray, path, limits: Limits = LIMITS) -> None:
-    """Track ids must be at most ``max_track_id_chars`` long and hold no control characters."""
+    """Track ids must be 1 to ``max_track_id_chars`` characters of :data:`names.ID_CHARS`
+    (:func:`cobev.data.names.id_problem`): no markup, no path, no control character."""
     n = limits.max_track_id_chars
     for i, t in enumerate(ids.tolist()):
-        if len(t) > n or any(ord(c) < 32 or ord(c) == 127 for c in t):
-            shown = t if len(t) <= 40 else t[:40] + "..."
-            raise DataError(f"track id {shown!r} is longer than {n} characters or holds control "
-                            "characters", path, int(lines[i]), "track_id")
+        problem = "is longer than {n} characters" if len(t) > n else names.id_problem(t)
+        if problem is not None:
+            raise DataError(f"track id {names.shown_id(t)} {problem.format(n=n)}", path,
+                            int(lines[i]), "track_id")
 
 
 def check_continuity(

@@ -11,6 +11,13 @@ and given a digest of the whole name.
 
 :func:`inside` resolves a joined path and refuses anything that lands outside its root (a
 symlink already in the output folder, say), as the last check before a file is written.
+
+Agent ids are stricter: :func:`id_problem` allows only :data:`ID_CHARS` (letters, digits,
+``_``, ``-``, ``.``), 1 to :data:`MAX_ID_CHARS` of them, wherever an id enters (a track file,
+an augmentation or scenario file, a link, a placed agent; :class:`cobev.data.Recording` checks
+every id it holds). An id is then never markup, never a path and never a line break, whatever
+shows it; the real dataset's ids (``"12"``, ``"P3"``) and the project's (``"PA1"``, ``"A1"``)
+all fit.
 """
 
 from __future__ import annotations
@@ -23,6 +30,32 @@ from pathlib import Path
 #: Longest encoded name kept whole (file systems allow 255 bytes; room for a suffix).
 MAX_NAME = 120
 _KEEP = re.compile(r"[A-Za-z0-9_\-]")
+#: Longest agent id.
+MAX_ID_CHARS = 64
+#: The characters an agent id may hold (described for error messages).
+ID_CHARS = "letters A-Z a-z, digits, '_', '-' and '.'"
+_ID = re.compile(r"[A-Za-z0-9_.\-]+")
+
+
+def id_problem(text: object) -> str | None:
+    """Why ``text`` is not an acceptable agent id, or None when it is (module docstring)."""
+    if not isinstance(text, str):
+        return f"is a {type(text).__name__}, not text"
+    if not text:
+        return "is empty"
+    if len(text) > MAX_ID_CHARS:
+        return f"is longer than {MAX_ID_CHARS} characters"
+    if any(ord(c) < 32 or 127 <= ord(c) < 160 for c in text):
+        return "holds control characters"
+    if not _ID.fullmatch(text):
+        return f"holds characters other than {ID_CHARS}"
+    return None
+
+
+def shown_id(text: object) -> str:
+    """``text`` quoted for an error message, cut at 40 characters."""
+    t = str(text)
+    return repr(t if len(t) <= 40 else t[:40] + "...")
 
 
 def file_name(text: object) -> str:

@@ -11,6 +11,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from cobev.data.names import id_problem, shown_id
+
 #: Column order of ``Recording.state``.
 STATE_COLUMNS = ("x", "y", "yaw", "vx", "vy")
 
@@ -87,6 +89,11 @@ class Recording:
         n = len(self.frame_ids)
         if n == 0:
             raise ValueError(f"recording {self.scene}/{self.name} has no rows")
+        for t in self.track_ids.tolist():
+            problem = id_problem(t)
+            if problem is not None:
+                raise ValueError(f"recording {self.scene}/{self.name}: track id {shown_id(t)} "
+                                 f"{problem}")
         for name in ("agent_types", "length", "width", "is_pedestrian"):
             if len(getattr(self, name)) != num_agents:
                 raise ValueError(f"Recording.{name} has {len(getattr(self, name))} entries, want {num_agents}")

@@ -77,14 +77,40 @@ def _run_all(jobs, settings: list, ccfg, workers: int, engine: str, progress: bo
     if workers > 1:
         from concurrent.futures import ProcessPoolExecutor
 
-        with ProcessPoolExecutor(max_workers=workers) as pool:
+        pool = ProcessPoolExecutor(max_workers=workers, initializer=_ignore_sigint)
+        try:
             return list(pool.map(run_job, jobs, settings, [ccfg] * len(jobs)))
+        except KeyboardInterrupt:
+            _stop_pool(pool)
+            raise
+        finally:
+            pool.shutdown(wait=True, cancel_futures=True)
     out = []
     for j, s in zip(jobs, settings, strict=True):
         out.append(run_job(j, s, ccfg))
         if progress:
             print(f"  {j.scene}/{j.recording}: {len(out[-1][1])} scenarios", flush=True)
     return out
+
+
+def _ignore_sigint() -> None:
+    """Pool workers leave Ctrl-C to the parent (a terminal sends SIGINT to the whole process
+    group): no worker prints a ``KeyboardInterrupt`` traceback; the parent stops them."""
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def _stop_pool(pool) -> None:
+    """Ctrl-C in the parent: drop the queued jobs and end the running workers now (their jobs
+    are pure; nothing of theirs is kept)."""
+    procs = list((getattr(pool, "_processes", None) or {}).values())  # shutdown forgets them
+    pool.shutdown(wait=False, cancel_futures=True)
+    for p in procs:
+        if p.is_alive():
+            p.terminate()
+    for p in procs:
+        p.join(timeout=5)
 
 
 def _write_table(results, kinds, out: Path, title: str, settings: PipelineSettings, ccfg) -> list:

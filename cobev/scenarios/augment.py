@@ -16,6 +16,8 @@ from pathlib import Path
 
 import numpy as np
 
+from cobev.data.bounds import LIMITS
+from cobev.data.names import id_problem, shown_id
 from cobev.data.recording import Recording
 from cobev.data.roadmap import RoadMap
 
@@ -91,8 +93,46 @@ class Augmentation:
     checks: dict = field(default_factory=dict)
 
     def __post_init__(self) -> None:
+        """Every field checked (types, ids, finite numbers, ranges), so an augmentation read
+        from a file is refused with the field it got wrong (``ValueError``) before any use."""
+        for name in ("target_id", "occluder_id", "pedestrian_id"):
+            value = getattr(self, name)
+            if value is None and name != "target_id":
+                continue
+            problem = id_problem(value)
+            if problem is not None:
+                raise ValueError(f"Augmentation.{name} {shown_id(value)} {problem}")
+        if self.occluder_id is not None and self.occluder_id == self.pedestrian_id:
+            raise ValueError("Augmentation.occluder_id and pedestrian_id are the same id")
+        object.__setattr__(self, "frame0", _whole("frame0", self.frame0, 0, LIMITS.max_frame))
+        if self.kind not in ("adversarial", "manual"):
+            raise ValueError(f"Augmentation.kind must be 'adversarial' or 'manual', got "
+                             f"{str(self.kind)[:40]!r}")
+        if not isinstance(self.occluder_type, str) or id_problem(
+                self.occluder_type.replace("/", "_").replace(" ", "_")) is not None:
+            raise ValueError("Augmentation.occluder_type must be a short word such as 'truck'")
+        for name in ("parameters", "checks"):
+            if not isinstance(getattr(self, name), dict):
+                raise ValueError(f"Augmentation.{name} must be a mapping")
+        object.__setattr__(self, "attempts", _whole("attempts", self.attempts, 0, 10**9))
+        if self.seed is not None:
+            object.__setattr__(self, "seed", _whole("seed", self.seed, 0, 2**63 - 1))
+        size = np.asarray(self.occluder_size, dtype=object).reshape(-1)
+        if len(size) != 2:
+            raise ValueError(f"Augmentation.occluder_size must be (length, width), got "
+                             f"{len(size)} values")
+        length = _finite("occluder_size[0] (length, m)", size[0], 0.1, LIMITS.max_length_m)
+        width = _finite("occluder_size[1] (width, m)", size[1], 0.1, LIMITS.max_width_m)
+        object.__setattr__(self, "occluder_size", (length, width))
+        object.__setattr__(self, "pedestrian_size_m",
+                           _finite("pedestrian_size_m", self.pedestrian_size_m, 0.1, 5.0))
         for who in ("occluder", "pedestrian"):
-            frames = np.asarray(getattr(self, f"{who}_frames"), dtype=np.int64)
+            frames = np.asarray(getattr(self, f"{who}_frames"), dtype=np.float64).reshape(-1)
+            if len(frames) and (not np.all(np.isfinite(frames)) or np.any(frames != np.round(frames))
+                                or frames.min() < 0 or frames.max() > LIMITS.max_frame):
+                raise ValueError(f"Augmentation.{who}_frames must be whole frames in "
+                                 f"0..{LIMITS.max_frame}")
+            frames = frames.astype(np.int64)
             state = np.asarray(getattr(self, f"{who}_state"), dtype=np.float64).reshape(-1, 5)
             if len(frames) != len(state):
                 raise ValueError(f"Augmentation.{who}_frames and {who}_state lengths differ")
@@ -102,9 +142,13 @@ class Augmentation:
                 raise ValueError(f"Augmentation.{who}_id must be set exactly when it has frames")
             if not np.all(np.isfinite(state)):
                 raise ValueError(f"Augmentation.{who}_state holds NaN or inf")
+            if len(state) and (np.abs(state[:, :2]).max() > LIMITS.max_abs_xy_m
+                               or np.abs(state[:, 3:]).max() > LIMITS.max_abs_speed_mps):
+                raise ValueError(f"Augmentation.{who}_state is outside the accepted range "
+                                 f"(|x|, |y| <= {LIMITS.max_abs_xy_m:g} m, |v| <= "
+                                 f"{LIMITS.max_abs_speed_mps:g} m/s)")
             object.__setattr__(self, f"{who}_frames", frames)
             object.__setattr__(self, f"{who}_state", state)
-        object.__setattr__(self, "occluder_size", tuple(float(v) for v in self.occluder_size))
 
     @property
     def ok(self) -> bool:
@@ -177,6 +221,25 @@ class Augmentation:
     @classmethod
     def from_json(cls, text: str) -> Augmentation:
         return cls.from_dict(json.loads(text))
+
+
+def _finite(name: str, value, low: float, high: float) -> float:
+    """``value`` as a float in ``[low, high]``, else a ``ValueError`` naming the field."""
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.number)):
+        raise ValueError(f"Augmentation.{name} must be a number, got {str(value)[:40]!r}")
+    v = float(value)
+    if not np.isfinite(v) or not low <= v <= high:
+        raise ValueError(f"Augmentation.{name} must be a finite number in {low:g}..{high:g}, "
+                         f"got {v:g}")
+    return v
+
+
+def _whole(name: str, value, low: int, high: int) -> int:
+    """``value`` as an int in ``[low, high]`` (a float must be whole), else a ``ValueError``."""
+    v = _finite(name, value, low, high)
+    if v != round(v):
+        raise ValueError(f"Augmentation.{name} must be a whole number, got {v:g}")
+    return int(v)
 
 
 def added_tracks(recording: Recording, aug: Augmentation) -> Recording | None:
