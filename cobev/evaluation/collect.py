@@ -63,12 +63,32 @@ class WindowCounts:
 
 @dataclass(frozen=True, eq=False)
 class CriticalScenario:
-    """A scenario to evaluate: its recording (augmented or not), the scenario and its kind."""
+    """A scenario to evaluate: its recording (augmented or not), the scenario and its kind.
+
+    Attributes:
+        recording: the recording it is scored on (with the twin's tracks when augmented).
+        scenario: the scenario (ego, supporters, frames).
+        kind: ``"identified"`` (a natural critical window) or ``"augmented"`` (a twin).
+        n_collide_unseen: candidates hitting an agent the ego never saw.
+        family: the twin's occluder family (``"crossing"``, ``"parallel"``); "" when identified.
+        resolvable: some supporter saw a hidden agent a candidate hits during the observation
+            window (``Criticality.resolvable_by``): talking can fix it.
+    """
 
     recording: object
     scenario: object
     kind: str  # "identified" or "augmented"
     n_collide_unseen: int
+    family: str = ""
+    resolvable: bool = False
+
+    @property
+    def table_kind(self) -> str:
+        """The kind Table 1 reports it under: ``natural`` / ``natural-resolvable`` (identified,
+        not / some supporter saw the hidden agent) or ``twin-<family>``."""
+        if self.kind == "augmented":
+            return f"twin-{self.family or 'parallel'}"
+        return "natural-resolvable" if self.resolvable else "natural"
 
 
 def critical_in_recording(recording, roadmap, cfg: CollectConfig, sim: SimConfig | None = None,
@@ -99,7 +119,8 @@ def critical_in_recording(recording, roadmap, cfg: CollectConfig, sim: SimConfig
             counts.critical += 1
             if cfg.max_per_recording is None or found < cfg.max_per_recording:
                 found += 1
-                yield CriticalScenario(recording, sc, "identified", crit.n_collide_unseen)
+                yield CriticalScenario(recording, sc, "identified", crit.n_collide_unseen,
+                                       resolvable=crit.resolvable)
         elif sc.comm and np.hypot(*recording.state_at(sc.ego, sc.frame0)[3:5]) >= min_speed:
             rest.append(sc)
         if (cfg.max_per_recording is not None and found >= cfg.max_per_recording
@@ -123,7 +144,9 @@ def critical_in_recording(recording, roadmap, cfg: CollectConfig, sim: SimConfig
         crit = identify(rec2, sc2, sim)
         if crit.n_collide_unseen > 0:
             counts.twins_critical += 1
-            yield CriticalScenario(rec2, sc2, "augmented", crit.n_collide_unseen)
+            yield CriticalScenario(rec2, sc2, "augmented", crit.n_collide_unseen,
+                                   family="parallel",
+                                   resolvable=crit.resolvable)
 
 
 def collect(root, scenes: Sequence[str] | None, cfg: CollectConfig, sim: SimConfig | None = None,

@@ -149,6 +149,10 @@ register("ego+all+uncertainty", 3)(
 for _n in (1, 2, 3):  # our normalised reading of Eq. (15), beside the paper's
     register("ego+concern+uncertainty-norm", _n)(_fused("uncertainty_norm", _n))
 
+#: The single-agent controls (no communication): every collaborative gain is measured against
+#: the best of them (DESIGN section 4, "Controls and costs").
+CONTROLS: tuple[tuple[str, int], ...] = (("ego", 0),)
+
 #: The dashboard's modes (``cobev.pipeline.MODES``) as methods over every available supporter.
 MODE_METHODS = {
     "ego": lambda n: ("ego", 0),
