@@ -112,11 +112,18 @@ SOFTWARE_GL_JS = r"""
 })();
 """
 
-_TAG = b"<script>" + SOFTWARE_GL_JS.encode() + b"</script>"
+#: The dashboard's one stylesheet rule: the "full size" window (a viser modal, Mantine's 440 px
+#: by default, and viser's ``add_modal`` takes no size) is as wide as the screen allows when it
+#: holds a table (Table 1 and Figure 4); viser's other modals keep their size.
+PAGE_CSS = (".mantine-Modal-content:has(table) "
+            "{ flex: 0 0 min(1200px, 94vw) !important; max-width: 94vw !important; }")
+
+_TAG = (b"<script>" + SOFTWARE_GL_JS.encode() + b"</script><style>" + PAGE_CSS.encode()
+        + b"</style>")
 
 
 def inject(html: bytes) -> bytes:
-    """``html`` with :data:`SOFTWARE_GL_JS` as the first element of its ``<head>``.
+    """``html`` with :data:`SOFTWARE_GL_JS` (then :data:`PAGE_CSS`) first in its ``<head>``.
 
     Raises:
         ValueError: the page has no ``<head>`` tag (not viser's page).

@@ -367,7 +367,9 @@ class Panels:
         """Table 1 and Figure 4 in a wide modal window (the side panel is too narrow)."""
         from cobev_app import figures
 
-        with self.gui.add_modal("Table 1 and Figure 4", size="xl") as modal:
+        # viser's add_modal takes no size (it raised TypeError here): the page's stylesheet
+        # (cobev_app.page.PAGE_CSS) widens a modal that holds a table.
+        with self.gui.add_modal("Table 1 and Figure 4") as modal:
             add_markdown(self.gui, figures.table1_markdown(self.app.catalog, self.app.table1))
             img = figures.figure4_image(self.app.catalog, large=True)
             if img is not None:

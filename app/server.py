@@ -26,10 +26,12 @@ every browser gets a notification naming it (:attr:`Dashboard.notices`).
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import gc
 import hmac
 import http
+import io
 import ipaddress
 import logging
 import secrets
@@ -256,7 +258,10 @@ def _start_viser(host: str, port: int, door: Door) -> viser.ViserServer:
         _ws_server.serve = _guarded_serve
         _STARTING[0] = door
         try:
-            return viser.ViserServer(host=host, port=port, verbose=False)
+            # viser 1.1.1 prints its own banner whatever ``verbose`` says, with the URL
+            # without the token, before ours (the only URL that opens the page): swallow it.
+            with contextlib.redirect_stdout(io.StringIO()):
+                return viser.ViserServer(host=host, port=port, verbose=False)
         finally:
             _STARTING[0] = None
 

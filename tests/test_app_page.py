@@ -19,7 +19,8 @@ from cobev_app import page as pg
 from cobev_app.server import Dashboard
 
 VISER_PAGE = Path(viser.__file__).parent / "client" / "build" / "index.html"
-TAG = b"<script>" + pg.SOFTWARE_GL_JS.encode() + b"</script>"
+TAG = (b"<script>" + pg.SOFTWARE_GL_JS.encode() + b"</script><style>" + pg.PAGE_CSS.encode()
+       + b"</style>")
 
 
 def test_inject_puts_the_script_first_in_head():

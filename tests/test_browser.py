@@ -703,6 +703,22 @@ def test_paper_tab_shows_the_background_table(demo):
     page.get_by_role("tab", name="Scenario").click()
 
 
+def test_paper_tab_full_size_window_is_wide_and_closes(demo):
+    """The Paper tab's "full size" button opens Table 1 and Figure 4 in a window most of the
+    page wide (it raised TypeError: viser's add_modal takes no size) and Close closes it."""
+    dash, _, page, app = demo
+    page.get_by_role("tab", name="Paper").click()
+    page.get_by_role("button", name="Open Table 1 and Figure 4 full size").click()
+    content = page.locator(".mantine-Modal-content")
+    content.get_by_text("top-1 % (95% CI)").wait_for(timeout=60_000)
+    box = content.bounding_box()
+    assert box is not None and box["width"] >= 0.75 * VIEW[0], box
+    content.get_by_role("button", name="Close").click()
+    content.wait_for(state="detached", timeout=30_000)
+    assert app.errors == []
+    page.get_by_role("tab", name="Scenario").click()
+
+
 def test_dropdown_grows_while_the_loaded_title_stays(demo, tmp_path, monkeypatch):
     """A new root: the first recording's scenarios open while the rest is mined; the rows that
     come later extend the dropdown and the story title on the canvas stays the same."""

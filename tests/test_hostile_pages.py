@@ -288,3 +288,22 @@ def test_release_memory_hands_the_freed_heap_back():
     after = _rss_mb()
     assert before - after > 120, (before, after)
     assert len(pinned) == 938
+
+
+def test_start_up_prints_only_the_url_that_opens_the_page(tmp_path, capsys, make_recording):
+    """One line, with the token: viser's own banner (the URL without the token, which only
+    gets a 403) was printed first."""
+    from test_mining import _tiny_root
+
+    from cobev_app.server import serve
+
+    root = _tiny_root(tmp_path / "root", make_recording)
+    capsys.readouterr()
+    dash = serve([root], port=free_port(), block=False, table_scenarios=0)
+    try:
+        out = capsys.readouterr().out
+        lines = [ln for ln in out.splitlines() if ln.strip()]
+        assert len(lines) == 1 and lines[0].startswith("cobev dashboard on http://127.0.0.1:"), out
+        assert f":{dash.port}/?token=" in lines[0] and "viser" not in out
+    finally:
+        dash.stop()
