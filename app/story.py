@@ -58,6 +58,16 @@ STEPS = (
 STEP_LABELS = tuple(s.label for s in STEPS)
 
 
+def _sentence(text: str) -> str:
+    """``text`` with its first letter upper case (the rest as it is: ids keep their case)."""
+    return text[:1].upper() + text[1:]
+
+
+def _outcome(d) -> str:
+    """"is **safe**" or "**collides with PA1 (never seen) after 0.6 s**" (ids escaped)."""
+    return "is **safe**" if d.safe else f"**{plan_phrase(d, md)}**"
+
+
 def step_markdown(session, index: int) -> str:
     """The words of step ``index`` for the session's scenario."""
     step = STEPS[index]
@@ -67,8 +77,8 @@ def step_markdown(session, index: int) -> str:
         d = decision(session, "ego")
         return (
             f"**{step.label}.** The ego (red) sees only its own lidar; grey is its shadow. "
-            f"{unseen_summary(session, md).capitalize()}. Alone, its best plan (blue) "
-            f"**{plan_phrase(d, md)}**."
+            f"{_sentence(unseen_summary(session, md))}. Alone, its best plan (blue) "
+            f"{_outcome(d)}."
         )
     res = session.result(all_modes=False, mode=PAPER_MODE)
     if step.key == "concern":
@@ -94,10 +104,19 @@ def step_markdown(session, index: int) -> str:
             f"forecast rasters instead would take {raw / 1e6:.1f} MB)."
         )
     d, alone = decision(session, PAPER_MODE), decision(session, "ego")
+    same = " (the same plan)" if d.candidate == alone.candidate else ""
+    if not res.links:
+        why = ("no communicator is switched on" if not res.scenario.comm else
+               "no supporter is more concerned than the ego, so it talks to nobody")
+        return (
+            f"**{step.label}.** Here {why}: {md(MODE_LABELS[PAPER_MODE])} ranks the ego's own "
+            f"scores, weighted by its own uncertainty (Eq. 15). Its best plan {_outcome(d)}; "
+            f"ego only, its best plan {_outcome(alone)}{same}."
+        )
     return (
         f"**{step.label}.** Fusing their scores ({md(MODE_LABELS[PAPER_MODE])}, "
-        f"Eq. 13-16), the "
-        f"ego's best plan is **{plan_phrase(d, md)}**; alone it {plan_phrase(alone, md)}."
+        f"Eq. 13-16), the ego's best plan {_outcome(d)}; alone, its best plan "
+        f"{_outcome(alone)}{same}."
     )
 
 
@@ -120,6 +139,10 @@ class StoryPanel:
             self.legend = add_html(gui, "")
         self.panel.float(x=15, y=15, width=STORY_WIDTH_PX)
         self.tour.on_click(lambda e: app.on_story_step(STEP_LABELS.index(e.target.value)))
+        for i, label in enumerate(STEP_LABELS):  # keys 1-4, as the tour's hint says
+            key = gui.add_command(f"Tour: {label}", hotkey=str(i + 1),
+                                  description=f"guided tour step {i + 1}")
+            key.on_trigger(lambda _e, i=i: app.on_story_step(i))
         self.frames.on_click(lambda e: self._view(e.target.value))
 
     def _view(self, value: str) -> None:

@@ -126,3 +126,18 @@ def test_without_tracks_keeps_the_others_in_order():
     k = out.index_of("3")
     assert np.array_equal(out.track(k)[1], rec.track(rec.index_of("3"))[1])
     assert without_tracks(rec, {"nope"}) is rec
+
+
+def test_tour_words_keep_id_case_and_say_why_nobody_talks():
+    """Step 1 keeps ids as they are ("P1", was "p1" from str.capitalize); step 4 with every
+    communicator switched off says so ("the ego's best plan is collides with A1" before)."""
+    from cobev_app.story import step_markdown
+
+    s = story_session()
+    blind = step_markdown(s, 0)
+    assert "P1" in blind and "p1" not in blind
+    for a in list(s.state.comm):
+        s.set_comm(a, False)
+    fused = step_markdown(s, 3)
+    assert "no communicator is switched on" in fused and "is collides" not in fused
+    assert "weighted by its own uncertainty (Eq. 15)" in fused

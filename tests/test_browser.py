@@ -410,10 +410,18 @@ def test_guided_sequence_steps_from_blind_ego_to_fused_plan(demo):
     assert app.session.state.mode == "uncertainty" and app.layers.visible["links"]
     assert len(app.session.result(all_modes=False).links) >= 1
     page.get_by_role("button", name="Next step").click()
-    page.get_by_text("the ego's best plan is safe; alone it collides with P1").wait_for(
+    page.get_by_text("the ego's best plan is safe; alone, its best plan collides with P1").wait_for(
         timeout=10_000
     )
     assert app.layers.visible["candidates"] and app.errors == []
+    # Keys 1-4, as the tour's hint says (they did nothing).
+    page.mouse.click(700, 850)  # the canvas has the focus, not a text field
+    page.keyboard.press("1")
+    wait_until(lambda: app.panels.story.step == 0 and app.session.state.mode == "ego",
+               what="key 1")
+    page.keyboard.press("3")
+    wait_until(lambda: app.panels.story.step == 2, what="key 3")
+    assert app.errors == []
 
 
 def test_filters_never_desynchronise_the_dropdown(demo):
