@@ -111,6 +111,10 @@ class ClientApp(SceneView, LinkMixin):
         self.selected: int | None = None
         self._gizmos: dict[int, viser.TransformControlsHandle] = {}
         self._keepers: list[viser.GlbHandle] = []  # SceneView._keep_programs
+        # SceneView._played: the chosen plan last drawn ((T, 3) world poses, candidate) and the
+        # last played view ((view id, candidate), view, played view).
+        self._plan: tuple[np.ndarray, int] | None = None
+        self._played_last: tuple | None = None
         self._drag_pending: dict[int, tuple[float, float, float]] = {}
         self._drag_lock = threading.Lock()
         self._rescale_cond = threading.Lock()  # the ribbons' scale (SceneView._rescale_ribbons)

@@ -18,6 +18,7 @@ from cobev.classes import BevClass
 from cobev_app.style import (
     COMM_PALETTE,
     FORECAST_OCCUPIED_RGBA,
+    RECORDED_EGO_COLOR,
     ROLE_COLORS,
     SDF_ALPHA,
     SHADOW_ALPHA,
@@ -78,9 +79,17 @@ def frame(
     show = set(sensors) if show is None else set(show)
     if layers.changed("agents", (view, attached)):
         mask = np.isin(view.agent_index, sorted(attached))
-        layers.draw_agents(
-            view.xy, view.yaw, view.length, view.width, agent_colors(view), view.unseen, mask
-        )
+        xy, yaw, length, width = view.xy, view.yaw, view.length, view.width
+        colors, unseen = agent_colors(view), view.unseen
+        if view.recorded_ego is not None:  # the plan plays out; the recorded box, washed out
+            i = int(np.flatnonzero(view.agent_index == view.sensors[0])[0])
+            xy = np.vstack([view.recorded_ego[None, :2], xy])
+            yaw = np.concatenate([[view.recorded_ego[2]], yaw])
+            length = np.concatenate([[length[i]], length])
+            width = np.concatenate([[width[i]], width])
+            colors = np.vstack([np.array([RECORDED_EGO_COLOR], np.uint8), colors])
+            unseen, mask = np.concatenate([[False], unseen]), np.concatenate([[False], mask])
+        layers.draw_agents(xy, yaw, length, width, colors, unseen, mask)
     if not layers.changed("sensors", (view, frozenset(show))):
         return
     rng = session.base_settings.sim.lidar.range_m

@@ -12,6 +12,7 @@ from cobev_app.style import (
     FORECAST_OCCUPIED_RGBA,
     FORECAST_SHADOW_ALPHA,
     LANE_STYLE,
+    RECORDED_EGO_COLOR,
     ROLE_COLORS,
     SCORE_RAMP,
     SDF_ALPHA,
@@ -78,7 +79,8 @@ def legend_html(
     """
     h = ['<div style="font-size:12px;line-height:1.35">']
     h.append("<b>Agents</b>")
-    h.append(swatch(ROLE_COLORS["ego"], _ROLE_TEXT[0][1]))
+    h.append(swatch(ROLE_COLORS["ego"], _ROLE_TEXT[0][1] + "; after t = 0 it drives the chosen plan"))
+    h.append(swatch(RECORDED_EGO_COLOR, "after t = 0: the ego's recorded box (what the driver did)"))
     for i, (tid, linked) in enumerate(supporters):
         state = "linked (talks to the ego)" if linked else "communicator, not linked"
         h.append(swatch(COMM_PALETTE[i % len(COMM_PALETTE)], f"{tid}: {state}"))

@@ -91,6 +91,9 @@ class FrameView:
         unseen: (K,) bool, never seen by the ego in the observation window.
         sensors: agents whose scans and rasters follow (ego first, then the supporters on).
         scans, observations: one per sensor (None where the sensor is absent at the frame).
+        recorded_ego: in the planning window of a played view (:func:`played_view`), the ego's
+            recorded (x, y, yaw) at the frame, "what the driver did" (its box in ``xy`` /
+            ``yaw`` is on the chosen plan); None otherwise.
     """
 
     t: int
@@ -105,6 +108,24 @@ class FrameView:
     sensors: tuple[int, ...]
     scans: tuple[LidarScan | None, ...]
     observations: tuple[BevObservation | None, ...]
+    recorded_ego: np.ndarray | None = None
+
+
+def played_view(view: FrameView, ego: int, plan_world: np.ndarray | None) -> FrameView:
+    """``view`` with the ego where the chosen plan takes it: in the planning window (t >= 1)
+    the ego's box is at ``plan_world[t - 1]`` (the chosen candidate's (T, 3) world poses) and
+    its recorded pose is kept in ``recorded_ego``; before it, or without a plan, ``view``.
+
+    The boxes the collision check judges are the plan's, so what plays out is what the mode
+    decided (the recorded track replayed showed a "safe" plan driving into the pedestrian)."""
+    if plan_world is None or view.t < 1 or ego not in view.agent_index:
+        return view
+    i = int(np.flatnonzero(view.agent_index == ego)[0])
+    pose = np.asarray(plan_world, dtype=np.float64)[min(view.t, len(plan_world)) - 1]
+    xy, yaw = view.xy.copy(), view.yaw.copy()
+    recorded = np.array([xy[i, 0], xy[i, 1], yaw[i]])
+    xy[i], yaw[i] = pose[:2], pose[2]
+    return replace(view, xy=xy, yaw=yaw, recorded_ego=recorded)
 
 
 #: Version tag of the shared-link format (``?view=...``).

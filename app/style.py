@@ -37,6 +37,8 @@ ROLE_COLORS = {
     "added": (60, 60, 60),  # occluders / pedestrians the user (or the generator) inserted
 }
 UNSEEN_COLOR = (230, 0, 200)
+#: The ego's recorded box in the planning window ("what the driver did"), washed out.
+RECORDED_EGO_COLOR = (240, 190, 190)
 #: Per-communicator colours (paper Fig. 3: blue, purple, yellow).
 COMM_PALETTE = ((40, 110, 230), (150, 60, 200), (215, 170, 0), (30, 170, 180), (120, 80, 40))
 #: The chosen candidate and the outline of the top-10.

@@ -18,6 +18,7 @@ from cobev_app import draw
 from cobev_app.camera import TopDown, Viewport, fit_top_down
 from cobev_app.glb import keeper_glbs, quads_glb
 from cobev_app.layers import BOX_HEIGHT_M, Layers, close, yaw_wxyz
+from cobev_app.state import played_view
 
 log = logging.getLogger("cobev.app")
 
@@ -34,7 +35,7 @@ PANEL_DEBOUNCE_S = 0.15
 class SceneView:
     """Redraw, camera and gizmo methods of ``ClientApp`` (needs ``session``, ``client``,
     ``layers``, ``panels``, ``lock``, ``timings``, ``follow_ego``, ``rays_all``, ``_gizmos``,
-    ``_keepers``, ``user_camera``, ``selected``, ``on_select_at`` and the results-panel
+    ``_keepers``, ``_plan``, ``_played_last``, ``user_camera``, ``selected``, ``on_select_at`` and the results-panel
     worker's ``_panel_cond``, ``_panel_dirty``, ``_panel_stamp``, ``_busy``, ``_idle_since``)."""
 
     # ------------------------------------------------------------------ results panel
@@ -115,9 +116,10 @@ class SceneView:
         with s.lock:
             view = s.frame_view()
             if what == "result" and moved and self.layers is not None:
-                self._redraw_scene_first(view)
+                self._redraw_scene_first(self._played(view, None))
                 self.timings["scene"] = time.perf_counter() - t0
             result = s.result(all_modes=False)
+            view = self._played(view, result)
             show = set(view.sensors) if self.rays_all else {s.scenario0.ego, *result.links}
             self._shown_links = tuple(result.links)
             with self.client.atomic():
@@ -143,6 +145,25 @@ class SceneView:
         self.timings[what] = time.perf_counter() - t0
         if what != "frame":
             self._refresh_panels("result")
+
+    def _played(self, view, result):
+        """The view with the ego on the chosen plan in the planning window
+        (:func:`cobev_app.state.played_view`); ``result`` None: the last plan drawn (an edit's
+        first window, before the pipeline has decided again). One played view per (view,
+        plan), so an unchanged frame is not re-sent."""
+        if result is not None:
+            best = int(result.ranking[0])
+            self._plan = (result.candidates_world[best], best)
+        plan = self._plan
+        if view.t < 1 or plan is None:
+            return view
+        key = (id(view), plan[1])
+        last = self._played_last
+        if last is not None and last[0] == key and last[1] is view:
+            return last[2]
+        out = played_view(view, self.session.scenario0.ego, plan[0])
+        self._played_last = (key, view, out)
+        return out
 
     def _redraw_scene_first(self, view) -> None:
         """An edit's first window, sent before the pipeline runs: what the simulator alone

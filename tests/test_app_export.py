@@ -18,7 +18,7 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-from test_app_scene import TEST_SETTINGS
+from test_app_scene import TEST_SETTINGS, free_port
 from test_browser import STORY, story_source
 
 from cobev.cli.common import resolve_data
@@ -141,3 +141,45 @@ def test_tour_words_keep_id_case_and_say_why_nobody_talks():
     fused = step_markdown(s, 3)
     assert "no communicator is switched on" in fused and "is collides" not in fused
     assert "weighted by its own uncertainty (Eq. 15)" in fused
+
+
+def test_the_chosen_plan_plays_out_in_the_planning_window(tmp_path):
+    """At +1.0 s the ego's box is where the selected mode's chosen plan ends (it replayed the
+    recorded track: the "safe" car drove into the pedestrian), its recorded box is drawn too,
+    washed out; the ego-only plan's box overlaps the pedestrian it hits, the fused one's not."""
+    from cobev.scenarios.collisions import obb_overlap
+    from cobev_app.headless import HeadlessClient
+    from cobev_app.server import Dashboard
+    from cobev_app.style import RECORDED_EGO_COLOR
+
+    cat = Catalog([story_source()])
+    entry = next(e for e in cat.entries() if (e.scene, e.frame0, e.ego_id) == (STORY, 30, "1"))
+    d = Dashboard(cat, port=free_port(), settings=TEST_SETTINGS, build_gui=False)
+    c = HeadlessClient(d.port)
+    try:
+        (app,) = d.wait_for_clients(1, timeout_s=120)
+        app.on_load(entry)
+        rec = app.session.recording
+        ped = rec.index_of("P1")
+        hit = {}
+        for mode in ("ego", "uncertainty"):
+            app.on_mode(mode)
+            app.on_time(10)
+            res = app.session.result(all_modes=False)
+            end = res.candidates_world[int(res.ranking[0]), -1]
+            xy, yaw, length, width, colors = app.layers.boxes
+            assert tuple(colors[0]) == RECORDED_EGO_COLOR  # the recorded ego, first
+            recorded = rec.state_at(app.session.scenario0.ego, entry.frame0 + 10)
+            assert np.allclose(xy[0], recorded[:2])
+            i = 1 + list(app.session.frame_view().agent_index).index(app.session.scenario0.ego)
+            assert np.allclose(xy[i], end[:2]) and np.isclose(yaw[i], end[2])
+            p = 1 + list(app.session.frame_view().agent_index).index(ped)
+            hit[mode] = bool(obb_overlap(xy[i], yaw[i], length[i], width[i],
+                                         xy[p], yaw[p], length[p], width[p]))
+            app.on_time(0)
+            assert len(app.layers.boxes[0]) == len(app.session.frame_view().agent_index)
+        assert hit == {"ego": True, "uncertainty": False}
+        assert app.errors == []
+    finally:
+        c.close()
+        d.stop()
