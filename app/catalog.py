@@ -27,10 +27,10 @@ from pathlib import Path
 from cobev.data import DataError, DataRoot, Recording, RoadMap
 from cobev.data.bounds import LIMITS
 from cobev.data.names import id_problem, shown_id
-from cobev.scenarios import Augmentation, AugmentationError, generate_augmentation
+from cobev.scenarios import Augmentation, AugmentationError
 from cobev.scenarios.augment import apply_augmentation
-from cobev.scenarios.constructive import twin_seed
 from cobev.scenarios.identify import identify
+from cobev.scenarios.twins import make_twin
 from cobev.scenarios.windows import WindowConfig, make_scenario, make_scenarios
 from cobev_app import index as idx
 from cobev_app import reopen
@@ -209,22 +209,15 @@ class Catalog:
         with self._lock:
             if entry not in self._twins:
                 rec = self.load(entry.source, entry.scene, entry.recording)
-                # The project's one twin rule (cobev.scenarios.constructive.twin_seed) on the
-                # window's own supporters: the twin `cobev evaluate` and `identify` scored.
-                seed = twin_seed(self.seed, entry.scene, entry.recording, entry.frame0,
-                                 entry.ego_id)
+                # The project's one twin rule (cobev.scenarios.twins.make_twin, the seed derived
+                # from the base seed and the window) on the window's own supporters: the twin
+                # `cobev identify --augment` and `cobev evaluate` scored.
                 try:
                     sc = make_scenario(rec, entry.frame0, rec.index_of(entry.ego_id),
                                        self.window, self.seed)
-                    aug = generate_augmentation(
-                        rec,
-                        self.map(entry.source, entry.scene),
-                        entry.ego_id,
-                        entry.frame0,
-                        seed,
-                        wcfg=self.window,
-                        scenario=sc,
-                    )
+                    aug = make_twin(rec, self.map(entry.source, entry.scene), sc,
+                                    getattr(self, "occluder", "crossing"), self.seed,
+                                    wcfg=self.window)
                 except (AugmentationError, ValueError) as exc:
                     log.warning("twin of %s did not regenerate: %s", entry.label, exc)
                     aug = None

@@ -31,7 +31,7 @@ from cobev.data.names import file_name
 from cobev.data.stamp import stamp_problem, write_stamp
 from cobev.scenarios.augment import REQUIRED_CHECKS
 from cobev.scenarios.mining import COLUMNS, MiningConfig, finalize, recording_windows, window_rows
-from cobev.scenarios.windows import WindowConfig, scenario_rng
+from cobev.scenarios.windows import WindowConfig
 
 log = logging.getLogger("cobev.app")
 
@@ -92,11 +92,6 @@ def _skip(root_path: str, what: str, exc: Exception, skipped: list) -> None:
     skipped.append([what, message])
     log.warning("skipped recording %s of %s: %s", what, root_path, message,
                 extra={"cobev_skipped": (str(Path(root_path).resolve()), what, message)})
-
-
-def twin_seed(seed: int, scene: str, recording: str, frame0: int, ego_id: str) -> int:
-    """The augmentation seed ``cobev identify`` uses for a window's twin (mining.run_task)."""
-    return int(scenario_rng(seed + 1, scene, recording, frame0, ego_id).integers(2**31))
 
 
 #: Recordings skipped by the last quick index of each cache folder: {folder: [[name, why]]}.

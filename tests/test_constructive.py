@@ -1,5 +1,6 @@
-"""The constructive generator: a pedestrian on the ego's recorded path, a truck hiding it, placed by
-geometry; both variants; errors that say why no placement exists."""
+"""The constructive generator's ``parallel`` family: a pedestrian on the ego's recorded path, a
+truck beside the path hiding it, placed by geometry; both variants; errors that say why no
+placement exists. (The default ``crossing`` family: tests/test_twins.py.)"""
 
 from __future__ import annotations
 
@@ -15,6 +16,7 @@ from cobev.scenarios import AugmentationError, WindowConfig, apply_augmentation,
 from cobev.scenarios.collisions import obb_overlap
 from cobev.scenarios.constructive import construct_augmentation, segments_hit_box, twin_seed
 from cobev.scenarios.identify import identify
+from cobev.scenarios.twins import make_twin
 from cobev.sensing import seen_during
 
 
@@ -48,6 +50,10 @@ def test_the_pedestrian_meets_the_recorded_path_unseen_and_a_supporter_sees_it(m
     assert len(sc.comm) == 2
     aug = construct_augmentation(rec, road, sc, "ego", seed=twin_seed(0, "ROAD", "000", 40, "7"))
     assert aug.ok and aug.checks["pedestrian_seen_by_supporter"]
+    assert aug.parameters["family"] == "parallel"
+    # make_twin's parallel family is this generator with the window's twin seed.
+    twin = make_twin(rec, road, sc, "parallel", seed=0)
+    assert np.array_equal(twin.occluder_state, aug.occluder_state)
     k = aug.parameters["conflict_step"]
     frames = aug.pedestrian_frames
     n_obs = 30
@@ -64,7 +70,9 @@ def test_the_pedestrian_meets_the_recorded_path_unseen_and_a_supporter_sees_it(m
                             l_occ / 2, w_occ / 2).all()
     out = apply_augmentation(rec, aug)
     assert not seen_during(out, 0, sc.obs_frames, SimConfig().lidar)[out.index_of(aug.pedestrian_id)]
-    # The occluder drives beside the path, never on it: clear of the ego at every frame.
+    # The parallel occluder drives beside the path, never on it: clear of the ego at every
+    # frame, parallel to it.
+    assert np.allclose(aug.occluder_state[:, 2], 0.0)
     ego_all = np.stack([8.0 * (frames - 40) * 0.1, 0 * frames], axis=1)
     assert not obb_overlap(aug.occluder_state[:, :2], aug.occluder_state[:, 2], l_occ, w_occ,
                            ego_all, 0.0, 4.5, 1.9).any()

@@ -103,6 +103,15 @@ def test_cli_identify_and_augment(tmp_path, make_recording, capsys):
     assert main(base + ["--frame0", "30", "--target", "P1"]) == 2
     assert main(base + ["--frame0", "50", "--target", "1", "--seed", "0"]) == 0
     assert (aug / "augmentation.json").is_file()
+    import json
+
+    assert json.loads((aug / "augmentation.json").read_text())["parameters"]["family"] == \
+        "crossing"
+    par = tmp_path / "aug_parallel"
+    assert main(["augment", "--data", str(root), "--scene", "ROAD", "--out", str(par),
+                 "--frame0", "50", "--target", "1", "--occluder", "parallel"]) == 0
+    assert json.loads((par / "augmentation.json").read_text())["parameters"]["family"] == \
+        "parallel"
     # The output is a data root every command reads.
     again = tmp_path / "idx2"
     assert main(["identify", "--data", str(aug), "--out", str(again), "--workers", "1",
@@ -124,4 +133,10 @@ def test_cli_parsers_build_standalone():
     assert a.scene == ["A", "B"] and a.engine == "ray" and a.run is identify.run
     b = parser.parse_args(["augment", "--scene", "S", "--frame0", "5", "--target", "3",
                            "--out", "d"])
-    assert b.recording == "0" and b.seed == 0
+    assert b.recording == "0" and b.seed == 0 and b.occluder == "crossing"
+    c = parser.parse_args(["identify", "--augment", "--occluder", "parallel", "--out", "d"])
+    assert c.occluder == "parallel"
+    with pytest.raises(SystemExit):
+        parser.parse_args(["identify", "--occluder", "diagonal", "--out", "d"])
+    with pytest.raises(ValueError, match="occluder"):
+        MiningConfig(occluder="diagonal")

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from cobev.cli.augment import add_occluder_option
 from cobev.cli.common import add_data_option
 
 
@@ -28,6 +29,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="scene(s) to mine (default: every scene of the root)")
     p.add_argument("--augment", action="store_true",
                    help="also mine each window's augmented twin (the ego is the target)")
+    add_occluder_option(p)
     p.add_argument("--max-windows", type=int, default=None, metavar="N",
                    help="at most N windows per recording, evenly spaced (default: all)")
     p.add_argument("--seed", type=int, default=0, help="seed of supporter choice and augmentation")
@@ -72,7 +74,8 @@ def run(args: argparse.Namespace) -> int:
         raise FileExistsError(f"--out {out} is not empty and holds no earlier `cobev identify` "
                               "output to resume; pass --force to write there anyway")
     cfg = MiningConfig(window=WindowConfig(stride_frames=args.stride), seed=args.seed,
-                       augment=args.augment, max_windows=args.max_windows)
+                       augment=args.augment, max_windows=args.max_windows,
+                       occluder=args.occluder)
     index = mine(root.path, out, args.scene, cfg, workers=args.workers, engine=args.engine,
                  address=args.address, progress=not args.no_progress, force=args.force)
     counts = histogram_counts(read_index(index))

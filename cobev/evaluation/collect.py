@@ -3,10 +3,12 @@
 For each recording of the chosen scenes: cut scenarios (``make_scenarios``), identify them, and
 keep those with ``n_collide_unseen > 0`` (identified). Augmented twins, the one twin rule of the
 project: a seeded sample of the remaining scenarios that are *eligible* (the ego drives at least
-``ConstructiveConfig.min_ego_speed_mps`` and has at least one supporter) gets an occluder +
-pedestrian from ``cobev.scenarios.constructive.construct_augmentation`` (seed = the collect
-seed); each success is the same scenario (same ego and supporters) on the augmented recording,
-kept if it identifies as critical. The selection never looks at any method's result.
+2 m/s and has at least one supporter) gets an occluder + pedestrian from
+``cobev.scenarios.twins.make_twin`` (family ``CollectConfig.occluder``, base seed = the collect
+seed: the twin ``cobev identify --augment`` and the dashboard build for the same window); each
+success is the same scenario (same ego and supporters) on the augmented recording, kept if it
+identifies as critical, with its family (``CriticalScenario.family``). The selection never looks
+at any method's result.
 ``critical_in_recording`` also counts what Figure 4 per location needs (``WindowCounts``).
 """
 
@@ -31,6 +33,10 @@ class CollectConfig:
         augment_per_recording: augmentation attempts per recording (0: none).
         max_scenarios: stop after this many in total (None: all).
         seed: seeds the samples and the augmentations.
+        occluder: the twins' occluder family, ``"crossing"`` (default) or ``"parallel"``, or
+            ``"both"`` (each eligible window gets a twin of each family: ``cobev evaluate``'s
+            default, so Table 1 has a twin-crossing and a twin-parallel kind)
+            (``cobev.scenarios.twins.FAMILIES``).
     """
 
     stride_frames: int = 10
@@ -38,6 +44,7 @@ class CollectConfig:
     augment_per_recording: int = 10
     max_scenarios: int | None = None
     seed: int = 0
+    occluder: str = "crossing"
 
 
 @dataclass
@@ -50,7 +57,9 @@ class WindowCounts:
         eligible: non-critical windows eligible for augmentation that were tried.
         augmented: of those, augmentations that passed every check.
         twins_critical: of those, twins that identify as critical.
-        failures: reason -> count of failed augmentations.
+        failures: reason (the generator's ``AugmentationError.constraint``, e.g.
+            ``geometry:hidden`` or ``check:pedestrian_seen_by_supporter``) -> count of failed
+            augmentations.
     """
 
     windows: int = 0
@@ -95,17 +104,17 @@ def critical_in_recording(recording, roadmap, cfg: CollectConfig, sim: SimConfig
                           counts: WindowCounts | None = None) -> Iterator[CriticalScenario]:
     """The recording's identified critical scenarios, then its augmented twins (module doc)."""
     from cobev.scenarios.augment import AugmentationError, apply_augmentation
-    from cobev.scenarios.constructive import (
-        ConstructiveConfig,
-        construct_augmentation,
-        twin_seed,
-    )
     from cobev.scenarios.identify import identify
+    from cobev.scenarios.twins import FAMILIES, MIN_EGO_SPEED_MPS, make_twin
     from cobev.scenarios.windows import WindowConfig, make_scenarios
 
+    families = FAMILIES if cfg.occluder == "both" else (cfg.occluder,)
+    if cfg.occluder != "both" and cfg.occluder not in FAMILIES:
+        raise ValueError(f"CollectConfig.occluder must be one of {', '.join(FAMILIES)} or "
+                         f"'both', got {cfg.occluder!r}")
     sim = sim or SimConfig()
     counts = counts if counts is not None else WindowCounts()
-    min_speed = ConstructiveConfig().min_ego_speed_mps
+    min_speed = MIN_EGO_SPEED_MPS
     wcfg = WindowConfig(stride_frames=cfg.stride_frames)
     scen = make_scenarios(recording, wcfg, seed=cfg.seed)
     rng = np.random.default_rng(np.random.SeedSequence([cfg.seed, len(scen)]))
@@ -129,24 +138,24 @@ def critical_in_recording(recording, roadmap, cfg: CollectConfig, sim: SimConfig
     if cfg.augment_per_recording <= 0:
         return
     for sc in rest[: cfg.augment_per_recording]:
-        counts.eligible += 1
-        try:
-            seed = twin_seed(cfg.seed, sc.scene, sc.recording, int(sc.frame0), sc.ego_id)
-            aug = construct_augmentation(recording, roadmap, sc, "ego", seed, sim)
-        except AugmentationError as err:
-            why = str(err).split(": ", 1)[-1]
-            why = why.split(" on the ")[0].split(", but the re-simulated check ")[-1]
-            counts.failures[why] = counts.failures.get(why, 0) + 1
-            continue
-        counts.augmented += 1
-        rec2 = apply_augmentation(recording, aug)
-        sc2 = dataclasses.replace(sc, recording=f"{sc.recording}+aug")
-        crit = identify(rec2, sc2, sim)
-        if crit.n_collide_unseen > 0:
-            counts.twins_critical += 1
-            yield CriticalScenario(rec2, sc2, "augmented", crit.n_collide_unseen,
-                                   family="parallel",
-                                   resolvable=crit.resolvable)
+        for family in families:  # "both": each eligible window gets one twin of each family
+            counts.eligible += 1
+            try:
+                aug = make_twin(recording, roadmap, sc, family, cfg.seed, sim)
+            except AugmentationError as err:
+                why = err.constraint or str(err).split(": ", 1)[-1]
+                why = why if len(families) == 1 else f"{family}: {why}"
+                counts.failures[why] = counts.failures.get(why, 0) + 1
+                continue
+            counts.augmented += 1
+            rec2 = apply_augmentation(recording, aug)
+            suffix = "+aug" if len(families) == 1 else f"+aug-{family}"
+            sc2 = dataclasses.replace(sc, recording=f"{sc.recording}{suffix}")
+            crit = identify(rec2, sc2, sim)
+            if crit.n_collide_unseen > 0:
+                counts.twins_critical += 1
+                yield CriticalScenario(rec2, sc2, "augmented", crit.n_collide_unseen,
+                                       family=family, resolvable=crit.resolvable)
 
 
 def collect(root, scenes: Sequence[str] | None, cfg: CollectConfig, sim: SimConfig | None = None,

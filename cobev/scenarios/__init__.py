@@ -3,7 +3,6 @@
 Public API (contracts in docs/architecture.md; see README.md beside this file).
 """
 
-from cobev.scenarios.adversary import AdversaryConfig, generate_augmentation
 from cobev.scenarios.augment import (
     Augmentation,
     AugmentationError,
@@ -16,10 +15,22 @@ from cobev.scenarios.collisions import CollisionResult, candidate_collisions, ob
 from cobev.scenarios.histogram import write_histogram
 from cobev.scenarios.identify import Criticality, identify
 from cobev.scenarios.mining import MiningConfig, mine
-from cobev.scenarios.windows import Scenario, WindowConfig, make_scenario, make_scenarios
+from cobev.scenarios.twins import FAMILIES, make_twin, twin_seed
+from cobev.scenarios.windows import (
+    Scenario,
+    WindowConfig,
+    make_scenario,
+    make_scenarios,
+    scenario_rng,
+)
+
+# Not public API: the target-id wrapper of the parallel family (the dashboard's "Generate
+# adversarial" button, older tests). The rejection sampler (``adversary.sample_augmentation``,
+# ``AdversaryConfig``) stays private, the peer of benchmarks/bench_augment.py.
+from cobev.scenarios.adversary import generate_augmentation  # noqa: E402, F401  isort: skip
 
 __all__ = [
-    "AdversaryConfig",
+    "FAMILIES",
     "Augmentation",
     "AugmentationError",
     "CandidateConfig",
@@ -31,14 +42,16 @@ __all__ = [
     "apply_augmentation",
     "candidate_collisions",
     "check_augmentation",
-    "generate_augmentation",
     "identify",
     "make_candidates",
     "make_scenario",
     "make_scenarios",
+    "make_twin",
     "mine",
     "obb_overlap",
+    "scenario_rng",
     "target_scenario",
+    "twin_seed",
     "write_augmented_root",
     "write_histogram",
 ]

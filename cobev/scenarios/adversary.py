@@ -265,8 +265,11 @@ def generate_augmentation(
     scenario=None,
     blocks: str = "ego",
 ) -> Augmentation:
-    """An adversarial occluder + pedestrian for ``target_id``'s window ending at ``frame0``, from
-    the constructive generator (``cobev.scenarios.constructive``), the project's one generator.
+    """An adversarial occluder + pedestrian for ``target_id``'s window ending at ``frame0``: the
+    ``parallel`` family of the constructive generator (``cobev.scenarios.constructive``), with no
+    eligibility rule (the dashboard's "Generate adversarial" button). Twins of windows (mining,
+    evaluate, the dashboard's twin rows, ``cobev augment``) come from
+    ``cobev.scenarios.twins.make_twin`` instead.
 
     ``scenario`` gives the window's supporters (default: ``make_scenario`` with seed 0);
     ``max_attempts`` and ``acfg`` belong to the old sampler (:func:`sample_augmentation`) and are

@@ -1,4 +1,6 @@
-"""Adversarial augmentations built by geometry (paper section "Augment"), not by rejection sampling.
+"""Adversarial augmentations built by geometry (paper section "Augment"), not by rejection sampling:
+the ``parallel`` occluder family (the default ``crossing`` family and the one entry point of twins,
+``make_twin``, are in :mod:`cobev.scenarios.twins`; both share :func:`resimulate_first`).
 
 The pedestrian meets the path the ego would drive, its recorded future: at a planning step k it
 stands just ahead of the ego's recorded front bumper, overlapping the recorded box by
@@ -12,10 +14,12 @@ danger is avoidable by ranking (the ``avoidable`` check).
 
 The occluder is a truck beside the ego's recorded path at step k, parallel to it, its inner edge
 ``lateral_gap_m`` beyond the ego's box, its front just short of the pedestrian's crossing line
-(the classic pedestrian stepping out in front of a stopped or slow truck). During the
-observation window the truck moves at a constant speed along its heading and the pedestrian
-walks with it, hidden behind its front; in the planning window the truck keeps going and the
-pedestrian steps out. So the occluder "crosses in front of" the ego, blocking its sensor.
+(the classic pedestrian stepping out in front of a stopped or slow truck, the Euro NCAP
+obstructed-pedestrian layout). During the observation window the truck moves at a constant
+speed along its heading and the pedestrian walks with it, hidden behind its front; in the
+planning window the truck keeps going and the pedestrian steps out. The truck stays beside the
+path, parallel to it: it does not cross in front of the ego (that is the ``crossing`` family),
+and every straight candidate has the same clearance to it.
 
 Variants (``blocks``): ``"ego"`` (the paper's reading: the truck blocks the ego) or
 ``"supporter"`` (it also blocks one communication-enabled agent, the first in a seeded order
@@ -245,11 +249,11 @@ def _clear_of_agents(recording, frames, occ, ped, ego, n_obs, ped_size, ccfg) ->
 
 
 def twin_seed(seed: int, scene: str, recording: str, frame0: int, ego_id: str) -> int:
-    """The one seed rule of augmented twins: ``cobev identify --augment``, ``cobev evaluate`` and
-    the dashboard all augment a window with this seed, so they hold the same twins."""
-    from cobev.scenarios.windows import scenario_rng
+    """The twin seed rule, defined in :func:`cobev.scenarios.twins.twin_seed` (kept here for
+    older imports)."""
+    from cobev.scenarios.twins import twin_seed as rule
 
-    return int(scenario_rng(seed + 1, scene, recording, frame0, ego_id).integers(2**31))
+    return rule(seed, scene, recording, frame0, ego_id)
 
 
 def window_recording(recording: Recording, first: int, last: int) -> Recording:
@@ -340,10 +344,6 @@ def construct_augmentation(
         AugmentationError: the window is not eligible (ego too slow or absent, no supporter for
             the ``"supporter"`` variant) or no placement passes; the message says why.
     """
-    from cobev.scenarios.augment import apply_augmentation
-    from cobev.scenarios.checks import check_augmentation
-    from cobev.sensing import visibility
-
     if blocks not in ("ego", "supporter"):
         raise AugmentationError(f"blocks must be 'ego' or 'supporter', got {blocks!r}")
     sc = scenario
@@ -410,29 +410,60 @@ def construct_augmentation(
             f"blinded sensors) none keeps {last}", f"geometry:{_TEST_KEYS.get(last, 'placement')}",
             placements=n_total)
     ccfg, occ, ped, params, order, blocked_sup, helpers = found
+
+    def tries():
+        for p in order[: ccfg.max_checks]:
+            prm = {k: (float(v[p]) if k != "conflict_step" else int(v[p]))
+                   for k, v in params.items()}
+            prm["approach_s"] = prm.pop("approach")
+            prm.update(family="parallel", method="constructive", blocks=blocks,
+                       blocked_supporter=None if blocked_sup is None
+                       else str(recording.track_ids[blocked_sup]))
+            yield occ[p], ped[p], tuple(ccfg.occluder_size_m), "truck", prm
+
+    return resimulate_first(recording, roadmap, local, sc, tries(), helpers, seed, len(order),
+                            ccfg.max_checks, where, sim_cfg, cand_cfg, wcfg)
+
+
+def resimulate_first(recording, roadmap, local, sc, placements, helpers, seed, n_passing,
+                     max_checks, where, sim_cfg=_SIM, cand_cfg=_CAND, wcfg=_WIN) -> Augmentation:
+    """The first of ``placements`` (an iterable of (occluder (F, 5), pedestrian (F, 5),
+    occluder size, occluder type, parameters), already in the seeded order, at most
+    ``max_checks`` of them) whose re-simulated checks pass: ``check_augmentation`` on the
+    window ``local`` plus, when the window has ``helpers`` (supporters not blinded), "one of
+    them sees the pedestrian at some observed frame".
+
+    Raises:
+        AugmentationError: every one tried failed a check (the message names the commonest).
+    """
+    from cobev.scenarios.augment import apply_augmentation
+    from cobev.scenarios.checks import check_augmentation
+    from cobev.sensing import seen_during
+
+    frames = np.asarray(sc.frames)
+    n_obs = len(sc.obs_frames)
     occ_id, ped_id = free_ids(recording)
+    ped_size = float(sim_cfg.pedestrian_size_m)
     failed: dict[str, int] = {}
-    idx = order
-    for tries, p in enumerate(order[: ccfg.max_checks], start=1):
-        prm = {k: (float(v[p]) if k != "conflict_step" else int(v[p])) for k, v in params.items()}
-        prm["approach_s"] = prm.pop("approach")
-        prm.update(method="constructive", blocks=blocks,
-                   blocked_supporter=None if blocked_sup is None
-                   else str(recording.track_ids[blocked_sup]))
+    n_tried = 0
+    for tries, (occ, ped, size, occ_type, prm) in enumerate(placements, start=1):
+        if tries > max_checks:
+            break
+        n_tried = tries
         aug = Augmentation(
             target_id=sc.ego_id, frame0=int(sc.frame0), occluder_id=occ_id, pedestrian_id=ped_id,
-            occluder_frames=frames, occluder_state=occ[p], occluder_size=ccfg.occluder_size_m,
-            pedestrian_frames=frames, pedestrian_state=ped[p], pedestrian_size_m=ped_size,
-            kind="adversarial", parameters=prm, seed=int(seed), attempts=tries,
+            occluder_frames=frames, occluder_state=occ, occluder_size=tuple(size),
+            occluder_type=occ_type, pedestrian_frames=frames, pedestrian_state=ped,
+            pedestrian_size_m=ped_size, kind="adversarial", parameters=prm, seed=int(seed),
+            attempts=tries,
         )
         rec2 = apply_augmentation(local, aug)
         checks = check_augmentation(local, aug, roadmap, sim_cfg, cand_cfg, wcfg, applied=rec2)
         ped_i = rec2.index_of(ped_id)
         local_helpers = np.array([rec2.index_of(recording.track_ids[a]) for a in helpers],
                                  np.int64)
-        seen = bool(helpers) and any(
-            visibility(rec2, local_helpers, int(f), sim_cfg.lidar)[:, ped_i].any()
-            for f in frames[n_obs - 1::-1])  # any observed frame (the truth forecaster's rule)
+        seen = any(seen_during(rec2, int(h), frames[:n_obs], sim_cfg.lidar)[ped_i]
+                   for h in local_helpers)  # any observed frame (the truth forecaster's rule)
         checks["pedestrian_seen_by_supporter"] = bool(seen)
         aug = aug.with_checks(checks)
         # A supporter that sees the danger is required when the window has one to ask.
@@ -444,6 +475,6 @@ def construct_augmentation(
             failed[c] = failed.get(c, 0) + 1
     top = max(failed, key=failed.get)
     raise AugmentationError(
-        f"no augmentation for {where}: {len(idx)} placements pass the geometry, but the "
-        f"re-simulated check '{top}' failed on the {min(len(idx), ccfg.max_checks)} tried",
-        f"check:{top}", placements=len(idx), tried=min(len(idx), ccfg.max_checks))
+        f"no augmentation for {where}: {n_passing} placements pass the geometry, but the "
+        f"re-simulated check '{top}' failed on the {n_tried} tried",
+        f"check:{top}", placements=n_passing, tried=n_tried)

@@ -13,11 +13,14 @@ with ``force``, a fresh start), never a merge. A torn last line (a kill, a full 
 with missing or non-integer counts is dropped and redone. Ctrl-C keeps every finished row,
 including those of the tasks in flight.
 
-The augmented twin of a window: an adversarial occluder blinds the window's ego (the occluder
-crosses in front of the ego, so the ego cannot see the pedestrian while a supporter may) and an
-adversarial pedestrian enters the ego's path, with a seed drawn from the window's identity. The
-twin keeps the original ego and supporters. When no draw succeeds the twin row repeats the
-original's numbers with ``aug_ok = 0`` (the window stays as it was in the augmented dataset).
+The augmented twin of a window: ``cobev.scenarios.twins.make_twin`` (the project's one twin
+rule, the one ``cobev evaluate`` and the dashboard call) with the occluder family
+``MiningConfig.occluder`` (``crossing`` by default: a vehicle crossing the ego's view ahead hides
+a pedestrian who then meets its recorded path; ``parallel``: a truck beside the path), seeded
+from the window's identity. The twin keeps the original ego and supporters. When no placement
+passes (or the window is not eligible) the twin row repeats the original's numbers with
+``aug_ok = 0`` and the reason in ``aug_error`` (the window stays as it was in the augmented
+dataset).
 """
 
 from __future__ import annotations
@@ -31,15 +34,14 @@ from pathlib import Path
 import numpy as np
 
 from cobev.config import SimConfig
-from cobev.scenarios.adversary import AdversaryConfig, generate_augmentation
 from cobev.scenarios.augment import AugmentationError, apply_augmentation
 from cobev.scenarios.candidates import CandidateConfig
 from cobev.scenarios.identify import identify
+from cobev.scenarios.twins import FAMILIES, make_twin
 from cobev.scenarios.windows import (
     WindowConfig,
     eligible_vehicles,
     make_scenario,
-    scenario_rng,
     window_starts,
 )
 
@@ -58,8 +60,8 @@ class MiningConfig:
         window: window lengths, stride and supporter choice.
         candidates: the candidate set.
         sim: the sensor model.
-        adversary: the augmentation generator.
-        seed: base seed (supporters and augmentations are seeded per window from it).
+        occluder: the twins' occluder family (``cobev.scenarios.twins.FAMILIES``).
+        seed: base seed (supporters and twins are seeded per window from it).
         augment: also compute every window's augmented twin.
         max_windows: at most this many windows per recording, evenly spaced (None = all).
         chunk: windows per task.
@@ -68,11 +70,16 @@ class MiningConfig:
     window: WindowConfig = field(default_factory=WindowConfig)
     candidates: CandidateConfig = field(default_factory=CandidateConfig)
     sim: SimConfig = field(default_factory=SimConfig)
-    adversary: AdversaryConfig = field(default_factory=AdversaryConfig)
+    occluder: str = "crossing"
     seed: int = 0
     augment: bool = False
     max_windows: int | None = None
     chunk: int = 100
+
+    def __post_init__(self) -> None:
+        if self.occluder not in FAMILIES:
+            raise ValueError(f"MiningConfig.occluder must be one of {', '.join(FAMILIES)}, got "
+                             f"{self.occluder!r}")
 
 
 def recording_windows(recording, cfg: MiningConfig) -> list[tuple[int, int]]:
@@ -139,14 +146,13 @@ def window_rows(recording, roadmap, scene: str, rec_name: str, items, cfg: Minin
         if need_orig:
             rows.append({**base, "augmented": 0})
         if need_aug:
-            seed = int(scenario_rng(cfg.seed + 1, scene, rec_name, frame0, ego_id).integers(2**31))
             try:
-                aug = generate_augmentation(recording, roadmap, ego_id, frame0, seed, cfg.sim,
-                                            cfg.candidates, wcfg=cfg.window, scenario=sc)
+                aug = make_twin(recording, roadmap, sc, cfg.occluder, cfg.seed, cfg.sim,
+                                cand=cfg.candidates, wcfg=cfg.window)
             except AugmentationError as err:
-                msg = str(err).split("; all:")[0].split("most common reason: ")[-1]
+                msg = str(err).split(": ", 1)[-1]
                 rows.append({**base, "augmented": 1, "aug_ok": 0,
-                             "aug_attempts": cfg.adversary.max_attempts, "aug_error": msg})
+                             "aug_attempts": int(err.numbers.get("tried", 0)), "aug_error": msg})
                 continue
             twin = identify(apply_augmentation(recording, aug), sc, cfg.sim, cfg.candidates)
             rows.append({**twin.to_row(), "augmented": 1, "aug_ok": 1,
@@ -277,7 +283,7 @@ def _drain_ray(tasks, workers: int, address: str | None, write) -> bool:
 
 
 #: Code version of the identify stage (in the fingerprint: a new version never resumes old rows).
-MINING_VERSION = "identify-v2"
+MINING_VERSION = "identify-v3"
 
 
 def index_fingerprint(root, scenes: list[str], cfg: MiningConfig) -> dict:

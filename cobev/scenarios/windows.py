@@ -100,18 +100,17 @@ def window_starts(recording: Recording, cfg: WindowConfig) -> np.ndarray:
     return np.arange(first, last + 1, cfg.stride_frames, dtype=np.int64)
 
 
-def scenario_rng(seed: int, scene: str, recording: str, frame0: int, ego_id: str) -> np.random.Generator:
-    """A generator seeded from the window's identity, independent of order and subset.
+def scenario_rng(seed: int, key: tuple, stream: str) -> np.random.Generator:
+    """The project's one seeded generator: fixed by a base ``seed``, a scenario ``key`` (e.g.
+    ``Scenario.key`` = (scene, recording, frame0, ego_id)) and a ``stream`` name
+    (``"supporters"``, ``"twin"``, ``"noise"``, ``"methods"``, ``"ties"``, ...), so each use
+    draws its own numbers, independent of order, of subset and of every other stream.
 
-    Uses CRC-32 of the names (stable across processes, unlike ``hash``) in a ``SeedSequence``.
+    Uses CRC-32 of the stream and of each key part as text (stable across processes, unlike
+    ``hash``) in a ``SeedSequence``.
     """
-    words = [
-        int(seed) & 0xFFFFFFFF,
-        zlib.crc32(scene.encode()),
-        zlib.crc32(recording.encode()),
-        int(frame0) & 0xFFFFFFFF,
-        zlib.crc32(str(ego_id).encode()),
-    ]
+    words = [int(seed) & 0xFFFFFFFF, zlib.crc32(str(stream).encode())]
+    words += [zlib.crc32(str(k).encode()) for k in key]
     return np.random.default_rng(np.random.SeedSequence(words))
 
 
@@ -148,7 +147,7 @@ def make_scenario(
     ego_xy = xy[int(np.flatnonzero(eligible == ego)[0])]
     near = (np.linalg.norm(xy - ego_xy, axis=1) <= cfg.comm_range_m) & (eligible != ego)
     pool = eligible[near]
-    rng = scenario_rng(seed, recording.scene, recording.name, frame0, ego_id)
+    rng = scenario_rng(seed, (recording.scene, recording.name, frame0, ego_id), "supporters")
     k = min(cfg.max_comm, len(pool))
     comm = np.sort(rng.choice(pool, size=k, replace=False)) if k > 0 else np.zeros(0, np.int64)
     return Scenario(
@@ -171,7 +170,8 @@ def make_scenarios(recording: Recording, cfg: WindowConfig = _WIN, seed: int = 0
         recording: the recording.
         cfg: window lengths, stride and supporter choice.
         seed: base seed; each scenario's supporter draw depends only on
-            (seed, scene, recording, frame0, ego_id), so any subset draws the same supporters.
+            (seed, scene, recording, frame0, ego_id) (``scenario_rng``, stream
+            ``"supporters"``), so any subset draws the same supporters.
     """
     out = []
     for frame0 in window_starts(recording, cfg):

@@ -1,0 +1,699 @@
+"""Augmented twins of windows (paper section "Augment", DESIGN.md section 4): the one entry point,
+:func:`make_twin`, that ``cobev identify --augment`` (mining), ``cobev evaluate`` (collect),
+``cobev augment`` and the dashboard call; the one seed rule, :func:`twin_seed`.
+
+A twin adds an occluder and a pedestrian to a window: the pedestrian meets the ego's *recorded*
+path in the planning window (at planning step k it overlaps the recorded box by ``overlap_m``
+just ahead of its bumper, then stops on the path's centre line), unseen by the ego at every
+observed frame and seen by some supporter; some candidate avoids it (braking). The occluder is
+a named family, reported on its own:
+
+- ``crossing`` (the default; the paper's occluder "crosses in front of" the blinded agent): a
+  vehicle (truck, van or car) whose own path crosses the ego's view ahead during the
+  observation window and that has moved off the ego's path by the planning window, the
+  pedestrian walking in its shadow. Built by geometry (:func:`construct_crossing`):
+
+  1. occluder poses at t = 0: the map's lane-centreline points ahead of the ego (between its
+     front and the farthest conflict point), 0.5 .. ``lane_search_m`` beside its path, whose
+     lane heads across the ego's heading (at least ``min_angle_deg``) and away from the path
+     (a through-driver, a left- or right-turner, a car out of a side lane that has just crossed
+     in front of the ego); the occluder drives along the lane graph (``lanes.lane_path``) with
+     one of ``occluder_profiles`` (a constant speed, or pulling away from rest to a speed at
+     t = 0). Only where no lane placement passes every test: straight crossings of the
+     recorded path just ahead of its front bumper (at ``straight_angles_deg`` to it), the
+     occluder ``straight_gaps_m`` beside the path at t = 0, kept on the drivable area
+     (``parameters["occluder_path"]`` says ``lane`` or ``straight``);
+  2. pedestrians, on the side the occluder moves to: for each conflict step k, walking speed and
+     walking angle (square across the path, or from further ahead), the pedestrian's straight
+     walk to the recorded path; before it starts (``approach_s`` before t = 0, longer first) it
+     waits in place or walks with the occluder, in its shadow (``gait``);
+  3. tests, analytic and vectorised, cheapest first: at t = 0 every sight line from the ego
+     (and, for ``blocks="supporter"``, one supporter) to the pedestrian's corners crosses the
+     occluder; the occluder's own track: at every planning frame it clears the part of the
+     ego's recorded path still ahead by ``path_margin_m`` (it has moved on), it meets the ego's
+     forward sight line (:func:`forward_sight_lines`) at some observed frame (it crosses the
+     view ahead), it stays on the drivable area (1 m shoulder) and clear of every agent at
+     every frame; then the pedestrian hidden at every observed frame and clear of every agent
+     and of the occluder;
+  4. the passing placements, in the seeded order (those a helping supporter in lidar range can
+     see past first), get one re-simulation each (``constructive.resimulate_first``), at most
+     ``max_checks``: the checks of ``check_augmentation`` and "a supporter sees the pedestrian
+     at some observed frame".
+
+- ``parallel``: a truck (or van) beside the path with the pedestrian stepping out past its front
+  (the Euro NCAP obstructed-pedestrian layout; ``constructive.construct_augmentation``). Beside
+  a parallel truck every straight candidate has the same clearance, so the blind ego's rate on
+  this family depends on the tie rule; report it beside the crossing family, never for both.
+
+Eligible windows (Table 1's twins): the ego is present throughout, drives at least
+``min_ego_speed_mps`` (2 m/s) at t = 0 and has at least one supporter; otherwise
+:class:`AugmentationError` names the reason (``ego_too_slow``, ``no_supporter``).
+"""
+
+from __future__ import annotations
+
+import itertools
+from dataclasses import dataclass
+
+import numpy as np
+import shapely
+
+from cobev.config import SimConfig
+from cobev.data.recording import Recording
+from cobev.data.roadmap import RoadMap
+from cobev.geometry import box_corners
+from cobev.scenarios.augment import Augmentation, AugmentationError
+from cobev.scenarios.candidates import CandidateConfig
+from cobev.scenarios.checks import drivable_with_shoulder
+from cobev.scenarios.collisions import obb_overlap
+from cobev.scenarios.constructive import (
+    ConstructiveConfig,
+    construct_augmentation,
+    resimulate_first,
+    segments_hit_box,
+    window_recording,
+)
+from cobev.scenarios.windows import Scenario, WindowConfig, scenario_rng
+
+#: The occluder families, the default first.
+FAMILIES = ("crossing", "parallel")
+#: Eligible twins: the ego drives at least this fast at t = 0 (both families).
+MIN_EGO_SPEED_MPS = 2.0
+#: The ego's forward sight line reaches this far beyond its recorded path's end.
+VIEW_AHEAD_M = 10.0
+DT_S = 0.1
+
+
+@dataclass(frozen=True)
+class CrossingConfig:
+    """The discrete placements of the crossing family (module docstring).
+
+    Attributes:
+        occluder_sizes_m: (length, width) tried, with ``occluder_types`` (truck, van, car).
+        conflict_steps: planning steps (1-based) at which the pedestrian meets the recorded box.
+        occluder_profiles: (speed at t = 0, acceleration) of the occluder along its path:
+            acceleration 0 is a constant speed; > 0: it waited (beside the ego's path, for a
+            gap) and pulled away from rest to reach the speed at t = 0.
+        min_angle_deg: the occluder's heading crosses the ego's by at least this much.
+        lane_search_m: lane points up to this far beside the ego's path are tried.
+        straight_angles_deg: angles to the path of the straight fallback crossings.
+        straight_gaps_m: straight fallback: gap between the path's edge and the occluder at t = 0.
+        pedestrian_speeds_mps: walking speeds tried (all within the checks' bounds).
+        walk_angles_deg: 0: square across the path; > 0: turned to come from further ahead.
+        approach_s: seconds before t = 0 the walk starts (longer first; 0: a dart-out at t = 0).
+        gaits: before its walk the pedestrian ``wait``s or ``follow``s the occluder.
+        overlap_m: how far the pedestrian reaches into the recorded box at step k, across.
+        margin_m: clearance between added boxes and every agent at every frame.
+        path_margin_m: the occluder's clearance to the ego's recorded path still ahead, at
+            every planning frame.
+        chunk: placements built and tested together; max_chunks: at most this many chunks.
+        max_checks: re-simulations tried before giving up.
+    """
+
+    occluder_sizes_m: tuple[tuple[float, float], ...] = ((10.0, 2.5), (6.0, 2.2), (4.6, 1.9))
+    occluder_types: tuple[str, ...] = ("truck", "van", "car")
+    conflict_steps: tuple[int, ...] = (5, 6, 7, 8, 9, 10, 4, 3)
+    occluder_profiles: tuple[tuple[float, float], ...] = (
+        (1.0, 0.0), (2.0, 0.0), (3.0, 0.0), (6.5, 2.5))
+    min_angle_deg: float = 30.0
+    lane_search_m: float = 12.0
+    straight_angles_deg: tuple[float, ...] = (90.0, 60.0, 120.0)
+    straight_gaps_m: tuple[float, ...] = (0.5, 1.5, 3.0)
+    pedestrian_speeds_mps: tuple[float, ...] = (1.2, 1.8, 2.4, 3.0)
+    walk_angles_deg: tuple[float, ...] = (0.0, 35.0, 60.0)
+    approach_s: tuple[float, ...] = (1.5, 0.0)
+    gaits: tuple[str, ...] = ("wait", "follow")
+    overlap_m: float = 0.3
+    margin_m: float = 0.2
+    path_margin_m: float = 0.3
+    chunk: int = 96
+    max_chunks: int = 4
+    max_checks: int = 6
+
+
+_SIM = SimConfig()
+_CAND = CandidateConfig()
+_WIN = WindowConfig()
+_XCFG = CrossingConfig()
+_PCFG = ConstructiveConfig()
+
+
+def twin_seed(seed: int, scene: str, recording: str, frame0: int, ego_id: str) -> int:
+    """The one seed rule of twins: the twin of window (scene, recording, frame0, ego_id) under
+    base ``seed`` is drawn with this seed (``scenario_rng`` stream ``"twin"``), whoever asks
+    for it (:func:`make_twin` applies it)."""
+    key = (str(scene), str(recording), int(frame0), str(ego_id))
+    return int(scenario_rng(seed, key, "twin").integers(2**31))
+
+
+def make_twin(
+    recording: Recording,
+    roadmap: RoadMap | None,
+    scenario: Scenario,
+    family: str = "crossing",
+    seed: int = 0,
+    sim: SimConfig | None = None,
+    blocks: str = "ego",
+    cand: CandidateConfig = _CAND,
+    wcfg: WindowConfig = _WIN,
+) -> Augmentation:
+    """The augmented twin of ``scenario``'s window (module docstring).
+
+    Args:
+        recording, roadmap: the data (the map gives the lanes and the drivable area).
+        scenario: the window, its ego and its supporters (``scenario.comm``).
+        family: ``"crossing"`` (default) or ``"parallel"``.
+        seed: the *base* seed (``cobev identify/evaluate --seed``); the twin's own seed is
+            ``twin_seed(seed, *scenario.key)``, so every caller gets the same twin.
+        sim: sensor model (default ``SimConfig()``).
+        blocks: ``"ego"`` or ``"supporter"`` (the occluder also blinds one supporter).
+
+    Raises:
+        AugmentationError: the window is not eligible or no placement passes (the message and
+            ``constraint`` say why).
+    """
+    sim = sim or _SIM
+    if family not in FAMILIES:
+        raise AugmentationError(f"unknown occluder family {family!r}; choose one of "
+                                f"{', '.join(FAMILIES)}", "family")
+    sc = scenario
+    where = f"target {sc.ego_id} at frame0 {sc.frame0} of {recording.scene}/{recording.name}"
+    state = recording.state_at(sc.ego, int(sc.frame0))
+    speed0 = float(np.hypot(state[3], state[4]))
+    min_speed = MIN_EGO_SPEED_MPS
+    if speed0 < min_speed:
+        raise AugmentationError(
+            f"no augmentation for {where}: the ego drives {speed0:.1f} m/s, below "
+            f"{min_speed:.1f} m/s, so there is no path ahead to put a pedestrian on",
+            "ego_too_slow", speed_mps=speed0, min_speed_mps=float(min_speed))
+    if not len(sc.comm):
+        raise AugmentationError(
+            f"no augmentation for {where}: the window has no supporter, so no one could see "
+            "the hidden pedestrian (twins need at least one)", "no_supporter", supporters=0)
+    tseed = twin_seed(seed, *sc.key)
+    if family == "parallel":
+        return construct_augmentation(recording, roadmap, sc, blocks, tseed, sim, cand, wcfg)
+    return construct_crossing(recording, roadmap, sc, blocks, tseed, sim, cand, wcfg)
+
+
+# ---------------------------------------------------------------------------- crossing family
+
+
+def _hidden(sensors, occ, ped, frames, ped_size, hl, hw) -> np.ndarray:
+    """(P,) bool: every sight line from every sensor (S, n_obs, 2) to the pedestrian's corners
+    crosses the occluder (half sizes ``hl``, ``hw`` (P,)) at each of ``frames`` (every fifth
+    frame first, then the rest on the placements still standing)."""
+    frames = np.asarray(frames)
+    if len(frames) > 8:
+        first = _hidden(sensors, occ, ped, frames[::-5], ped_size, hl, hw)
+        out = np.zeros(len(occ), bool)
+        live = np.flatnonzero(first)
+        if len(live):
+            rest = np.setdiff1d(frames, frames[::-5])
+            out[live] = _hidden(sensors, occ[live], ped[live], rest, ped_size, hl[live],
+                                hw[live])
+        return out
+    o, p = occ[:, frames], ped[:, frames]
+    c = box_corners(p[..., :2], p[..., 2], ped_size, ped_size)  # Shape: (P, F, 4, 2)
+    ok = np.ones(len(occ), bool)
+    for s in sensors:
+        hit = segments_hit_box(s[frames][None, :, None, :], c, o[:, :, None, :2],
+                               o[:, :, None, 2], hl[:, None, None], hw[:, None, None])
+        ok &= hit.all(axis=(1, 2))
+    return ok
+
+
+def _wrap(a):
+    return (a + np.pi) % (2 * np.pi) - np.pi
+
+
+def _occluder_poses(net, ego_states, n_obs, ego_size, x_max, xcfg, straight):
+    """Occluder poses at t = 0: (xy (Q, 2), yaw (Q,), side (Q,) +1 left / -1 right of the ego,
+    lane sample (Q,) or -1 for straight, size index (Q,))."""
+    L, W = ego_size
+    p0 = ego_states[n_obs - 1]
+    e0 = np.array([np.cos(p0[2]), np.sin(p0[2])])
+    n0 = np.array([-e0[1], e0[0]])
+    sizes = np.asarray(xcfg.occluder_sizes_m)
+    min_sin = np.sin(np.deg2rad(xcfg.min_angle_deg))
+    if not straight:
+        if net is None:
+            return None
+        rel = net.sample_xy - p0[:2]
+        x, y = rel @ e0, rel @ n0
+        phi = _wrap(net.sample_yaw - p0[2])
+        keep = ((x > 0.5 * L) & (x < x_max) & (np.abs(y) > 0.5 * W + 0.5)
+                & (np.abs(y) < xcfg.lane_search_m) & (np.abs(np.sin(phi)) >= min_sin)
+                & (np.sign(np.sin(phi)) == np.sign(y)))  # heading across and away from the path
+        idx = np.flatnonzero(keep)
+        q, si = np.repeat(idx, len(sizes)), np.tile(np.arange(len(sizes)), len(idx))
+        return (net.sample_xy[q], net.sample_yaw[q], np.sign(y[q]), q, si)
+    # Straight crossings of the recorded path just ahead of its front bumper at the
+    # planning-window frames.
+    js = np.arange(n_obs - 1, ego_states.shape[0], 3)
+    combos = np.array(list(itertools.product(js, np.deg2rad(xcfg.straight_angles_deg),
+                                             (1.0, -1.0), xcfg.straight_gaps_m,
+                                             range(len(sizes)))), dtype=np.float64)
+    j, th, side, gap, si = combos.T
+    j, si = j.astype(np.int64), si.astype(np.int64)
+    ej = np.stack([np.cos(ego_states[j, 2]), np.sin(ego_states[j, 2])], axis=1)
+    nj = np.stack([-ej[:, 1], ej[:, 0]], axis=1)
+    d = np.cos(th)[:, None] * ej + (side * np.sin(th))[:, None] * nj
+    ln, wd = sizes[si, 0], sizes[si, 1]
+    d0 = (0.5 * W + gap + 0.5 * wd * np.abs(np.cos(th))) / np.sin(th) + 0.5 * ln
+    cross = ego_states[j, :2] + ej * (0.5 * L + 0.5 * wd / np.sin(th))[:, None]
+    xy = cross + d * d0[:, None]
+    rel = cross - p0[:2]
+    ahead = (rel @ e0 > 0.5 * L) & (rel @ e0 < x_max)
+    return (xy[ahead], np.arctan2(d[ahead, 1], d[ahead, 0]), side[ahead],
+            np.full(int(ahead.sum()), -1), si[ahead])
+
+
+def _pedestrians(ego_states, n_obs, n_plan, ego_size, ped_size, xcfg):
+    """Pedestrian walks per side: dict side -> arrays over options (k, v, beta)."""
+    L, W = ego_size
+    out = {}
+    combos = np.array(list(itertools.product(
+        [k for k in xcfg.conflict_steps if 1 <= k <= n_plan], xcfg.pedestrian_speeds_mps,
+        np.deg2rad(xcfg.walk_angles_deg))), dtype=np.float64)
+    k, v, beta = combos.T
+    ki = k.astype(np.int64)
+    pose_k = ego_states[n_obs - 1 + ki]
+    e = np.stack([np.cos(pose_k[:, 2]), np.sin(pose_k[:, 2])], axis=1)
+    lat_k = 0.5 * W + 0.5 * ped_size - xcfg.overlap_m
+    for side in (1.0, -1.0):
+        n = side * np.stack([-e[:, 1], e[:, 0]], axis=1)
+        w = -(n * np.cos(beta)[:, None] + e * np.sin(beta)[:, None])  # walking direction
+        p_k = pose_k[:, :2] + e * (0.5 * L) + n * lat_k
+        p_0 = p_k - w * (v * ki * DT_S)[:, None]
+        out[side] = dict(k=ki, v=v, beta=beta, w=w, p_k=p_k, p_0=p_0,
+                         stop=v * ki * DT_S + lat_k / np.cos(beta))
+    return out
+
+
+def _profile(u0, acc, t):
+    """(P, F) arc displacement from the t = 0 pose and (P, F) speed: constant ``u0`` where
+    ``acc`` is 0; else the vehicle waited, then pulled away at ``acc`` to reach ``u0`` at t = 0
+    (and keeps ``u0`` after)."""
+    u0, acc, tt = u0[:, None], acc[:, None], t[None]
+    const = acc <= 0
+    safe = np.where(const, 1.0, acc)
+    t_go = np.where(const, -np.inf, -u0 / safe)  # when it started from rest
+    tm = np.maximum(np.minimum(tt, 0.0), t_go)  # Shape: (P, F) the time it has been moving to
+    ds = np.where(tt > 0, u0 * tt, np.where(const, u0 * tt, u0 * tm + 0.5 * safe * tm ** 2))
+    v = np.where(tt > 0, u0, np.where(const, u0, np.maximum(u0 + safe * np.minimum(tt, 0.0),
+                                                              0.0)))
+    return ds, np.broadcast_to(v, ds.shape)
+
+
+def _occluder_tracks(net, pose_xy, pose_yaw, lane, u0, acc, t, rng):
+    """(P, F, 5) occluder tracks along a lane (``lanes.lane_path``) or straight, with the speed
+    profile of :func:`_profile` (NaN rows where the lane graph ends)."""
+    from cobev.scenarios.lanes import along, lane_path
+
+    P, F = len(u0), len(t)
+    ds, v = _profile(u0, acc, t)
+    occ = np.full((P, F, 5), np.nan)
+    straight = lane < 0
+    if straight.any():
+        d = np.stack([np.cos(pose_yaw[straight]), np.sin(pose_yaw[straight])], axis=1)
+        occ[straight, :, :2] = pose_xy[straight, None] + d[:, None] * ds[straight, :, None]
+        occ[straight, :, 2] = pose_yaw[straight, None]
+        occ[straight, :, 3:] = d[:, None] * v[straight, :, None]
+    lane_rows = np.flatnonzero(~straight)
+    for q in np.unique(lane[lane_rows]):
+        rows = lane_rows[lane[lane_rows] == q]  # every profile of one lane pose: one path
+        back, ahead = -float(ds[rows, 0].min()) + 1.0, float(ds[rows, -1].max()) + 1.0
+        path = lane_path(net, int(net.sample_lane[q]), float(net.sample_s[q]), back, ahead, rng)
+        if path is None:
+            continue
+        line, s0 = path
+        xy, yaw = along(line, (s0 + ds[rows]).ravel())
+        xy, yaw = xy.reshape(len(rows), F, 2), yaw.reshape(len(rows), F)
+        vel = np.stack([np.cos(yaw), np.sin(yaw)], axis=-1) * v[rows, :, None]
+        occ[rows] = np.concatenate([xy, yaw[..., None], vel], axis=-1)
+    return occ
+
+
+def _pedestrian_tracks(pk, occ, t, n_obs, approach, follow):
+    """(P, F, 5) pedestrian tracks: waits (or follows the occluder) until -approach, then walks
+    along ``w`` at ``v`` and stops on the path's centre line."""
+    w, v = pk["w"], pk["v"]
+    stop = pk["stop"] + v * approach  # from where the walk starts
+    start = -approach  # Shape: (P,)
+    s_pos = pk["p_0"] - w * (v * approach)[:, None]  # where the walk starts
+    dist = np.clip(v[:, None] * (t[None] - start[:, None]), 0.0, stop[:, None])  # Shape: (P, F)
+    xy = s_pos[:, None] + w[:, None] * dist[..., None]
+    walking = (t[None] > start[:, None]) & (dist < stop[:, None])
+    vel = np.where(walking[..., None], (w * v[:, None])[:, None], 0.0)
+    j0 = np.clip(n_obs - 1 - np.round(approach / DT_S).astype(np.int64), 0, len(t) - 1)
+    before = t[None] < start[:, None] - 1e-9
+    fol = follow[:, None] & before
+    if fol.any():
+        rows = np.arange(len(v))
+        shift = occ[..., :2] - occ[rows, j0][:, None, :2]
+        xy = np.where(fol[..., None], s_pos[:, None] + shift, xy)
+        vel = np.where(fol[..., None], occ[..., 3:5], vel)
+    speed = np.hypot(vel[..., 0], vel[..., 1])
+    yaw = np.where(speed > 0.05, np.arctan2(vel[..., 1], vel[..., 0]),
+                   np.arctan2(w[:, 1], w[:, 0])[:, None])
+    return np.concatenate([xy, yaw[..., None], vel], axis=2)
+
+
+def _boxes_clear(local, frames, boxes, length, width, margin, skip=None) -> np.ndarray:
+    """(P,) bool: box tracks (P, F, 5) of sizes (P,) touch no agent of the window recording
+    ``local`` at any frame (grown by ``margin``); ``skip``: (agent, first window frame) pairs
+    not tested (the pedestrian may meet the ego's recorded box in the planning window)."""
+    rows = slice(local.rows_at(int(frames[0])).start, local.rows_at(int(frames[-1])).stop)
+    reach = 0.5 * float(np.hypot(length, width).max()) + margin + 0.5 * float(np.hypot(
+        local.length, local.width).max())
+    lo = boxes[..., :2].reshape(-1, 2).min(axis=0) - reach
+    hi = boxes[..., :2].reshape(-1, 2).max(axis=0) + reach
+    row_xy = local.state[rows, :2]
+    keep = np.flatnonzero(np.all((row_xy >= lo) & (row_xy <= hi), axis=1)) + rows.start
+    j_row = local.frame_ids[keep] - int(frames[0])
+    agent = local.agent_index[keep]
+    if skip is not None:
+        ok_row = ~((agent == skip[0]) & (j_row >= skip[1]))
+        keep, j_row, agent = keep[ok_row], j_row[ok_row], agent[ok_row]
+    xy, yaw = local.state[keep, :2], local.state[keep, 2]
+    r_row = 0.5 * np.hypot(local.length[agent], local.width[agent])
+    at = boxes[:, j_row]  # Shape: (P, R, 5)
+    d = np.hypot(at[..., 0] - xy[None, :, 0], at[..., 1] - xy[None, :, 1])
+    near = d <= (0.5 * np.hypot(length, width) + margin)[:, None] + r_row[None]
+    pi, ri = np.nonzero(near)
+    bad = np.zeros(len(boxes), bool)
+    if len(pi):
+        a = agent[ri]
+        ov = obb_overlap(at[pi, ri, :2], at[pi, ri, 2], length[pi] + 2 * margin,
+                         width[pi] + 2 * margin, xy[ri], yaw[ri], local.length[a],
+                         local.width[a])
+        bad[pi[ov]] = True
+    return ~bad
+
+
+def forward_sight_lines(ego_states, n_obs: int, ego_length: float):
+    """(start (n_obs, 2), end (n_obs, 2)): the ego's forward sight line at each observed frame,
+    from its centre to ``VIEW_AHEAD_M`` beyond the front bumper of its recorded box at the
+    window's last frame (where it is going). The crossing occluder meets one of them."""
+    last = ego_states[-1]
+    end = last[:2] + np.array([np.cos(last[2]), np.sin(last[2])]) * (0.5 * ego_length
+                                                                      + VIEW_AHEAD_M)
+    return ego_states[:n_obs, :2], np.repeat(end[None], n_obs, 0)
+
+
+def _track_tests(occ, hl, hw, ego_states, ego_size, n_obs, area, xcfg):
+    """(T,) bool over occluder tracks (T, F, 5): on the drivable area, crossing the ego's view
+    ahead during the observation window, off its path in the planning window; and the counts
+    left after each test."""
+    L, W = ego_size
+    F = ego_states.shape[0]
+    counts = {}
+    idx = np.arange(len(occ))
+    # Off the path: at each planning frame a, clear (by path_margin_m) of the ego's recorded
+    # boxes at frames a.. (the part of its path still ahead).
+    jp = np.arange(n_obs, F)
+    a, b = np.meshgrid(np.arange(len(jp)), np.arange(len(jp)), indexing="ij")
+    later = b >= a
+    ea, eb = a[later], b[later]
+    ego = ego_states[jp[eb]]
+    m = xcfg.path_margin_m
+    o = occ[:, jp[ea]]  # Shape: (T, pairs, 5)
+    reach = np.hypot(hl, hw)[:, None] + m + 0.5 * float(np.hypot(L, W))
+    near = np.hypot(o[..., 0] - ego[None, :, 0], o[..., 1] - ego[None, :, 1]) <= reach
+    ti, pi = np.nonzero(near)
+    ov = np.zeros(near.shape, bool)
+    if len(ti):
+        ov[ti, pi] = obb_overlap(o[ti, pi, :2], o[ti, pi, 2], 2 * hl[ti] + 2 * m,
+                                 2 * hw[ti] + 2 * m, ego[pi, :2], ego[pi, 2], L, W)
+    idx = idx[~ov.any(axis=1)]
+    counts["off_path"] = len(idx)
+    # Crossing the view ahead: at some observed frame the occluder meets the forward sight
+    # line (:func:`forward_sight_lines`).
+    src, dst = forward_sight_lines(ego_states, n_obs, L)
+    oi = occ[idx, :n_obs]
+    hit = segments_hit_box(src[None], dst[None], oi[..., :2], oi[..., 2], hl[idx, None],
+                           hw[idx, None])
+    idx = idx[hit.any(axis=1)]
+    counts["crosses_view"] = len(idx)
+    if area is not None and len(idx):
+        # Every sixth frame and the last here (the re-simulated check tests them all).
+        js = np.unique(np.append(np.arange(0, F, 6), F - 1))
+        xy = occ[idx][:, js, :2]
+        inside = shapely.contains_xy(area, xy[..., 0].ravel(), xy[..., 1].ravel())
+        idx = idx[inside.reshape(len(idx), -1).all(axis=1)]
+    counts["drivable"] = len(idx)
+    return idx, counts
+
+
+def _occluder_clear(local, frames, occ, hl, hw, margin):
+    """(T,) bool: occluder tracks clear of every agent at every frame (the ego included)."""
+    out = np.zeros(len(occ), bool)
+    for c0 in range(0, len(occ), 128):
+        sl = slice(c0, c0 + 128)
+        out[sl] = _boxes_clear(local, frames, occ[sl], 2 * hl[sl], 2 * hw[sl], margin)
+    return out
+
+
+_REASONS = {
+    "crossing_path": "an occluder path that crosses the ego's view ahead (lane or straight)",
+    "hidden_t0": "the pedestrian hidden from the blocked sensors at t = 0",
+    "off_path": "the occluder off the ego's path in the planning window",
+    "crosses_view": "the occluder crossing the ego's view ahead during the observation window",
+    "drivable": "the occluder on the drivable area",
+    "occluder_clear": "the occluder clear of every agent at every frame",
+    "hidden": "the pedestrian hidden from the blocked sensors at every observed frame",
+    "clearance": "clear of every agent at every frame",
+}
+
+
+def _crossing_passes(recording, roadmap, net, local, sc, frames, n_obs, ego_states, ego_size,
+                     ped_size, sensors, helpers, xcfg, rng, straight, range_m=50.0):
+    """Placements of one kind (lane or straight) that pass every geometric test, in the seeded
+    order, at most ``max_checks``: (list of (occ, ped, size, type, params), counts per test)."""
+    F = len(frames)
+    n_plan = F - n_obs
+    L, W = ego_size
+    counts = {k: 0 for k in _REASONS}
+    sizes = np.asarray(xcfg.occluder_sizes_m)
+    ks = [k for k in xcfg.conflict_steps if 1 <= k <= n_plan]
+    if not ks:
+        return [], counts
+    x_max = 0.5 * L + max(float(np.linalg.norm(ego_states[n_obs - 1 + k, :2]
+                                              - ego_states[n_obs - 1, :2])) for k in ks)
+    poses = _occluder_poses(net, ego_states, n_obs, ego_size, x_max, xcfg, straight)
+    if poses is None or not len(poses[0]):
+        return [], counts
+    o_xy, o_yaw, o_side, o_lane, o_si = poses
+    counts["crossing_path"] = len(o_xy)
+    t = np.arange(-(n_obs - 1), n_plan + 1) * DT_S
+    area = drivable_with_shoulder(roadmap) if roadmap is not None and len(roadmap.lanelets) \
+        else None
+    # Stage 1, t = 0 only: every (occluder pose, pedestrian walk on its side) pair.
+    peds = _pedestrians(ego_states, n_obs, n_plan, ego_size, ped_size, xcfg)
+    poses_live = np.arange(len(o_xy))
+    pairs = []  # (pose, side, pedestrian option)
+    for side, pk in peds.items():
+        qo = poses_live[o_side[poses_live] == side]
+        if not len(qo):
+            continue
+        io, ip = np.repeat(qo, len(pk["k"])), np.tile(np.arange(len(pk["k"])), len(qo))
+        p0 = pk["p_0"][ip]
+        yaw_p = np.arctan2(pk["w"][ip, 1], pk["w"][ip, 0])
+        corners = box_corners(p0, yaw_p, ped_size, ped_size)  # Shape: (M, 4, 2)
+        phl, phw = 0.5 * sizes[o_si[io], 0], 0.5 * sizes[o_si[io], 1]
+        ok = np.ones(len(io), bool)
+        for s in sensors:
+            ok &= segments_hit_box(s[n_obs - 1][None, None], corners, o_xy[io, None],
+                                   o_yaw[io, None], phl[:, None], phw[:, None]).all(axis=1)
+        ok &= ~obb_overlap(o_xy[io], o_yaw[io], 2 * phl + 2 * xcfg.margin_m,
+                           2 * phw + 2 * xcfg.margin_m, p0, yaw_p, ped_size, ped_size)
+        pairs.extend((int(a), side, int(b)) for a, b in zip(io[ok], ip[ok], strict=True))
+    counts["hidden_t0"] = len(pairs)
+    if not pairs:
+        return [], counts
+    # Stage 2: the tracks (pose x speed profile) of the poses that hide some pedestrian at t = 0,
+    # and the tests that need no pedestrian.
+    poses_t0 = np.unique([q for q, _, _ in pairs])
+    prof = np.asarray(xcfg.occluder_profiles, dtype=np.float64).reshape(-1, 2)
+    tq = np.repeat(poses_t0, len(prof))
+    tu, ta = np.tile(prof[:, 0], len(poses_t0)), np.tile(prof[:, 1], len(poses_t0))
+    occ = _occluder_tracks(net, o_xy[tq], o_yaw[tq], o_lane[tq], tu, ta, t, rng)
+    good = np.flatnonzero(~np.isnan(occ).any(axis=(1, 2)))
+    occ, tq, tu, ta = occ[good], tq[good], tu[good], ta[good]
+    hl, hw = 0.5 * sizes[o_si[tq], 0], 0.5 * sizes[o_si[tq], 1]
+    keep, c = _track_tests(occ, hl, hw, ego_states, ego_size, n_obs, area, xcfg)
+    counts.update(c)
+    if len(keep):
+        keep = keep[_occluder_clear(local, frames, occ[keep], hl[keep], hw[keep],
+                                    xcfg.margin_m)]
+    counts["occluder_clear"] = len(keep)
+    if not len(keep):
+        return [], counts
+    occ, tq, tu, ta, hl, hw = occ[keep], tq[keep], tu[keep], ta[keep], hl[keep], hw[keep]
+    poses_live = set(np.unique(tq).tolist())
+    pairs = [pr for pr in pairs if pr[0] in poses_live]
+    # Stage 3: each pair with every track of its pose, gait and approach (longer approaches
+    # first, each in the seeded order), built and tested in chunks until enough pass.
+    by_pose: dict[int, np.ndarray] = {int(q): np.flatnonzero(tq == q) for q in poses_live}
+    max_follow = max(xcfg.pedestrian_speeds_mps) + 1e-9
+    expand = []
+    for approach in xcfg.approach_s:
+        block = [(pi, int(tr), gait) for pi, (q, _, _) in enumerate(pairs)
+                 for tr in by_pose[q] for gait in xcfg.gaits
+                 if gait == "wait" or (approach < (n_obs - 1) * DT_S and np.hypot(
+                     *occ[tr, n_obs - 1 - round(approach / DT_S), 3:5]) <= max_follow)]
+        expand.extend((*block[i], approach) for i in rng.permutation(len(block)))
+    passing: list = []
+    ego_local = local.index_of(sc.ego_id)
+    bounds = [0]
+    while bounds[-1] < min(len(expand), xcfg.chunk * xcfg.max_chunks):
+        bounds.append(bounds[-1] + (xcfg.chunk // 3 if len(bounds) == 1 else xcfg.chunk))
+    for c0, c1 in itertools.pairwise(bounds):
+        chunk = expand[c0:c1]
+        side = np.array([pairs[c[0]][1] for c in chunk])
+        ip = np.array([pairs[c[0]][2] for c in chunk])
+        tr = np.array([c[1] for c in chunk])
+        follow = np.array([c[2] == "follow" for c in chunk])
+        approach = np.array([c[3] for c in chunk], dtype=np.float64)
+        pk = {key: np.stack([peds[s][key][j] for s, j in zip(side, ip, strict=True)])
+              for key in ("k", "v", "beta", "w", "p_k", "p_0", "stop")}
+        oc = occ[tr]
+        ped = _pedestrian_tracks(pk, oc, t, n_obs, approach, follow)
+        idx = np.flatnonzero(_hidden(sensors, oc, ped, np.arange(n_obs - 1), ped_size, hl[tr],
+                                     hw[tr]))
+        counts["hidden"] += len(idx)
+        if len(idx):
+            ps = np.full(len(idx), ped_size)
+            clear = _boxes_clear(local, frames, ped[idx], ps, ps, xcfg.margin_m,
+                                 skip=(ego_local, n_obs))
+            clear &= ~obb_overlap(oc[idx, :, :2], oc[idx, :, 2], 2 * hl[tr[idx], None],
+                                  2 * hw[tr[idx], None], ped[idx, :, :2], ped[idx, :, 2],
+                                  ped_size, ped_size).any(axis=1)
+            idx = idx[clear]
+        counts["clearance"] += len(idx)
+        for g in idx:
+            si = int(o_si[tq[tr[g]]])
+            q = int(tq[tr[g]])
+            prm = dict(
+                family="crossing", method="constructive",
+                occluder_path="lane" if o_lane[q] >= 0 else "straight",
+                conflict_step=int(pk["k"][g]), side=float(side[g]),
+                occluder_speed_mps=float(tu[tr[g]]), occluder_accel_mps2=float(ta[tr[g]]),
+                pedestrian_speed_mps=float(pk["v"][g]),
+                walk_angle_deg=float(np.rad2deg(pk["beta"][g])),
+                approach_s=float(approach[g]), gait="follow" if follow[g] else "wait",
+                crossing_angle_deg=float(np.rad2deg(abs(_wrap(
+                    o_yaw[q] - ego_states[n_obs - 1, 2])))),
+            )
+            passing.append((oc[g], ped[g], tuple(float(x) for x in sizes[si]),
+                            xcfg.occluder_types[si], prm))
+        if len(passing) >= xcfg.max_checks:
+            break
+    if helpers and passing:
+        # Placements that some helping supporter, in lidar range, sees past the occluder at some
+        # observed frame (every fifth, t = 0 first) go first.
+        js = np.arange(n_obs - 1, -1, -5)
+        h_xy = []
+        for a in helpers:
+            fa, sa = recording.track(a)
+            h_xy.append(sa[np.searchsorted(fa, frames[:n_obs]), :2])
+
+        passing = passing[: 2 * xcfg.max_checks]
+        o = np.stack([pl[0][:n_obs] for pl in passing])
+        p = np.stack([pl[1][:n_obs] for pl in passing])
+        phl = np.array([0.5 * pl[2][0] for pl in passing])
+        phw = np.array([0.5 * pl[2][1] for pl in passing])
+        helped = np.zeros(len(passing), bool)
+        for h in h_xy:
+            for j in js:
+                near = np.linalg.norm(h[j] - p[:, j, :2], axis=1) < range_m
+                helped |= near & ~_hidden([h], o, p, np.array([j]), ped_size, phl, phw)
+        order = np.argsort(~helped, kind="stable")  # helped ones first
+        passing = [passing[i] for i in order]
+    return passing[: xcfg.max_checks], counts
+
+
+def construct_crossing(
+    recording: Recording,
+    roadmap: RoadMap | None,
+    scenario: Scenario,
+    blocks: str = "ego",
+    seed: int = 0,
+    sim_cfg: SimConfig = _SIM,
+    cand_cfg: CandidateConfig = _CAND,
+    wcfg: WindowConfig = _WIN,
+    xcfg: CrossingConfig = _XCFG,
+) -> Augmentation:
+    """The crossing family's occluder + pedestrian (module docstring); ``seed`` orders the
+    placements that pass the geometric tests (the twin's own seed, see :func:`make_twin`).
+
+    Raises:
+        AugmentationError: no placement passes (the message says which test left none).
+    """
+    from cobev.scenarios.lanes import lane_net
+
+    if blocks not in ("ego", "supporter"):
+        raise AugmentationError(f"blocks must be 'ego' or 'supporter', got {blocks!r}")
+    sc = scenario
+    where = f"target {sc.ego_id} at frame0 {sc.frame0} of {recording.scene}/{recording.name}"
+    frames = np.asarray(sc.frames)
+    n_obs = len(sc.obs_frames)
+    fr_t, st_t = recording.track(sc.ego)
+    pos = np.searchsorted(fr_t, frames)
+    if np.any(pos >= len(fr_t)) or not np.array_equal(fr_t[np.minimum(pos, len(fr_t) - 1)], frames):
+        raise AugmentationError(f"no augmentation for {where}: the ego leaves the window",
+                                "ego_leaves")
+    ego_states = st_t[pos]
+    if blocks == "supporter" and len(sc.comm) < 2:
+        raise AugmentationError(
+            f"no augmentation for {where}: the 'supporter' variant needs two supporters (one "
+            f"blocked, one that sees the danger); this window has {len(sc.comm)}",
+            "two_supporters", supporters=len(sc.comm))
+    local = window_recording(recording, int(frames[0]), int(frames[-1]))
+    ego_size = (float(recording.length[sc.ego]), float(recording.width[sc.ego]))
+    ped_size = float(sim_cfg.pedestrian_size_m)
+    net = None
+    if roadmap is not None and len(roadmap.lanelets):
+        try:
+            net = lane_net(roadmap)
+        except ValueError:
+            net = None
+    rng = scenario_rng(seed, sc.key, "crossing")
+    blindable = [None]
+    if blocks == "supporter":
+        rng_s = scenario_rng(seed, sc.key, "blocked-supporter")
+        blindable = [int(a) for a in np.asarray(sc.comm)[rng_s.permutation(len(sc.comm))]]
+    tried: list[dict] = []
+    last_error = None
+    for blocked in blindable:
+        sensors = [ego_states[:n_obs, :2]]
+        if blocked is not None:
+            fs, ss = recording.track(blocked)
+            sensors.append(ss[np.searchsorted(fs, frames[:n_obs]), :2])
+        helpers = [int(a) for a in sc.comm if int(a) != blocked]
+        for straight in (False, True):  # lanes first; straight crossings where none passes
+            passing, counts = _crossing_passes(
+                recording, roadmap, net, local, sc, frames, n_obs, ego_states, ego_size,
+                ped_size, sensors, helpers, xcfg, rng, straight, sim_cfg.lidar.range_m)
+            tried.append(counts)
+            if not passing:
+                continue
+            for _, _, _, _, prm in passing:
+                prm.update(blocks=blocks, blocked_supporter=None if blocked is None
+                           else str(recording.track_ids[blocked]))
+            try:
+                return resimulate_first(recording, roadmap, local, sc, passing, helpers, seed,
+                                        len(passing), xcfg.max_checks, where, sim_cfg, cand_cfg,
+                                        wcfg)
+            except AugmentationError as err:
+                last_error = err
+    if last_error is not None:
+        raise last_error
+    # The test that removed the last placements, over lane and straight tries together.
+    total = {k: sum(c[k] for c in tried) for k in _REASONS}
+    last = next((k for k in _REASONS if total[k] == 0), "clearance")
+    raise AugmentationError(
+        f"no augmentation for {where}: of {total['crossing_path']} crossing occluder poses "
+        f"(lanes, then straight crossings) none keeps {_REASONS[last]}", f"geometry:{last}",
+        placements=total["crossing_path"])
