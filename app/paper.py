@@ -105,6 +105,7 @@ class LiveTable1:
             sources |= {af.source for af in r.forecasts.values()}
             results.append(dataclasses.replace(r, forecasts={}, tables={}))  # keep it small
             rows = aggregate(results, seed=self.settings.seed, horizon=10,
+                             tie_rule=self.settings.tie_rule,
                              grid=self.settings.sim.grid.size)
             self._bump(rows=rows, done=len(results), forecaster="+".join(sorted(sources)))
 

@@ -38,6 +38,20 @@ def test_tables_per_location_and_pooled(serial):
     assert [r.split(",")[0] for r in fig4[1:]] == [*SCENES, "pooled"]
     pooled = fig4[-1].split(",")
     assert int(pooled[1]) == sum(int(r.split(",")[1]) for r in fig4[1:-1])  # windows add up
+    # Table 1 has one row set per kind of scenario; ``all`` holds every scored one.
+    import csv
+    import io
+
+    from cobev.evaluation.table1 import KINDS
+
+    table = list(csv.DictReader(io.StringIO(files["table.csv"].decode())))
+    kinds = {r["kind"] for r in table}
+    assert "all" in kinds and kinds <= set(KINDS)
+    every = {r["method"]: r for r in table if r["kind"] == "all"}
+    assert int(every["ego"]["n_scenarios"]) + int(every["ego"]["n_unavoidable"]) == len(rows)
+    assert every["ego+concern+uncertainty"]["best_control"] in ("ego", "ego+uncertainty",
+                                                                 "ego+caution")
+    assert "## all: " in files["table.md"].decode()
 
 
 @pytest.mark.slow

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from cobev.cli.augment import add_occluder_option
 from cobev.cli.common import Staged, add_data_option, input_paths, open_root, prepare_out_dir
 from cobev.planning import TIE_RULES
 
@@ -34,6 +35,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                    help="eligible non-critical windows per recording (moving ego, at least one "
                         "supporter) given a constructive augmentation (default 60; 0: identified "
                         "scenarios only)")
+    add_occluder_option(p, both=True)
     p.add_argument("--stride-frames", type=int, default=10, help="frames between scenario windows (default 10 = 1 s)")
     p.add_argument("--seed", type=int, default=0,
                    help="seeds scenario sampling, augmentation, random baselines and noise (default 0)")
@@ -43,9 +45,10 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                    help="std of the noise on the broadcast ego position, per axis (OpenCOOD: 0.2)")
     p.add_argument("--pose-noise-deg", type=float, default=None,
                    help="std of the yaw noise (default: equal to --pose-noise-m in degrees, OpenCOOD 0.2)")
-    p.add_argument("--tie-rule", choices=TIE_RULES, default="seeded",
-                   help="order of equal fused scores: seeded (a random permutation per scenario, "
-                        "the neutral default) or brake-first (the slowest candidate first)")
+    p.add_argument("--tie-rule", choices=TIE_RULES, default="expected",
+                   help="order of equal fused scores: expected (the default: top-k is the exact "
+                        "expectation over all orders of tied candidates), seeded (a random "
+                        "permutation per scenario) or brake-first (the slowest candidate first)")
     p.add_argument("--latency-ms", type=float, default=0.0, metavar="T", help="age of supporters' data (OpenCOOD: 100)")
     p.add_argument("--forecaster", choices=("cnn", "cv", "truth"), default="cnn",
                    help="cnn: the model (--weights); cv: constant-velocity extrapolation of each "
@@ -106,7 +109,7 @@ def run(args) -> int:
     )
     ccfg = CollectConfig(stride_frames=args.stride_frames, max_per_recording=args.max_per_recording,
                          augment_per_recording=args.augment_per_recording,
-                         max_scenarios=None, seed=args.seed)
+                         max_scenarios=None, seed=args.seed, occluder=args.occluder)
     # Written into a staging folder and moved into place together (cobev.cli.common.Staged):
     # a failure or Ctrl-C leaves --out as it was; --force replaces what evaluate wrote there.
     try:

@@ -1,8 +1,9 @@
 """Several ``cobev evaluate`` runs side by side, beside the paper's Table 1 (Markdown).
 
-Usage: ``python -m cobev.evaluation.compare NAME=DIR [NAME=DIR ...] [--extra METHOD:N ...]``,
-each DIR an ``evaluate --out`` folder holding ``table.csv``. Prints one row per method with, for
-each run, top-1 (95% CI) / top-10 / links.
+Usage: ``python -m cobev.evaluation.compare NAME=DIR [NAME=DIR ...] [--kind KIND]``, each DIR
+an ``evaluate --out`` folder holding ``table.csv``. Prints one row per method with, for each run,
+top-1 (95% CI) / top-10 / links of one kind of scenario (``table.csv``'s ``kind`` column,
+default ``all``; a table written before kinds existed has only ``all`` rows).
 """
 
 from __future__ import annotations
@@ -18,13 +19,17 @@ from cobev.evaluation.table1 import PAPER
 EXTRA_ROWS = (("oracle", 0), ("ego+concern+uncertainty-norm", 3), ("ego+all+uncertainty", 3))
 
 
-def read_table(path: Path) -> dict[tuple[str, int], dict]:
-    """``table.csv`` of one run: (method, n_com) -> row (strings)."""
+def read_table(path: Path, kind: str = "all") -> dict[tuple[str, int], dict]:
+    """``table.csv`` of one run, the rows of one ``kind``: (method, n_com) -> row (strings).
+
+    Rows without a ``kind`` (tables written before kinds existed) are ``all`` rows.
+    """
     csv_path = Path(path) / "table.csv" if Path(path).is_dir() else Path(path)
     if not csv_path.is_file():
         raise FileNotFoundError(f"{csv_path}: no table.csv (run cobev evaluate --out first)")
     with open(csv_path, newline="") as f:
-        return {(r["method"], int(r["n_com"])): r for r in csv.DictReader(f)}
+        return {(r["method"], int(r["n_com"])): r for r in csv.DictReader(f)
+                if (r.get("kind") or "all") == kind}
 
 
 def compare_markdown(runs: list[tuple[str, dict]], rows=None) -> str:
@@ -43,12 +48,15 @@ def compare_markdown(runs: list[tuple[str, dict]], rows=None) -> str:
                 f" / {float(r['top10']):.1f} / {float(r['links']):.2f}"))
         lines.append(f"| {key[0]} | {key[1]} | " + " | ".join(cells) + " |")
     counts = ", ".join(f"{name}: {next(iter(t.values()))['n_scenarios']}" for name, t in runs if t)
-    return "\n".join(lines) + f"\n\nScenarios per run: {counts}.\n"
+    return "\n".join(lines) + f"\n\nScenarios per run: {counts or 'none'}.\n"
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("runs", nargs="+", metavar="NAME=DIR", help="a run's label and its evaluate --out folder")
+    parser.add_argument("--kind", default="all",
+                        help="kind of scenario: natural, natural-resolvable, twin-crossing, "
+                             "twin-parallel or all (default)")
     args = parser.parse_args(argv)
     runs = []
     for spec in args.runs:
@@ -56,7 +64,7 @@ def main(argv: list[str] | None = None) -> int:
         if not sep:
             parser.error(f"{spec!r}: want NAME=DIR")
         try:
-            runs.append((name, read_table(Path(path))))
+            runs.append((name, read_table(Path(path), args.kind)))
         except FileNotFoundError as exc:
             parser.error(str(exc))
     sys.stdout.write(compare_markdown(runs))

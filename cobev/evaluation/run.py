@@ -4,9 +4,12 @@ One job per recording (collect its critical scenarios, identified and augmented 
 every registered method on each through ``cobev.pipeline``); jobs run in this process, on a
 process pool (``workers > 1``) or on Ray (``engine="ray"``). Every job is a pure function of
 (root, scene, recording, configs), so the outputs are identical across engines and worker
-counts; results are gathered in (scene, recording) order. Table 1 is written pooled and per
-location (scene), and Figure 4's headline per location: the share of windows with a candidate
-hitting an agent the ego never saw, original and after augmentation.
+counts; results are gathered in (scene, recording) order. Each scenario's decisions become a
+compact record in the job (``cobev.evaluation.metrics.ScenarioRecord``: top-k, progress, hard
+braking, what the chosen plan hits, its kind); only records cross the process pool or Ray.
+Table 1 is written pooled and per location (scene), one row set per kind of scenario
+(``cobev.evaluation.table1``), and Figure 4's headline per location: the share of windows with
+a candidate hitting an agent the ego never saw, original and after augmentation.
 """
 
 from __future__ import annotations
@@ -14,13 +17,15 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import re
 import time
 from dataclasses import asdict
 from pathlib import Path
 
 from cobev.evaluation.collect import CollectConfig, WindowCounts, critical_in_recording
+from cobev.evaluation.metrics import record_of
 from cobev.evaluation.scenario import evaluate_scenario
-from cobev.evaluation.table1 import aggregate, markdown, plot, write_csv
+from cobev.evaluation.table1 import aggregate, kind_counts, markdown, plot, write_csv
 from cobev.pipeline import PipelineSettings, StageCache
 
 
@@ -41,7 +46,7 @@ class Job:
 
 
 def run_job(job: Job, settings: PipelineSettings, ccfg: CollectConfig):
-    """(kinds, compact ScenarioResults, WindowCounts) of one recording."""
+    """(ScenarioRecords, WindowCounts) of one recording (``cobev.evaluation.metrics``)."""
     import torch
 
     from cobev.data.root import DataRoot
@@ -57,13 +62,12 @@ def run_job(job: Job, settings: PipelineSettings, ccfg: CollectConfig):
     crit = list(critical_in_recording(rec, roadmap, ccfg, settings.sim, counts))
     if job.cap is not None:
         crit = crit[: job.cap]
-    out, kinds = [], []
+    out = []
     for cs in crit:
         cache = StageCache()
         r = evaluate_scenario(cs.recording, cs.scenario, settings, cache=cache)
-        out.append(dataclasses.replace(r, forecasts={}, tables={}))
-        kinds.append((cs.kind, cs.n_collide_unseen))
-    return kinds, out, counts
+        out.append(record_of(cs, r, settings, cache))
+    return out, counts
 
 
 def _run_all(jobs, settings: list, ccfg, workers: int, engine: str, progress: bool):
@@ -113,18 +117,24 @@ def _stop_pool(pool) -> None:
         p.join(timeout=5)
 
 
-def _write_table(results, kinds, out: Path, title: str, settings: PipelineSettings, ccfg) -> list:
+def _write_table(records, out: Path, title: str, settings: PipelineSettings, ccfg) -> list:
     out.mkdir(parents=True, exist_ok=True)
-    rows = aggregate(results, seed=settings.seed, horizon=10, grid=settings.sim.grid.size)
+    rows = aggregate(records, seed=settings.seed, horizon=10, grid=settings.sim.grid.size,
+                     tie_rule=settings.tie_rule)
     write_csv(rows, out / "table.csv")
-    n_aug = sum(k == "augmented" for k, _ in kinds)
+    n_aug = sum(r.twin for r in records)
+    counts = kind_counts(records)
     desc = (f"forecaster {settings.forecaster}, strategy {settings.extraction}, rule "
             f"{settings.selection}, pose noise {settings.pose_noise_m} m / "
             f"{settings.pose_noise_deg} deg, latency {settings.latency_ms} ms, seed {settings.seed}, "
             f"ties {settings.tie_rule}")
-    head = (f"# Table 1{': ' + title if title else ''}\n\n{len(results)} communication-critical "
-            f"scenarios ({len(results) - n_aug} identified, {n_aug} augmented); {desc}.")
-    (out / "table.md").write_text(markdown(rows, head) if rows else head + "\n\nNo scenarios.\n")
+    per_kind = ", ".join(f"{k} {n} (+{u} unavoidable)" for k, (n, u) in counts.items() if n or u)
+    head = (f"# Table 1{': ' + title if title else ''}\n\n{len(records)} communication-critical "
+            f"scenarios ({len(records) - n_aug} identified, {n_aug} augmented); scored per kind: "
+            f"{per_kind or 'none'}; {desc}.")
+    unscored = {k: u for k, (n, u) in counts.items() if not n}
+    (out / "table.md").write_text(markdown(rows, head, unscored) if rows
+                                  else head + "\n\nNo scenarios scored.\n")
     if rows:
         plot(rows, out / "table.png", title or "Table 1")
     return rows
@@ -171,26 +181,23 @@ def run_evaluation(root, scenes, settings: PipelineSettings, ccfg: CollectConfig
     got = _run_all(jobs, job_settings, ccfg, workers, engine, progress)
     per_scene: dict[str, list] = {}
     counts: dict[str, WindowCounts] = {}
-    for job, (kinds, res, cnt) in zip(jobs, got, strict=True):
-        bucket = per_scene.setdefault(job.scene, [[], []])
-        bucket[0] += kinds
-        bucket[1] += res
+    for job, (res, cnt) in zip(jobs, got, strict=True):
+        per_scene.setdefault(job.scene, []).extend(res)
         c = counts.setdefault(job.scene, WindowCounts())
         for f in ("windows", "critical", "eligible", "augmented", "twins_critical"):
             setattr(c, f, getattr(c, f) + getattr(cnt, f))
         for k, v in cnt.failures.items():
             c.failures[k] = c.failures.get(k, 0) + v
     if max_per_location is not None:
-        for scene, (kinds, res) in per_scene.items():
-            per_scene[scene] = [kinds[:max_per_location], res[:max_per_location]]
-    kinds = [k for s in scenes for k in per_scene.get(s, [[], []])[0]]
-    results = [r for s in scenes for r in per_scene.get(s, [[], []])[1]]
+        for scene, res in per_scene.items():
+            per_scene[scene] = res[:max_per_location]
+    records = [r for s in scenes for r in per_scene.get(s, [])]
     out.mkdir(parents=True, exist_ok=True)
-    rows = _write_table(results, kinds, out, title, settings, ccfg)
+    rows = _write_table(records, out, title, settings, ccfg)
     if len(scenes) > 1:
         for scene in scenes:
-            k, r = per_scene.get(scene, [[], []])
-            _write_table(r, k, out / _safe(scene), f"{title} {scene}".strip(), settings, ccfg)
+            _write_table(per_scene.get(scene, []), out / _safe(scene), f"{title} {scene}".strip(),
+                         settings, ccfg)
     if len(counts) > 1:
         pooled = WindowCounts()
         for c in counts.values():
@@ -203,9 +210,11 @@ def run_evaluation(root, scenes, settings: PipelineSettings, ccfg: CollectConfig
     _write_figure4(fig4, out)
     meta = {
         "scenarios": [
-            {"key": list(map(str, r.key)), "kind": k, "n_collide_unseen": n,
-             "num_supporters": len(r.scenario.comm), "n_colliding_candidates": int(r.colliding.sum())}
-            for (k, n), r in zip(kinds, results, strict=True)
+            {"key": list(map(str, r.key)), "kind": "augmented" if r.twin else "identified",
+             "table_kind": r.kind, "unavoidable": r.unavoidable,
+             "n_collide_unseen": r.n_collide_unseen, "num_supporters": len(r.comm_ids),
+             "n_colliding_candidates": r.n_colliding}
+            for r in records
         ],
         "settings": {k: v for k, v in asdict(settings).items() if k not in ("sim", "candidates")},
         "weights_by_scene": dict(by_scene),
@@ -215,11 +224,11 @@ def run_evaluation(root, scenes, settings: PipelineSettings, ccfg: CollectConfig
         "seconds_total": time.perf_counter() - t0,
     }
     (out / "scenarios.json").write_text(json.dumps(meta, indent=2, default=str))
-    _write_index(kinds, results, out)
+    _write_index(records, out)
     return rows
 
 
-def _write_index(kinds, results, out: Path) -> None:
+def _write_index(records, out: Path) -> None:
     """``criticality.csv`` of exactly the scored scenarios, in the columns of ``cobev identify``:
     ``cobev serve --results DIR`` then lists these scenarios and regenerates the same twins."""
     import csv
@@ -229,14 +238,12 @@ def _write_index(kinds, results, out: Path) -> None:
     with open(out / "criticality.csv", "w", newline="") as fh:
         w = csv.writer(fh)
         w.writerow(cols)
-        for (kind, n_unseen), r in zip(kinds, results, strict=True):
-            sc = r.scenario
-            aug = kind == "augmented"
-            rec_name = sc.recording[: -len("+aug")] if aug and sc.recording.endswith("+aug") \
-                else sc.recording
-            w.writerow([sc.scene, rec_name, int(sc.frame0), sc.ego_id, int(aug),
-                        ";".join(sc.comm_ids), len(r.colliding), int(r.colliding.sum()),
-                        int(n_unseen), 1])
+        for r in records:
+            scene, recording, frame0, ego_id = r.key
+            aug = r.twin
+            rec_name = re.sub(r"\+aug(-[a-z]+)?$", "", recording) if aug else recording
+            w.writerow([scene, rec_name, int(frame0), ego_id, int(aug), ";".join(r.comm_ids),
+                        r.n_candidates, r.n_colliding, int(r.n_collide_unseen), 1])
 
 
 def _safe(name: str) -> str:

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from cobev.planning import FUSION_MODES, ScoreTable, channel_bytes, plan
+from cobev.planning import FUSION_MODES, ScoreTable, channel_bytes, plan, prioritize
 from cobev.planning.registry import Registry
 
 
@@ -27,6 +27,8 @@ class PlanInputs:
         supporters: the available supporters' ScoreTables, in the scenario's order.
         gt_vision: the ego's table from ground-truth vision (ego*), or None if not computed.
         oracle: the table from the true future without occlusion, or None.
+        caution: the ego's candidates on its own forecast with SHADOW grown by a pedestrian's
+            reach counted as OCCUPIED (``planning.reach_table``), or None if not computed.
         rule: the selection rule of the ``ego+concern`` rows.
         tie_order: (N,) permutation breaking equal fused scores (``planning.prioritize``).
         rng: the scenario's generator for the random baselines (drawn in METHODS order).
@@ -39,6 +41,7 @@ class PlanInputs:
     rule: str
     tie_order: np.ndarray
     rng: np.random.Generator
+    caution: ScoreTable | None = None
 
 
 @dataclass(frozen=True)
@@ -66,7 +69,8 @@ class Method:
         name: the row's method name (the paper's where it has the row).
         n_com: available communicators the row assumes (the first ``n_com`` supporters).
         decide: PlanInputs -> Decision.
-        needs: which extra tables it reads: ``"gt_vision"``, ``"oracle"`` or ``""``.
+        needs: which extra tables it reads: ``"gt_vision"``, ``"oracle"``, ``"caution"`` or
+            ``""``.
     """
 
     name: str
@@ -116,6 +120,24 @@ def _alone(table_of: Callable[[PlanInputs], ScoreTable]):
 register("ego", 0)(_alone(lambda x: x.ego))
 
 
+@register("ego+uncertainty", 0)
+def _ego_uncertainty(x: PlanInputs) -> Decision:
+    """Control: the ego alone with its own uncertainty weights, Eq. (15) with no supporter,
+    F_i = u_{e,i} min_t C^t_{e,i}, u of Eq. (16) from the ego's own f_o, p_o, f_s, p_s (the
+    paper's uncertainty-aware fusion when no link is selected). Zero links, zero bytes."""
+    return _from_plan(plan(x.ego, [], "uncertainty", selected=(), tie_order=x.tie_order))
+
+
+@register("ego+caution", 0, needs="caution")
+def _ego_caution(x: PlanInputs) -> Decision:
+    """Control: the cautious ego; a pedestrian may emerge from any SHADOW cell within its reach
+    in the 1 s horizon: F_i = min_t C'^t_i, C' the ego's costmap values (Eq. 4-6) on
+    OCCUPIED U {cells within 1.5 m of SHADOW} (``cobev.planning.caution.reach_obstacles``,
+    ``PEDESTRIAN_REACH_M``). Zero links, zero bytes."""
+    scores = x.caution.min_score().astype(np.float64)
+    return Decision(prioritize(scores, x.tie_order), (), 0, scores)
+
+
 @register("randTraj", 0)
 def _rand_traj(x: PlanInputs) -> Decision:
     """A uniformly random ranking of the candidates."""
@@ -151,7 +173,7 @@ for _n in (1, 2, 3):  # our normalised reading of Eq. (15), beside the paper's
 
 #: The single-agent controls (no communication): every collaborative gain is measured against
 #: the best of them (DESIGN section 4, "Controls and costs").
-CONTROLS: tuple[tuple[str, int], ...] = (("ego", 0),)
+CONTROLS: tuple[tuple[str, int], ...] = (("ego", 0), ("ego+uncertainty", 0), ("ego+caution", 0))
 
 #: The dashboard's modes (``cobev.pipeline.MODES``) as methods over every available supporter.
 MODE_METHODS = {

@@ -22,7 +22,7 @@ from cobev.pipeline.forecasts import ForecastRequest, agent_forecasts, resolve_f
 from cobev.pipeline.methods import METHODS, MODE_METHODS, PlanInputs, decide_all
 from cobev.pipeline.scoring import candidates_ego, footprint_plan, footprint_scores, topk_collision
 from cobev.pipeline.types import MODES, AgentForecast, ModeOutcome, PipelineSettings, ScenarioResult
-from cobev.planning import ScoreTable, brake_first_tie_order, seeded_tie_order
+from cobev.planning import ScoreTable, brake_first_tie_order, reach_table, seeded_tie_order
 from cobev.planning import concern as concern_of
 from cobev.scenarios.identify import scenario_collisions
 from cobev.scenarios.windows import Scenario
@@ -85,6 +85,7 @@ def run_scenario(
     oracle_req = ForecastRequest(ego, True, "truth", 0)
     need_gt = cfg.all_modes or cfg.mode == "ego*" or any(m.needs == "gt_vision" for m in wanted)
     need_oracle = any(m.needs == "oracle" for m in wanted)
+    need_caution = any(m.needs == "caution" for m in wanted)
     requests = [*own.values()] + [gt_req] * need_gt + [oracle_req] * need_oracle
     afs = agent_forecasts(recording, sc, list(dict.fromkeys(requests)), cfg, cache)
     ego_pose = afs[own[ego]].pose
@@ -113,14 +114,26 @@ def run_scenario(
         return hit[1]
 
     tables = {a: table_of(r) for a, r in own.items()}
+
+    def caution_table() -> ScoreTable:
+        # The ego's candidates on its own forecast with SHADOW grown by a pedestrian's reach
+        # counted as OCCUPIED (planning.caution.reach_table): one extra SDF, no forecast.
+        af = afs[own[ego]]
+        fkey = ("footprint", ego_pose.tobytes(), af.pose.tobytes(), ckey, size, cfg.sim)
+        fp = cache.get(fkey, lambda: footprint_plan(cands, ego_pose, af.pose, cfg.sim, *size))
+        return reach_table(af.forecast, fp, cfg.sim.grid.resolution_m, cfg.extraction, cfg.d_max_m)
+
     inputs = PlanInputs(
         ego=tables[ego],
         supporters=tuple(tables[a] for a in sc.comm),
         gt_vision=table_of(gt_req) if need_gt else None,
         oracle=table_of(oracle_req) if need_oracle else None,
+        caution=caution_table() if need_caution else None,
         rule=cfg.selection,
         # One tie order per scenario, shared by every method (fusion.prioritize).
-        tie_order=(seeded_tie_order(key, len(cands), cfg.seed) if cfg.tie_rule == "seeded"
+        # "expected" ranks by the seeded order too (its metric takes the expectation over ties).
+        tie_order=(seeded_tie_order(key, len(cands), cfg.seed)
+                   if cfg.tie_rule in ("seeded", "expected")
                    else brake_first_tie_order(cfg.candidates.accelerations())),
         rng=scenario_rng(cfg.seed, key, "methods"),
     )

@@ -60,8 +60,11 @@ class PipelineSettings:
         seed: seeds the neutral tie order, the random baselines and the pose noise (per
             scenario, order independent).
         tie_rule: how equal fused scores are ordered (``cobev.planning.TIE_RULES``):
-            ``"seeded"``, a random permutation per scenario (the neutral default), or
-            ``"brake-first"``, the slowest candidate first (``brake_first_tie_order``).
+            ``"expected"`` (the default): rankings use the neutral seeded order (the dashboard
+            keeps a concrete ranking) and Table 1's top-k is the exact expectation over all
+            orders of tied candidates (``cobev.evaluation.metrics``); ``"seeded"``, a random
+            permutation per scenario, scored as it falls; or ``"brake-first"``, the slowest
+            candidate first (``brake_first_tie_order``).
     """
 
     sim: SimConfig = SimConfig()
@@ -77,7 +80,7 @@ class PipelineSettings:
     pose_noise_deg: float = 0.0
     latency_ms: float = 0.0
     seed: int = 0
-    tie_rule: str = "seeded"
+    tie_rule: str = "expected"
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:

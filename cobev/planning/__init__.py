@@ -3,6 +3,13 @@
 See README.md.
 """
 
+from cobev.planning.caution import (
+    CAUTION_LAMBDA_M,
+    PEDESTRIAN_REACH_M,
+    caution_scores,
+    reach_obstacles,
+    reach_table,
+)
 from cobev.planning.costmap import D_MAX_M, sdf
 from cobev.planning.extract import (
     CONTACT_MARGIN_M,
@@ -37,6 +44,7 @@ from cobev.planning.fusion import (
 )
 
 __all__ = [
+    "CAUTION_LAMBDA_M", "PEDESTRIAN_REACH_M", "caution_scores", "reach_obstacles", "reach_table",
     "CONTACT_MARGIN_M", "D_MAX_M", "EXTRACTION_STRATEGIES", "FootprintPlan", "FootprintValues",
     "footprint_scores", "plan_footprint", "FUSION_MODES", "SELECTION_RULES", "TIE_RULES", "ChannelConfig",
     "FusionMode", "Plan", "ScoreTable", "brake_first_tie_order", "candidates_in_agent_frame", "channel_bytes", "concern",

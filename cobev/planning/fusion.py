@@ -130,8 +130,12 @@ def brake_first_tie_order(accelerations: np.ndarray) -> np.ndarray:
     return np.lexsort((acc[:, 1], np.abs(acc[:, 1]), acc[:, 0]))
 
 
-#: Tie rules of ``PipelineSettings.tie_rule``.
-TIE_RULES = ("seeded", "brake-first")
+#: Tie rules of ``PipelineSettings.tie_rule``. ``"expected"`` (the default) ranks like
+#: ``"seeded"`` (the dashboard and every ranking keep the neutral seeded order) but Table 1's
+#: top-k is the exact expectation over all orders of tied candidates
+#: (``cobev.evaluation.metrics.topk_weights``); ``"seeded"`` and ``"brake-first"`` score the
+#: ranking as it is.
+TIE_RULES = ("seeded", "brake-first", "expected")
 
 
 @dataclass(frozen=True)
