@@ -30,7 +30,7 @@ from cobev.data.names import id_problem, shown_id
 from cobev.scenarios import Augmentation, AugmentationError
 from cobev.scenarios.augment import apply_augmentation
 from cobev.scenarios.identify import identify
-from cobev.scenarios.twins import make_twin
+from cobev.scenarios.twins import FAMILIES, make_twin
 from cobev.scenarios.windows import WindowConfig, make_scenario, make_scenarios
 from cobev_app import index as idx
 from cobev_app import reopen
@@ -40,6 +40,11 @@ log = logging.getLogger("cobev.app")
 
 #: Rows of an index still being built after which the dashboard picks its opening scenario.
 FIRST_BATCH = 24
+#: The twin family of the dashboard's quick index: ``parallel``, not the project's default
+#: ``crossing``. Measured (docs/results.md): beside a crossing occluder the blind ego brakes
+#: for the vehicle crossing ahead in 90-98% of twins and hits the hidden pedestrian in 1.5-6%,
+#: so those twins seldom show what the dashboard is for; beside a parallel truck in 39-51%.
+QUICK_OCCLUDER = "parallel"
 
 
 @dataclass(frozen=True)
@@ -58,6 +63,8 @@ class ScenarioEntry:
             ``aug_ok`` = 1; False for a root that already holds its augmentation).
         origin: where the row came from (``".../criticality.csv, line 7"``; "" for a row
             mined here), for the notice when it turns out not to open.
+        family: a twin row's occluder family (``occluder`` column: ``crossing``,
+            ``parallel``); "" when the index does not say (the catalog's ``occluder`` then).
     """
 
     source: int
@@ -72,6 +79,7 @@ class ScenarioEntry:
     n_resolvable: int = 0
     twin: bool = False
     origin: str = field(default="", compare=False)
+    family: str = ""
 
     @property
     def label(self) -> str:
@@ -117,6 +125,8 @@ class Catalog:
         quick_windows: windows per recording of a quick index.
         first_batch: rows after which the index is usable while it is still being built
             (:attr:`first_batch_ready`: the opening scenario is chosen from them, once).
+        occluder: the twin family of a quick index, and of twin rows whose index does not
+            name theirs (:data:`QUICK_OCCLUDER`).
     """
 
     def __init__(
@@ -127,6 +137,7 @@ class Catalog:
         results=(),
         quick_windows: int = idx.QUICK_WINDOWS,
         first_batch: int = FIRST_BATCH,
+        occluder: str = QUICK_OCCLUDER,
     ) -> None:
         self.sources = [DataRoot(s) if isinstance(s, (str, Path)) else s for s in sources]
         if not self.sources:
@@ -135,6 +146,9 @@ class Catalog:
         self.results = [Path(r) for r in results]
         self.seed = seed
         self.quick_windows = quick_windows
+        if occluder not in FAMILIES:
+            raise ValueError(f"occluder must be one of {', '.join(FAMILIES)}, got {occluder!r}")
+        self.occluder = occluder
         self.first_batch = max(1, int(first_batch))
         self._lock = threading.RLock()
         self._build_lock = threading.Lock()
@@ -216,7 +230,7 @@ class Catalog:
                     sc = make_scenario(rec, entry.frame0, rec.index_of(entry.ego_id),
                                        self.window, self.seed)
                     aug = make_twin(rec, self.map(entry.source, entry.scene), sc,
-                                    getattr(self, "occluder", "crossing"), self.seed,
+                                    entry.family or self.occluder, self.seed,
                                     wcfg=self.window)
                 except (AugmentationError, ValueError) as exc:
                     log.warning("twin of %s did not regenerate: %s", entry.label, exc)
@@ -450,7 +464,7 @@ class Catalog:
         """Read the cached quick index of a data root, or mine it (streaming: rows are published
         as each window is mined) and cache it once it is complete (written atomically, so an
         interrupted build leaves no index that a later start would trust)."""
-        cfg = idx.quick_config(self.window, self.seed, self.quick_windows)
+        cfg = idx.quick_config(self.window, self.seed, self.quick_windows, self.occluder)
         out = idx.quick_index_dir(src.path, cfg)
         scenes = set(src.scenes())
         if (out / "criticality.csv").is_file():
@@ -549,7 +563,16 @@ def _row_entry(
         _count(row, "n_resolvable", path, line, 0),
         twin=aug_row and ok and not augmented,
         origin=f"{path}, line {line}" if path is not None else "",
+        family=_family(row, path, line) if aug_row else "",
     )
+
+
+def _family(row: dict, path, line) -> str:
+    value = str(row.get("occluder") or "").strip()
+    if value and value not in FAMILIES:
+        raise DataError(f"{shown_id(value)} is not an occluder family ({', '.join(FAMILIES)})",
+                        path, line, "occluder")
+    return value
 
 
 def _entries(

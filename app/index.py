@@ -46,8 +46,11 @@ def cache_base() -> Path:
     return Path(base) if base else Path.home() / ".cache" / "cobev"
 
 
-def quick_config(window: WindowConfig, seed: int, max_windows: int = QUICK_WINDOWS) -> MiningConfig:
-    return MiningConfig(window=window, seed=seed, augment=True, max_windows=max_windows, chunk=1)
+def quick_config(window: WindowConfig, seed: int, max_windows: int = QUICK_WINDOWS,
+                 occluder: str = "parallel") -> MiningConfig:
+    """The mining config of a quick index (twins of family ``occluder``: the catalog's)."""
+    return MiningConfig(window=window, seed=seed, augment=True, max_windows=max_windows, chunk=1,
+                        occluder=occluder)
 
 
 def quick_index_dir(root_path: str | Path, cfg: MiningConfig) -> Path:
@@ -64,7 +67,7 @@ def quick_index_dir(root_path: str | Path, cfg: MiningConfig) -> Path:
         data = {"unlistable": str(exc)}
     # The required augmentation checks are in the key: changing them changes which twins exist.
     tag = (f"{_VERSION}|{code_version()}|{root}|{cfg.max_windows}|{cfg.seed}|{cfg.window}|"
-           f"{cfg.candidates}|{','.join(REQUIRED_CHECKS)}|{json.dumps(data, sort_keys=True)}")
+           f"{cfg.candidates}|{cfg.occluder}|{','.join(REQUIRED_CHECKS)}|{json.dumps(data, sort_keys=True)}")
     digest = hashlib.sha1(tag.encode()).hexdigest()[:12]
     out = cache_base() / "dashboard-index" / f"{file_name(root.name)}-{digest}"
     _discard_if_changed(out)
@@ -194,7 +197,7 @@ def save_rows(rows: list[dict], out_dir: Path) -> Path | None:
 def skipped_recordings(root_path: str | Path, catalog) -> list[tuple[str, str]]:
     """(recording, reason) of every recording the root's quick index skipped (also when the
     index came from the cache)."""
-    cfg = quick_config(catalog.window, catalog.seed, catalog.quick_windows)
+    cfg = quick_config(catalog.window, catalog.seed, catalog.quick_windows, catalog.occluder)
     out_dir = quick_index_dir(root_path, cfg)
     found = list(_SKIPPED.get(out_dir, []))
     try:

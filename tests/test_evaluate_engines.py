@@ -76,7 +76,7 @@ def test_the_dashboard_lists_exactly_the_scored_scenarios_with_the_same_twins(se
     out, files = serial
     scored = []
     for line in files["criticality.csv"].decode().splitlines()[1:]:
-        scene, rec, f0, ego, aug, _, _, _, n_unseen, _ = line.split(",")
+        scene, rec, f0, ego, aug, _, _, _, n_unseen, _, _ = line.split(",")
         scored.append((scene, rec, int(f0), ego, aug == "1", int(n_unseen)))
     cat = Catalog([default_data_root()], results=[out])
     listed = [(e.scene, e.recording, e.frame0, e.ego_id, e.augmented, e.n_collide_unseen)

@@ -36,7 +36,7 @@ def _road_row() -> dict:
 
 def write_index(path: Path, rows: list[dict]) -> None:
     with open(path, "w", newline="") as fh:
-        w = csv.DictWriter(fh, fieldnames=list(rows[0]))
+        w = csv.DictWriter(fh, fieldnames=list(dict.fromkeys(k for r in rows for k in r)))
         w.writeheader()
         w.writerows(rows)
 
@@ -55,6 +55,7 @@ def test_bad_index_rows_are_skipped_and_named_and_the_page_opens(tmp_path):
         {**good, "ego_id": "<b>x</b>"},  # line 5
         {**good, "recording": "999"},  # line 6
         {**good, "n_collide": "-1"},  # line 7
+        {**good, "augmented": 1, "occluder": "evil"},  # line 8
     ]
     res = tmp_path / "results"
     res.mkdir()
@@ -72,7 +73,8 @@ def test_bad_index_rows_are_skipped_and_named_and_the_page_opens(tmp_path):
         for line, column, what in ((3, "frame0", "'abc' is not a whole number"),
                                    (5, "ego_id", "characters other than"),
                                    (6, "recording", "'999' is not in scene"),
-                                   (7, "n_collide", "-1 is outside")):
+                                   (7, "n_collide", "-1 is outside"),
+                                   (8, "occluder", "'evil' is not an occluder family")):
             body = bodies[f"Skipped index row criticality.csv, line {line}"]
             assert body.startswith(f"{where}, line {line}, column '{column}': "), body
             assert what in body, body
@@ -201,3 +203,19 @@ def test_a_bad_scenario_file_is_refused_at_start_up(tmp_path, name, change, patt
         check_roots([root])
     assert str(exc.value).startswith(f"{path}, column "), str(exc.value)
     assert re.search(pattern, str(exc.value)), str(exc.value)
+
+
+def test_a_twin_row_names_its_family_and_the_catalog_regenerates_that_one():
+    """``cobev evaluate --occluder both`` writes twins of both families into one index: each
+    row's ``occluder`` column says which, and the dashboard regenerates that family."""
+    from cobev_app.catalog import _row_entry
+
+    row = {"scene": "S", "recording": "000", "frame0": "40", "ego_id": "1", "comm_ids": "2;3",
+           "n_collide_unseen": "5", "augmented": "1", "aug_ok": "1"}
+    assert _row_entry({**row, "occluder": "crossing"}, 0, False).family == "crossing"
+    assert _row_entry({**row, "occluder": "parallel"}, 0, False).family == "parallel"
+    assert _row_entry(row, 0, False).family == ""  # an older index: the catalog's family
+    assert _row_entry({**row, "augmented": "0", "occluder": "crossing"}, 0, False).family == ""
+    assert Catalog(road_catalog().sources).occluder == "parallel"
+    with pytest.raises(ValueError, match="occluder must be one of"):
+        Catalog(road_catalog().sources, occluder="diagonal")

@@ -164,7 +164,7 @@ def test_mining_evaluate_and_the_dashboard_build_the_same_twin(make_recording, m
     assert found[0].table_kind == "twin-crossing"
     scored = found[0].recording
     # the dashboard's twin row of that window.
-    cat = Catalog([InMemorySource({"ROAD": (road, {"000": rec})})])
+    cat = Catalog([InMemorySource({"ROAD": (road, {"000": rec})})], occluder="crossing")
     shown = cat.twin(ScenarioEntry(0, "ROAD", "000", 40, "7", ("20", "21"), 1, 1, twin=True))
     assert shown is not None
     for tid, state in ((mined.occluder_id, mined.occluder_state),

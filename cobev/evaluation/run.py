@@ -234,7 +234,7 @@ def _write_index(records, out: Path) -> None:
     import csv
 
     cols = ["scene", "recording", "frame0", "ego_id", "augmented", "comm_ids", "n_candidates",
-            "n_collide", "n_collide_unseen", "aug_ok"]
+            "n_collide", "n_collide_unseen", "aug_ok", "occluder"]
     with open(out / "criticality.csv", "w", newline="") as fh:
         w = csv.writer(fh)
         w.writerow(cols)
@@ -243,7 +243,8 @@ def _write_index(records, out: Path) -> None:
             aug = r.twin
             rec_name = re.sub(r"\+aug(-[a-z]+)?$", "", recording) if aug else recording
             w.writerow([scene, rec_name, int(frame0), ego_id, int(aug), ";".join(r.comm_ids),
-                        r.n_candidates, r.n_colliding, int(r.n_collide_unseen), 1])
+                        r.n_candidates, r.n_colliding, int(r.n_collide_unseen), 1,
+                        r.kind.removeprefix("twin-") if aug else ""])
 
 
 def _safe(name: str) -> str:

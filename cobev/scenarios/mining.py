@@ -48,7 +48,7 @@ from cobev.scenarios.windows import (
 COLUMNS = (
     "scene", "recording", "frame0", "ego_id", "augmented", "comm_ids", "n_candidates",
     "n_collide", "n_collide_unseen", "unseen_collider_ids", "collider_ids", "resolvable_by",
-    "n_resolvable", "aug_ok", "aug_attempts", "aug_error",
+    "n_resolvable", "aug_ok", "aug_attempts", "aug_error", "occluder",
 )
 
 
@@ -142,7 +142,8 @@ def window_rows(recording, roadmap, scene: str, rec_name: str, items, cfg: Minin
         ego = recording.index_of(ego_id)
         sc = make_scenario(recording, frame0, ego, cfg.window, cfg.seed)
         crit = identify(recording, sc, cfg.sim, cfg.candidates)
-        base = {**crit.to_row(), "aug_ok": "", "aug_attempts": "", "aug_error": ""}
+        base = {**crit.to_row(), "aug_ok": "", "aug_attempts": "", "aug_error": "",
+                "occluder": ""}
         if need_orig:
             rows.append({**base, "augmented": 0})
         if need_aug:
@@ -151,12 +152,12 @@ def window_rows(recording, roadmap, scene: str, rec_name: str, items, cfg: Minin
                                 cand=cfg.candidates, wcfg=cfg.window)
             except AugmentationError as err:
                 msg = str(err).split(": ", 1)[-1]
-                rows.append({**base, "augmented": 1, "aug_ok": 0,
+                rows.append({**base, "augmented": 1, "aug_ok": 0, "occluder": cfg.occluder,
                              "aug_attempts": int(err.numbers.get("tried", 0)), "aug_error": msg})
                 continue
             twin = identify(apply_augmentation(recording, aug), sc, cfg.sim, cfg.candidates)
             rows.append({**twin.to_row(), "augmented": 1, "aug_ok": 1,
-                         "aug_attempts": aug.attempts, "aug_error": ""})
+                         "aug_attempts": aug.attempts, "aug_error": "", "occluder": cfg.occluder})
     return rows
 
 
