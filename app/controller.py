@@ -294,12 +294,24 @@ class ClientApp(SceneView, LinkMixin):
             return False
         self.redraw("result")
         self._refresh_panels("edit")
-        self.notify(
-            "Adversarial augmentation",
-            f"added occluder {aug.occluder_id} hiding pedestrian {aug.pedestrian_id}",
-            color="green",
-        )
+        self.notify("Adversarial augmentation", self.augmentation_outcome(aug), color="green")
         return True
+
+    def augmentation_outcome(self, aug) -> str:
+        """What the generated occluder and pedestrian do to the decisions, in one sentence
+        ("added occluder A2 hiding pedestrian PA2: the ego alone now collides with PA2 (never
+        seen) after 0.6 s; uncertainty-aware fusion with 2 links is safe"): the generator checks
+        the recorded path, not the ego's plan, so success is not assumed."""
+        from cobev.pipeline import MODE_LABELS
+        from cobev_app.results import PAPER_MODE, decision, plan_phrase
+
+        alone, fused = decision(self.session, "ego"), decision(self.session, PAPER_MODE)
+        head = f"added occluder {aug.occluder_id} hiding pedestrian {aug.pedestrian_id}"
+        ego = ("the ego alone stays safe (its plan brakes or steers clear)" if alone.safe
+               else f"the ego alone now {plan_phrase(alone)}")
+        talk = f" with {fused.links} link(s)" if fused.links else " (no supporter linked)"
+        mode = MODE_LABELS[PAPER_MODE]
+        return f"{head}: {ego}; {mode}{talk} {'is safe' if fused.safe else plan_phrase(fused)}."
 
     @guarded
     def on_undo(self) -> None:

@@ -200,10 +200,13 @@ class EditsMixin:
         return self._push(replace(self.state, placed=tuple(placed)))
 
     def generate_adversarial(self, seed: int = 0) -> Augmentation:
-        """An adversarial occluder + pedestrian for the ego (``generate_augmentation``)."""
+        """An adversarial occluder + pedestrian for the ego (``generate_augmentation``), on the
+        session's recording (placed agents are obstacles to it) with the session's
+        communicators as the supporters that must see the pedestrian (the generator used to draw
+        its own, and could count a placed agent as one)."""
         from cobev.scenarios.adversary import generate_augmentation
 
-        sc = self.scenario0
+        sc = self.scenario  # the communicators switched on: base agents only
         aug = generate_augmentation(
             self.recording,
             self.roadmap,
@@ -212,6 +215,7 @@ class EditsMixin:
             seed=seed,
             sim_cfg=self.base_settings.sim,
             wcfg=self.catalog.window,
+            scenario=sc,
         )
         new = placed_from_augmentation(aug)
         self._push(replace(self.state, placed=self.state.placed + tuple(new)))

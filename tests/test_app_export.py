@@ -183,3 +183,47 @@ def test_the_chosen_plan_plays_out_in_the_planning_window(tmp_path):
     finally:
         c.close()
         d.stop()
+
+
+def test_generate_adversarial_uses_the_sessions_supporters_and_says_what_it_did():
+    """The generator gets the communicators switched on (it drew its own; a placed agent could
+    be one), and the notice says what the new agents do to the decisions (it said "added
+    occluder A1 hiding pedestrian PA1" whatever the outcome)."""
+    from cobev.scenarios import adversary
+    from cobev_app.headless import HeadlessClient
+    from cobev_app.results import PAPER_MODE
+    from cobev_app.server import Dashboard
+
+    cat = Catalog([story_source()])
+    entry = next(e for e in cat.entries() if (e.scene, e.frame0, e.ego_id) == (STORY, 30, "1"))
+    d = Dashboard(cat, port=free_port(), settings=TEST_SETTINGS, build_gui=False)
+    c = HeadlessClient(d.port)
+    seen, told = [], []
+    real = adversary.generate_augmentation
+
+    def spy(*args, **kwargs):
+        seen.append(kwargs.get("scenario"))
+        return real(*args, **kwargs)
+
+    try:
+        (app,) = d.wait_for_clients(1, timeout_s=120)
+        app.on_load(entry)
+        app.notify = lambda title, body, color="blue": told.append((title, body))
+        adversary.generate_augmentation = spy
+        on = app.session.scenario.comm
+        assert app.on_generate_adversarial(0) is True  # the story scene has room for one
+        assert seen[-1].comm == on
+        alone, fused = decision(app.session, "ego"), decision(app.session, PAPER_MODE)
+        title, body = told[-1]
+        assert title == "Adversarial augmentation" and body.startswith("added occluder A1")
+        assert ("stays safe" in body) == alone.safe and body.endswith("is safe.") == fused.safe
+        assert f"with {fused.links} link(s)" in body
+        # With agents placed, the generator's supporters are still the base communicators.
+        app.on_generate_adversarial(1)
+        placed = set(range(app.session.base.num_agents, app.session.recording.num_agents))
+        assert placed and seen[-1].comm == on and not set(seen[-1].comm) & placed
+        assert app.errors == []
+    finally:
+        adversary.generate_augmentation = real
+        c.close()
+        d.stop()
