@@ -59,11 +59,12 @@ def _composite_res(session) -> float:
     return session.base_settings.sim.grid.resolution_m / UPSAMPLE
 
 
-def agent_colors(view) -> np.ndarray:
-    """(K, 3) uint8 box colours of the view's agents: by role, each supporter in its own."""
+def agent_colors(view, session) -> np.ndarray:
+    """(K, 3) uint8 box colours of the view's agents: by role, each supporter in its own
+    (``Session.color_slot``: fixed for the scenario)."""
     colors = np.array([ROLE_COLORS[r] for r in view.roles], dtype=np.uint8).reshape(-1, 3)
-    for i, a in enumerate(view.sensors[1:], start=1):
-        colors[view.agent_index == a] = sensor_color(i)
+    for a in view.sensors[1:]:
+        colors[view.agent_index == a] = sensor_color(session.color_slot(a))
     return colors
 
 
@@ -80,7 +81,7 @@ def frame(
     if layers.changed("agents", (view, attached)):
         mask = np.isin(view.agent_index, sorted(attached))
         xy, yaw, length, width = view.xy, view.yaw, view.length, view.width
-        colors, unseen = agent_colors(view), view.unseen
+        colors, unseen = agent_colors(view, session), view.unseen
         if view.recorded_ego is not None:  # the plan plays out; the recorded box, washed out
             i = int(np.flatnonzero(view.agent_index == view.sensors[0])[0])
             xy = np.vstack([view.recorded_ego[None, :2], xy])
@@ -94,9 +95,10 @@ def frame(
         return
     rng = session.base_settings.sim.lidar.range_m
     segs, cols, imgs, poses = [], [], [], []
-    for i, (a, scan, ob) in enumerate(zip(sensors, view.scans, view.observations, strict=True)):
+    for a, scan, ob in zip(sensors, view.scans, view.observations, strict=True):
         if scan is None or a not in show:
             continue
+        i = session.color_slot(a)
         end = scan.endpoints(rng)[::RAY_STRIDE]
         start = np.broadcast_to(scan.sensor_pose[:2], end.shape)
         segs.append(np.stack([start, end], axis=1))
@@ -112,16 +114,15 @@ def shadow_rgba(i: int) -> tuple[int, int, int, int]:
     return SHADOW_EGO_RGBA if i == 0 else (*sensor_color(i), SHADOW_ALPHA)
 
 
-def links(layers, view, res) -> None:
+def links(layers, view, res, session) -> None:
     """A line from the ego to every supporter it exchanged scores with (the "talk")."""
     where = {int(a): i for i, a in enumerate(view.agent_index)}
     ego = res.scenario.ego
     segs, cols = [], []
-    order = (ego, *res.scenario.comm)
     for a in res.links:
         if ego in where and a in where:
             segs.append([view.xy[where[ego]], view.xy[where[a]]])
-            cols.append(sensor_color(order.index(a)))
+            cols.append(sensor_color(session.color_slot(a)))
     key = (np.asarray(segs).round(2).tobytes(), tuple(cols))
     if layers.changed("links", key):
         layers.draw_links(np.asarray(segs, dtype=float).reshape(-1, 2, 2), cols)
@@ -175,9 +176,9 @@ def result(layers, res, session, t: int) -> None:
     k = forecast_step(t, horizon)
     if layers.visible["forecast"] and layers.changed("forecast", (res, k)):
         imgs, poses = [], []
-        for i, a in enumerate(agents):
+        for a in agents:
             af = res.forecasts[a]
-            c = sensor_color(i)
+            c = sensor_color(session.color_slot(a))
             imgs.append(
                 class_rgba(
                     af.forecast.M[k],

@@ -66,14 +66,16 @@ def ramp(colors, left: str, right: str, ticks: str = "") -> str:
 
 
 def legend_html(
-    supporters: list[tuple[str, bool]],
+    supporters: list[tuple],
     visible: dict[str, bool],
     d_max_m: float,
 ) -> str:
     """The legend for the scene as drawn.
 
     Args:
-        supporters: (track id, linked) of each communicator switched on, in palette order.
+        supporters: (track id, linked[, colour slot]) of each communicator switched on; the
+            slot (``Session.color_slot``, 1 = the palette's first colour) defaults to the
+            position in the list.
         visible: layer name -> shown (rows of hidden layers are left out).
         d_max_m: SDF clip (the SDF scale's right end).
     """
@@ -81,13 +83,14 @@ def legend_html(
     h.append("<b>Agents</b>")
     h.append(swatch(ROLE_COLORS["ego"], _ROLE_TEXT[0][1] + "; after t = 0 it drives the chosen plan"))
     h.append(swatch(RECORDED_EGO_COLOR, "after t = 0: the ego's recorded box (what the driver did)"))
-    for i, (tid, linked) in enumerate(supporters):
+    for i, (tid, linked, *slot) in enumerate(supporters):
         state = "linked (talks to the ego)" if linked else "communicator, not linked"
-        h.append(swatch(COMM_PALETTE[i % len(COMM_PALETTE)], f"{tid}: {state}"))
+        k = (slot[0] - 1) if slot else i
+        h.append(swatch(COMM_PALETTE[k % len(COMM_PALETTE)], f"{tid}: {state}"))
     for role, text in _ROLE_TEXT[1:]:
         h.append(swatch(ROLE_COLORS[role], text))
     h.append(swatch(UNSEEN_COLOR, "ring: never seen by the ego (3 s observed)", "ring"))
-    if visible.get("links", True) and any(linked for _, linked in supporters):
+    if visible.get("links", True) and any(sup[1] for sup in supporters):
         h.append(swatch(COMM_PALETTE[0], "line ego - supporter: a communication link", "line"))
     if visible.get("shadow", True) or visible.get("rays", True):
         h.append("<b>Sensing</b>")

@@ -99,6 +99,17 @@ class Session(EditsMixin):
             self.cache.clear()
             self._recordings.clear()
 
+    def color_slot(self, agent: int) -> int:
+        """The colour of a sensor, fixed for the scenario: 0 for the ego, else 1 + its place
+        among the communicators it could switch on (``comm_choices``), so a supporter keeps its
+        colour when another is switched off."""
+        if agent == self.scenario0.ego:
+            return 0
+        try:
+            return 1 + self.comm_choices.index(int(agent))
+        except ValueError:
+            return 1 + len(self.comm_choices)
+
     def _comm_choices(self) -> tuple[int, ...]:
         """Vehicles that may be switched on as supporters: present over the whole window, within
         the communication range; the scenario's own supporters first, then by distance."""

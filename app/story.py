@@ -169,7 +169,7 @@ class StoryPanel:
         s, layers = self.app.session, self.app.layers
         res = s.result(all_modes=False)
         ids = s.recording.track_ids
-        supporters = [(str(ids[a]), a in res.links) for a in res.scenario.comm]
+        supporters = [(str(ids[a]), a in res.links, s.color_slot(a)) for a in res.scenario.comm]
         visible = dict(layers.visible) if layers is not None else {}
         set_html(self.legend, legend_html(supporters, visible, s.base_settings.d_max_m))
 

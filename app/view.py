@@ -127,7 +127,7 @@ class SceneView:
                     self._reset_layers()
                 draw.frame(self.layers, view, s, show, self._attached(view))
                 draw.result(self.layers, result, s, view.t)
-                draw.links(self.layers, view, result)
+                draw.links(self.layers, view, result, s)
                 draw.labels(self.layers, view, result, s, getattr(self, "selected", None))
                 if what != "frame":
                     self._sync_gizmos()
@@ -397,7 +397,7 @@ class SceneView:
         before the server has redrawn anything (the track moves rigidly with its frame0
         pose, ``Placed.moved``, so the box lands where the server will put it)."""
         s, layers = self.session, self.layers
-        colors = draw.agent_colors(view)
+        colors = draw.agent_colors(view, s)
         where = {int(a): k for k, a in enumerate(view.agent_index)}
         for i, g in self._gizmos.items():
             k = where.get(s.base.num_agents + i)

@@ -227,3 +227,20 @@ def test_generate_adversarial_uses_the_sessions_supporters_and_says_what_it_did(
         adversary.generate_augmentation = real
         c.close()
         d.stop()
+
+
+def test_a_supporter_keeps_its_colour_when_another_is_switched_off():
+    """Box, ray and link colours follow ``Session.color_slot`` (fixed per scenario): they were
+    the position among the communicators switched on, so switching one off recoloured the
+    others."""
+    from cobev_app import draw
+
+    s = story_session()
+    first, second = s.scenario.comm[:2]
+    before = draw.agent_colors(s.frame_view(), s)
+    k = list(s.frame_view().agent_index).index(second)
+    s.set_comm(first, False)
+    after = draw.agent_colors(s.frame_view(), s)
+    assert tuple(after[k]) == tuple(before[k]) == draw.sensor_color(s.color_slot(second))
+    assert s.color_slot(second) == 2 and s.color_slot(s.scenario0.ego) == 0
+    assert tuple(draw.sensor_color(2)) != tuple(draw.sensor_color(1))
