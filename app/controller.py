@@ -194,6 +194,8 @@ class ClientApp(SceneView, LinkMixin):
     def on_toggle_comm(self, agent: int, on: bool) -> None:
         self.session.set_comm(agent, on)
         self.redraw("result", moved=False)
+        if self.panels is not None:
+            self.panels.sync_num_comm()
 
     @guarded
     def on_num_comm(self, n: int) -> None:

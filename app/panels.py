@@ -562,7 +562,14 @@ class Panels:
                 )
                 self.comm_boxes[a] = box
         self.num_comm.max = max(len(s.comm_choices), 1)
-        self.num_comm.value = len(s.state.comm)
+        self.sync_num_comm()
+
+    def sync_num_comm(self) -> None:
+        """The "Number of communicators" slider shows how many are switched on (a checkbox
+        switched one off and the slider stayed where it was)."""
+        n = len(self.app.session.state.comm)
+        if self.num_comm.value != n:
+            self.num_comm.value = n
 
 
 def clock_markdown(frame0: int, t: int) -> str:

@@ -385,3 +385,15 @@ def test_opening_prefers_a_story_told_by_talking_and_skips_loads_it_cannot_use(m
     assert story.choose_opening(FakeCatalog(["quiet", "lone", "sup_unlinked"]), "b").name == "lone"
     assert loaded == ["quiet", "lone", "sup_unlinked"]
     assert story.choose_opening(FakeCatalog(["quiet", "sup_no"]), "c").name == "quiet"
+
+
+def test_unchecking_a_communicator_moves_the_count_slider(client_app):
+    """The "Number of communicators" slider follows the checkboxes (it stayed at 3)."""
+    _, app = client_app
+    on = list(app.session.state.comm)
+    assert app.panels.num_comm.value == len(on) >= 2
+    app.on_toggle_comm(on[0], False)
+    assert app.panels.num_comm.value == len(on) - 1 == len(app.session.state.comm)
+    app.on_toggle_comm(on[0], True)
+    assert app.panels.num_comm.value == len(on)
+    assert app.errors == []
