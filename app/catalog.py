@@ -26,7 +26,7 @@ from pathlib import Path
 
 from cobev.data import DataError, DataRoot, Recording, RoadMap
 from cobev.data.bounds import LIMITS
-from cobev.data.names import id_problem, shown_id
+from cobev.data.names import id_problem, inside, shown_id
 from cobev.scenarios import Augmentation, AugmentationError
 from cobev.scenarios.augment import apply_augmentation
 from cobev.scenarios.identify import identify
@@ -162,6 +162,7 @@ class Catalog:
         self._index_dirs: list[Path] = []
         self.version = 0
         self.progress = 0.0
+        self._refused: set[tuple] = set()  # results files refused and logged once
         #: (title, body) of every row or source the index skipped, in order.
         self.notices: list[tuple[str, str]] = []
         self._listeners: list[Callable[[str, str], None]] = []
@@ -273,13 +274,16 @@ class Catalog:
     def output_file(self, name: str) -> Path | None:
         """The first ``name`` in the results folders, the quick-index cache, then at or under
         ``identify/`` / ``evaluate/`` of each data root."""
-        dirs = list(self.results) + list(self._index_dirs)
+        dirs = [(d, d) for d in list(self.results) + list(self._index_dirs)]
         for src in self.sources:
             if getattr(src, "path", None) is not None:
-                dirs += [Path(src.path), Path(src.path) / "identify", Path(src.path) / "evaluate"]
-        for d in dirs:
+                root = Path(src.path)
+                dirs += [(root, root), (root, root / "identify"), (root, root / "evaluate")]
+        for base, d in dirs:
             if (d / name).is_file():
                 why = output_refusal(d / name)
+                if why is None and not _within(base, d / name):
+                    why = f"it lies outside {base} (through a link)"
                 if why is None:
                     return d / name
                 self._refused_output(d / name, why)
@@ -294,8 +298,7 @@ class Catalog:
         except OSError:
             key = (str(path), None, None)
         with self._lock:
-            told = getattr(self, "_refused", set())
-            self._refused = told
+            told = self._refused
             if key in told:
                 return
             told.add(key)
@@ -604,10 +607,22 @@ def png_refusal(head: bytes) -> str | None:
     return None
 
 
+def _within(base: Path, path: Path) -> bool:
+    """``path`` resolves inside ``base`` (resolved too: a folder the user gave may be a link)."""
+    try:
+        inside(base, path.relative_to(base).as_posix())
+    except ValueError:
+        return False
+    return True
+
+
 def output_refusal(path: Path) -> str | None:
-    """Why a results file is refused (None: it is within ``OUTPUT_MAX_BYTES`` and, a PNG,
-    within the pixel bounds of :func:`png_refusal`)."""
+    """Why a results file is refused (None: a regular file, not a link, within
+    ``OUTPUT_MAX_BYTES`` and, a PNG, within the pixel bounds of :func:`png_refusal`). A link
+    could name any file of the machine: the dashboard reads only the folders it was given."""
     limit = OUTPUT_MAX_BYTES.get(path.suffix.lower(), OUTPUT_DEFAULT_MAX_BYTES)
+    if path.is_symlink():
+        return "a symbolic link (the dashboard reads only the folders it was started with)"
     try:
         size = path.stat().st_size
         if size > limit:

@@ -95,6 +95,7 @@ class ClientApp(SceneView, LinkMixin):
         self.errors: list[str] = []
         self.lock = threading.RLock()
         self.ready = False
+        self._link_too_long = False  # LinkMixin.sync_url: the "too large" notice said once
         self._panel_cond = threading.Condition()
         self._panel_dirty = False
         self._panel_stamp = 0.0
@@ -146,6 +147,7 @@ class ClientApp(SceneView, LinkMixin):
         self.auto_follow = bool(auto)
         self.session.load(entry)
         self.selected = None
+        self._plan = self._played_last = None  # the last scenario's plan never plays here
         if self.panels is not None:
             self.panels.story.step = None
         for i in list(self._gizmos):

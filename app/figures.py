@@ -8,7 +8,7 @@ import threading
 
 import numpy as np
 
-from cobev_app.catalog import Catalog
+from cobev_app.catalog import OUTPUT_MAX_BYTES, Catalog
 from cobev_app.textsafe import untrusted_markdown
 
 _NO_TABLE = (
@@ -22,7 +22,12 @@ def table1_markdown(catalog: Catalog, live=None) -> str:
     (``live``, a :class:`cobev_app.paper.LiveTable1`), else a hint where it would come from."""
     path = catalog.output_file("table.md")
     if path is not None:  # a file of a results folder: its tables, no markup of its own
-        return untrusted_markdown(path.read_text(errors="replace"))
+        limit = OUTPUT_MAX_BYTES[".md"]
+        with open(path, "rb") as fh:  # bounded again: it may have grown since it was checked
+            data = fh.read(limit + 1)
+        if len(data) > limit:
+            return f"*`table.md` is over {limit} bytes: not shown.*"
+        return untrusted_markdown(data.decode("utf-8", errors="replace"))
     return live.markdown() if live is not None else _NO_TABLE
 
 

@@ -20,12 +20,12 @@ from __future__ import annotations
 import json
 import logging
 import math
-import re
 from urllib.parse import parse_qs
 
 import numpy as np
 from viser import _messages
 
+from cobev.data.names import id_problem
 from cobev_app.state import LINK_VERSION, EditState, LinkState, Placed, encode_link
 
 log = logging.getLogger("cobev.app")
@@ -54,8 +54,6 @@ SIZE_RANGE_M = (0.1, 30.0)
 #: the 'e' of 1e308 sends 1308, which lands hundreds of metres away).
 PLACE_RANGE_M = 150.0
 MAX_YAW_DEG = 360.0
-#: Track ids of placed agents (``A1``, ``PA2``, the generator's ids): word characters, ``.+-``.
-_TRACK_ID = re.compile(r"[A-Za-z0-9_.+\-]{1,64}")
 
 
 class LinkMixin:
@@ -113,7 +111,7 @@ class LinkMixin:
         try:
             text = encode_link(self.link_state())
             too_long = len(text) > MAX_LINK_CHARS
-            if too_long and not getattr(self, "_link_too_long", False):
+            if too_long and not self._link_too_long:
                 self.notify(
                     "View too large for a link",
                     f"its link would be {len(text)} characters, over the {MAX_LINK_CHARS} this "
@@ -340,8 +338,8 @@ def _placed_from_row(i: int, row) -> Placed:
     kind, tid, origin, f0, size, flat = row
     if kind not in ("occluder", "pedestrian"):
         raise ValueError(f"link: {where}: unknown kind {str(kind)[:40]!r}")
-    if not isinstance(tid, str) or not _TRACK_ID.fullmatch(tid):
-        raise ValueError(f"link: {where}: id {str(tid)[:40]!r} is not a track id")
+    if id_problem(tid) is not None:  # the one id rule (cobev.data.names), as Recording's
+        raise ValueError(f"link: {where}: id {str(tid)[:40]!r} {id_problem(tid)}")
     if origin not in ("manual", "adversarial"):
         raise ValueError(f"link: {where}: unknown origin {str(origin)[:40]!r}")
     if not _is_int(f0) or not 0 <= f0 <= MAX_FRAME:

@@ -99,7 +99,11 @@ class LiveTable1:
         session = Session(self.catalog, self.settings)
         results, sources = [], set()
         for e in critical:
-            session.load(e)
+            try:
+                session.load(e)
+            except ValueError:  # a row naming what is not in the data: dropped and notified
+                self._bump(total=self.total - 1 if self.total else 0)
+                continue
             r = evaluate_scenario(session.recording, session.scenario0, self.settings,
                                   cache=StageCache())
             sources |= {af.source for af in r.forecasts.values()}

@@ -1,5 +1,6 @@
 """The single-agent controls of Table 1: ``ego+uncertainty`` (Eq. 15 over the ego alone) and
-``ego+caution`` (SHADOW under the footprint counts as contact), hand-worked."""
+``ego+caution`` (SHADOW grown by a pedestrian's 1 s reach counts as OCCUPIED; the footprint-only
+reading ``caution_scores`` is kept as a named alternative), hand-worked."""
 
 import numpy as np
 import pytest
@@ -92,17 +93,18 @@ def test_caution_drives_into_near_shadow_below_braking():
 
 
 def test_caution_without_shadow_is_the_ego():
+    """On random futures with OCCUPIED cells and no SHADOW, the reach table is the ego's own
+    and ego+caution ranks exactly as ego (the reach table built, not assumed)."""
     rng = np.random.default_rng(3)
-    for _ in range(20):
-        n, t = 64, 10
-        C = rng.choice([-1.0, 0.5, 2.0, 5.0], (n, t)).astype(np.float32)  # ties included
-        tab = ScoreTable(C, rng.random(n).astype(np.float32), (rng.random(n) * t).astype(np.float32),
-                         np.zeros(n, np.float32), np.zeros(n, np.float32))
-        x = _inputs(tab)
-        # With no SHADOW the reach costmap is the ego's (test_reach_table_sees_shadow_...).
-        x = PlanInputs(tab, (), None, None, "more_concerned", rng.permutation(n), x.rng, tab)
+    for _ in range(10):
+        future = np.where(rng.random((10, *GRID.size)) < 0.02, BevClass.OCCUPIED,
+                          BevClass.EMPTY).astype(np.uint8)
+        ego, reach = _tables(future)
+        np.testing.assert_array_equal(reach.C, ego.C)
+        order = rng.permutation(ego.num_candidates)
+        x = PlanInputs(ego, (), None, None, "more_concerned", order, rng, reach)
         np.testing.assert_array_equal(_decide("ego+caution", x).ranking, _decide("ego", x).ranking)
-        np.testing.assert_array_equal(caution_scores(tab), tab.min_score().astype(np.float64))
+        np.testing.assert_array_equal(caution_scores(ego), ego.min_score().astype(np.float64))
 
 
 def test_caution_orders_shadowed_plans_by_shadow_and_contact():

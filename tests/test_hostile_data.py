@@ -219,3 +219,28 @@ def test_a_twin_row_names_its_family_and_the_catalog_regenerates_that_one():
     assert Catalog(road_catalog().sources).occluder == "parallel"
     with pytest.raises(ValueError, match="occluder must be one of"):
         Catalog(road_catalog().sources, occluder="diagonal")
+
+
+def test_results_files_that_link_out_of_their_folder_are_not_read(tmp_path):
+    """A ``table.md`` that is a symbolic link (to any file of the machine) is refused and never
+    shown; so is one reached through a linked subfolder (a data root's ``evaluate/``)."""
+    from cobev_app import figures
+    from cobev_app.catalog import _within
+
+    secret = tmp_path / "secret.txt"
+    secret.write_text("SECRET-CONTENT")
+    res = tmp_path / "results"
+    res.mkdir()
+    (res / "table.md").symlink_to(secret)
+    cat = Catalog(road_catalog().sources, results=[res])
+    assert cat.output_file("table.md") is None
+    assert "SECRET" not in figures.table1_markdown(cat)
+    root, elsewhere = tmp_path / "root", tmp_path / "elsewhere"
+    root.mkdir()
+    elsewhere.mkdir()
+    (elsewhere / "table.md").write_text("| a |")
+    (root / "evaluate").symlink_to(elsewhere)
+    assert not _within(root, root / "evaluate" / "table.md")
+    (root / "identify").mkdir()
+    (root / "identify" / "table.md").write_text("| a |")
+    assert _within(root, root / "identify" / "table.md")

@@ -86,7 +86,7 @@ CRAFTED = {
     "communicator twice": (_doc(c=["3", "3"]), "twice"),
     "duplicate placed id": (_doc(p=[_occluder("A1"), _occluder("A1")]), "A1 named twice"),
     "placed with the ego's id": (_doc(p=[_occluder("1")]), "ego's id"),
-    "placed id markup": (_doc(p=[_occluder("<b>x</b>")]), "not a track id"),
+    "placed id markup": (_doc(p=[_occluder("<b>x</b>")]), "holds characters other than"),
     "size NaN": (_doc(p=[_occluder(size=[math.nan, 2.5])]), "size"),
     "size 1e308": (_doc(p=[_occluder(size=[1e308, 2.5])]), "size"),
     "pose NaN": (_doc(p=[_occluder(flat=NAN3)]), "poses"),

@@ -174,3 +174,9 @@ def test_mining_evaluate_and_the_dashboard_build_the_same_twin(make_recording, m
     assert np.array_equal(shown.occluder_state, mined.occluder_state)
     assert np.array_equal(shown.pedestrian_state, mined.pedestrian_state)
     assert shown.parameters == mined.parameters and shown.seed == mined.seed
+    # A row that names its family wins over the catalog's own (the dashboard's is parallel).
+    other = Catalog([InMemorySource({"ROAD": (road, {"000": rec})})])
+    assert other.occluder == "parallel"
+    named = other.twin(ScenarioEntry(0, "ROAD", "000", 40, "7", ("20", "21"), 1, 1, twin=True,
+                                     family="crossing"))
+    assert named is not None and named.parameters == mined.parameters

@@ -215,6 +215,7 @@ class OutLock:
                 os.write(fd, f"{os.getpid()} cobev {self.command}\n".encode())
                 return self
             os.close(fd)  # locked a file its holder had just deleted: take the new one
+        self._rmdirs()
         raise OutBusy(f"--out {self.out}: could not take its lock ({self.path.name}); "
                       "another cobev run keeps starting and ending there")
 

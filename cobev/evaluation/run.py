@@ -263,8 +263,11 @@ def _write_figure4(rows: list[dict], out: Path) -> None:
         w.writerow(cols)
         for r in rows:
             w.writerow([r[c] if not isinstance(r[c], float) else f"{r[c]:.3f}" for c in cols])
-    lines = ["| location | windows | critical (%) | eligible tried | augmented (success %) | "
-             "critical after augmentation (% of eligible) |", "| --- | --- | --- | --- | --- | --- |"]
+    # With --occluder both every eligible window is tried once per family: "eligible tried"
+    # counts twin attempts (windows x families), and the shares are per attempt.
+    lines = ["| location | windows | critical (%) | eligible tried (twin attempts) | augmented "
+             "(success %) | critical after augmentation (% of attempts) |",
+             "| --- | --- | --- | --- | --- | --- |"]
     for r in rows:
         lines.append(f"| {r['scene']} | {r['windows']} | {r['critical']} ({r['critical_pct']:.2f}) "
                      f"| {r['eligible_tried']} | {r['augmented']} "
