@@ -535,7 +535,8 @@ class Panels:
         s = self.app.session
         rows = self.app.catalog.snapshot()
         self._rank = {e: i + 1 for i, e in enumerate(rows)}
-        self._rows = self.rows()[:MAX_LIST]
+        matching = self.rows()
+        self._rows = matching[:MAX_LIST]
         labels = [self._label(e) for e in self._rows]
         if s.entry is not None and s.entry not in self._rows:
             self._rows.insert(0, s.entry)
@@ -544,8 +545,10 @@ class Panels:
             labels = ["(building index)" if not self.app.catalog.ready else "(no scenario)"]
         self.scenario.options = labels
         self.scenario.value = self._label(s.entry) if s.entry is not None else labels[0]
+        capped = (f"; the list shows the {MAX_LIST} most critical, Next / Previous critical "
+                  f"walk all {len(matching)}" if len(matching) > MAX_LIST else "")
         self.scenario.hint = (
-            f"{len(self._rows)} of {len(rows)} scenarios pass the filters"
+            f"{len(matching)} of {len(rows)} scenarios pass the filters{capped}"
             + ("" if self.app.catalog.ready else " (index still building)")
         )
 

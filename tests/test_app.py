@@ -397,3 +397,24 @@ def test_unchecking_a_communicator_moves_the_count_slider(client_app):
     app.on_toggle_comm(on[0], True)
     assert app.panels.num_comm.value == len(on)
     assert app.errors == []
+
+
+def test_the_scenario_list_says_when_it_is_capped(client_app, monkeypatch):
+    """More matching rows than the list shows: the hint says how many match and that Next
+    critical walks them all (the list was cut at 300 without a word), and it does."""
+    from cobev_app import panels as panels_mod
+
+    _, app = client_app
+    matching = app.panels.rows()
+    assert len(matching) >= 3
+    monkeypatch.setattr(panels_mod, "MAX_LIST", 1)
+    app.panels.refresh("list")
+    hint = app.panels.scenario.hint
+    assert hint.startswith(f"{len(matching)} of {len(app.catalog.snapshot())} scenarios pass")
+    assert f"the list shows the 1 most critical, Next / Previous critical walk all {len(matching)}" \
+        in hint
+    seen = set()
+    for _ in range(len(matching)):
+        app.on_step_critical(+1)
+        seen.add(app.session.entry)
+    assert seen == set(matching) and app.errors == []
