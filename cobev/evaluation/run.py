@@ -22,6 +22,7 @@ import time
 from dataclasses import asdict
 from pathlib import Path
 
+from cobev.data.names import file_name
 from cobev.evaluation.collect import CollectConfig, WindowCounts, critical_in_recording
 from cobev.evaluation.metrics import record_of
 from cobev.evaluation.scenario import evaluate_scenario
@@ -196,7 +197,7 @@ def run_evaluation(root, scenes, settings: PipelineSettings, ccfg: CollectConfig
     rows = _write_table(records, out, title, settings, ccfg)
     if len(scenes) > 1:
         for scene in scenes:
-            _write_table(per_scene.get(scene, []), out / _safe(scene), f"{title} {scene}".strip(),
+            _write_table(per_scene.get(scene, []), out / file_name(scene), f"{title} {scene}".strip(),
                          settings, ccfg)
     if len(counts) > 1:
         pooled = WindowCounts()
@@ -245,12 +246,6 @@ def _write_index(records, out: Path) -> None:
             w.writerow([scene, rec_name, int(frame0), ego_id, int(aug), ";".join(r.comm_ids),
                         r.n_candidates, r.n_colliding, int(r.n_collide_unseen), 1,
                         r.kind.removeprefix("twin-") if aug else ""])
-
-
-def _safe(name: str) -> str:
-    """A scene name as one path component (data-derived names never become paths as they are)."""
-    keep = "".join(ch if ch.isalnum() or ch in "-_." else "_" for ch in str(name)).strip(".")
-    return keep or "scene"
 
 
 def _write_figure4(rows: list[dict], out: Path) -> None:
