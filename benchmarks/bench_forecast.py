@@ -16,7 +16,7 @@ import torch
 from _timing import median_ms  # benchmarks/ is on sys.path when run as a script
 
 from cobev.forecast import ForecastConfig, ForecastNet, forecast, load_forecaster, num_parameters
-from cobev.forecast.model import prior_masks
+from cobev.forecast.prior import prior_masks
 
 
 def _inputs(cfg) -> np.ndarray:

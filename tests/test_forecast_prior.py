@@ -12,7 +12,8 @@ from cobev.classes import BevClass
 from cobev.forecast import ForecastConfig, ForecastNet, forecast, load_forecaster, save_forecaster
 from cobev.forecast.cv import CV_VARIANTS, cv_masks
 from cobev.forecast.dataset import ForecastSamples, toy_samples
-from cobev.forecast.model import PRIOR_GAIN, prior_masks, prior_tag
+from cobev.forecast.model import PRIOR_GAIN
+from cobev.forecast.prior import prior_masks, prior_tag
 from cobev.forecast.train import FitConfig, fit
 
 SMALL = ForecastConfig(input_frames=(-4, -2, 0), horizon=3, grid=(32, 32), channels=(8, 16, 16),

@@ -61,7 +61,7 @@ import numpy as np
 from scipy import ndimage
 
 from cobev.classes import NUM_CLASSES, BevClass
-from cobev.forecast.model import Forecast
+from cobev.forecast.types import Forecast
 
 #: Frames per second of the recordings; forecast steps are one frame (0.1 s) apart.
 FRAME_RATE_HZ = 10.0

@@ -5,18 +5,18 @@ A sample is one agent in one scenario: inputs ``x`` are its aligned observations
 its t = 0 grid. Two targets (``TARGETS``):
 
 - ``"seen"`` (the default since the motion-prior model): exactly what the pipeline's truth
-  forecaster gives the planner (``cobev.pipeline.forecasts``): the true future occupancy of
+  forecaster gives the planner (``cobev.sensing.seen_future``): the true future occupancy of
   every agent the observer saw in its observation window, also where it walks behind an
   occluder, the SHADOW the scene casts from the t = 0 pose, nothing of agents it never saw.
-  Inputs are built by the pipeline's own code too (a supporter observes with the ego as a
-  planner body), so the net learns on exactly the rasters it meets in Table 1, and the truth
-  forecaster is the perfect version of it.
+  Inputs are built by the functions the pipeline calls too (``cobev.sensing.forecast_inputs``;
+  a supporter observes with the ego as a planner body), so the net learns on exactly the
+  rasters it meets in Table 1, and the truth forecaster is the perfect version of it.
 - ``"observation"``: the true future observations with the sensor held at the t = 0 pose
   (``future_observations``; DESIGN.md section 4): agents vanish behind occluders and agents
   never seen appear, neither of which a forecaster can know (the first shipped model's target).
 
 Everything is uint8 and cached as ``.npz``; ``prior`` (optional) holds the motion prior of
-each sample's inputs (``model.prior_masks``), computed once before a fit.
+each sample's inputs (``prior.prior_masks``), computed once before a fit.
 """
 
 from __future__ import annotations
@@ -45,7 +45,7 @@ class ForecastSamples:
         source: (S,) int, which recording (scene + recording) each sample comes from.
         frame0: (S,) int, the sample's t = 0 frame in that recording.
         prior: (S, T, H, W) uint8 motion prior of each sample's inputs, or None.
-        prior_of: ``model.prior_tag`` of the config (and prior code) that computed ``prior``;
+        prior_of: ``prior.prior_tag`` of the config (and prior code) that computed ``prior``;
             a prior cached by another one is computed again (``with_prior``).
     """
 
@@ -78,7 +78,7 @@ class ForecastSamples:
     def with_prior(self, cfg: ForecastConfig, batch: int = 64) -> ForecastSamples:
         """These samples with ``prior`` computed for ``cfg`` (unchanged if it reads none, or
         if the prior they hold was computed for the same ``prior_tag``)."""
-        from cobev.forecast.model import prior_masks, prior_tag
+        from cobev.forecast.prior import prior_masks, prior_tag
 
         if cfg.prior == "none":
             return self
@@ -242,20 +242,16 @@ def scenario_samples(recording, scenarios, cfg: ForecastConfig, sim_cfg, source:
 
 def _pipeline_pair(recording, sc, agent: int, gt: bool, cfg: ForecastConfig, sim_cfg):
     """(inputs, target) of one agent as the pipeline builds them: the CNN's input rasters and
-    the truth forecaster's future (``cobev.pipeline.forecasts``)."""
-    import dataclasses
-
-    from cobev.pipeline.cache import StageCache
-    from cobev.pipeline.forecasts import ForecastRequest, _forecast_inputs
-    from cobev.pipeline.types import PipelineSettings
+    the truth forecaster's future (``cobev.sensing.forecast_inputs`` and ``seen_future``, the
+    functions ``cobev.pipeline.forecasts`` calls; a supporter observes with the ego as a
+    planner body)."""
+    from cobev.sensing import forecast_inputs, seen_future
 
     if len(sc.plan_frames) < cfg.horizon:
         raise ValueError(f"scenario at frame {sc.frame0} plans {len(sc.plan_frames)} frames, "
                          f"fewer than the horizon {cfg.horizon}")
-    sc = dataclasses.replace(sc, plan_frames=tuple(sc.plan_frames)[: cfg.horizon])
-    settings = PipelineSettings(sim=sim_cfg)
-    cache = StageCache()
-    x = _forecast_inputs(recording, sc, ForecastRequest(agent, gt, "cnn"), settings, cache,
-                         offsets=cfg.input_frames)
-    y = _forecast_inputs(recording, sc, ForecastRequest(agent, gt, "truth"), settings, cache)
+    t0 = max(int(sc.frame0), int(recording.frame_range[0]))
+    body = () if agent == sc.ego else (sc.ego,)
+    x = forecast_inputs(recording, agent, t0, cfg.input_frames, sim_cfg, gt, body)
+    y = seen_future(recording, agent, t0, cfg.horizon, len(sc.obs_frames), sim_cfg, gt, body)
     return np.stack(x), np.stack(y)

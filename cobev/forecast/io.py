@@ -24,7 +24,8 @@ from pathlib import Path
 import torch
 
 from cobev.data.errors import DataError
-from cobev.forecast.model import PRIORS, ForecastConfig, ForecastNet
+from cobev.forecast.model import ForecastConfig, ForecastNet
+from cobev.forecast.prior import PRIORS
 
 FORMAT = "cobev-forecaster-v1"
 

@@ -7,11 +7,14 @@ the decoder upsamples bilinearly back to 1/2 with skips, predicts logits for eve
 (future step, class) there, upsamples them bilinearly to full resolution and adds a full-
 resolution 1x1 "skip" from the last observed frame's one-hot, so static structure (the
 OUT_OF_RANGE disc, near shadows) stays sharp at cell level.
+
+The output type ``Forecast`` and the masks of Eq. (3) live in ``types.py`` (numpy only), the
+motion prior the net reads in ``prior.py``; both are re-exported here.
 """
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, dataclass
 
 import numpy as np
 import torch
@@ -19,9 +22,9 @@ import torch.nn.functional as F
 from torch import nn
 
 from cobev.classes import NUM_CLASSES, BevClass
+from cobev.forecast.prior import PRIORS, prior_masks, prior_tag
+from cobev.forecast.types import Forecast, ground_truth_forecast, semantic_masks
 
-#: Motion priors the net can read (``ForecastConfig.prior``).
-PRIORS = ("none", "ctrv")
 #: Logit scale the prior skip starts with: a fresh net forecasts the prior at about 95%.
 PRIOR_GAIN = 3.0
 
@@ -178,37 +181,6 @@ def _classes_of(one_hot: torch.Tensor) -> torch.Tensor:
     return one_hot.view(b, fc // NUM_CLASSES, NUM_CLASSES, h, w).argmax(2).to(torch.uint8)
 
 
-def prior_masks(x: np.ndarray, cfg: ForecastConfig) -> np.ndarray:
-    """(B, F, H, W) uint8 inputs -> (B, T, H, W) uint8 classes of the net's motion prior.
-
-    ``ctrv`` (``cobev.forecast.cv``) of each row. A row without any SHADOW in its last frame
-    was observed with ground-truth vision (occluded vision always shadows what it sees): its
-    prior casts no shadow either, as its targets hold none.
-    """
-    from cobev.forecast.cv import CV_VARIANTS, cv_masks
-
-    if cfg.prior == "none":
-        raise ValueError("this forecaster reads no prior")
-    x = np.asarray(x, dtype=np.uint8)
-    offsets = np.asarray(cfg.input_frames)
-    base = CV_VARIANTS[cfg.prior]
-    shadowless = replace(base, cast_shadows=False)
-    out = np.empty((x.shape[0], cfg.horizon) + x.shape[2:], np.uint8)
-    for i, row in enumerate(x):
-        vcfg = base if (row[-1] == BevClass.SHADOW).any() else shadowless
-        out[i] = cv_masks(row, offsets, cfg.horizon, cfg.resolution_m, vcfg)
-    return out
-
-
-def prior_tag(cfg: ForecastConfig) -> str:
-    """What ``prior_masks`` depends on, as text: cached priors computed for another tag are
-    stale (``ForecastSamples.with_prior``)."""
-    from cobev.forecast.cv import CV_VARIANTS
-
-    return (f"{cfg.prior}|{cfg.input_frames}|{cfg.horizon}|{cfg.resolution_m}|"
-            f"{CV_VARIANTS.get(cfg.prior)!r}")
-
-
 def _argmax_classes(logits: torch.Tensor) -> torch.Tensor:
     """(B, T, 4, H, W) -> (B, T, H, W) uint8 argmax over the classes, ties to the lower class.
 
@@ -233,46 +205,6 @@ def one_hot_inputs(classes: torch.Tensor) -> torch.Tensor:
     b, f, h, w = classes.shape
     codes = torch.arange(NUM_CLASSES, dtype=classes.dtype).view(1, 1, NUM_CLASSES, 1, 1)
     return (classes[:, :, None] == codes).float().reshape(b, f * NUM_CLASSES, h, w)
-
-
-@dataclass(frozen=True)
-class Forecast:
-    """One agent's forecast, in its grid at t = 0 (docs/conventions.md).
-
-    Attributes:
-        P: (T, 4, H, W) float32 softmax confidences over the classes (Eq. 1), summing to 1.
-        M: (T, H, W) uint8 argmax class (Eq. 3).
-    """
-
-    P: np.ndarray
-    M: np.ndarray = field(default=None)  # type: ignore[assignment]
-
-    def __post_init__(self) -> None:
-        if self.P.ndim != 4 or self.P.shape[1] != NUM_CLASSES:
-            raise ValueError(f"Forecast.P must be (T, 4, H, W), got {self.P.shape}")
-        if self.M is None:
-            object.__setattr__(self, "M", semantic_masks(self.P))
-        if self.M.shape != self.P.shape[:1] + self.P.shape[2:]:
-            raise ValueError(f"Forecast.M {self.M.shape} does not match P {self.P.shape}")
-
-    @property
-    def horizon(self) -> int:
-        return int(self.P.shape[0])
-
-
-def semantic_masks(P: np.ndarray) -> np.ndarray:
-    """Eq. (3): M^{1:T+} = argmax_C P^{1:T+}; (..., 4, H, W) -> (..., H, W) uint8.
-
-    Ties go to the lower class, as ``np.argmax``.
-    """
-    P = np.asarray(P)
-    best = P[..., 0, :, :].copy()
-    out = np.zeros(best.shape, dtype=np.uint8)
-    for c in range(1, P.shape[-3]):
-        better = P[..., c, :, :] > best
-        np.maximum(best, P[..., c, :, :], out=best)
-        out[better] = c
-    return out
 
 
 def forecast(model: ForecastNet, obs_seq: np.ndarray) -> Forecast | list[Forecast]:
@@ -301,23 +233,12 @@ def forecast(model: ForecastNet, obs_seq: np.ndarray) -> Forecast | list[Forecas
     return out[0] if single else out
 
 
-def ground_truth_forecast(future: np.ndarray) -> Forecast:
-    """A Forecast that is the true future: one-hot P of (T, H, W) uint8 future observations.
-
-    Used for the oracle rows of Table 1 (ranking with the true future).
-    """
-    future = np.asarray(future, dtype=np.uint8)
-    if future.ndim != 3 or future.max(initial=0) >= NUM_CLASSES:
-        raise ValueError(f"future must be (T, H, W) classes, got {future.shape}")
-    P = np.eye(NUM_CLASSES, dtype=np.float32)[future]  # Shape: (T, H, W, 4)
-    return Forecast(np.ascontiguousarray(P.transpose(0, 3, 1, 2)), future.copy())
-
-
 def num_parameters(model: nn.Module) -> int:
     return sum(p.numel() for p in model.parameters())
 
 
 __all__ = [
-    "BevClass", "Forecast", "ForecastConfig", "ForecastNet", "PRIORS", "forecast",
-    "ground_truth_forecast", "num_parameters", "one_hot_inputs", "prior_masks", "semantic_masks",
+    "BevClass", "Forecast", "ForecastConfig", "ForecastNet", "PRIORS", "PRIOR_GAIN", "forecast",
+    "ground_truth_forecast", "num_parameters", "one_hot_inputs", "prior_masks", "prior_tag",
+    "semantic_masks",
 ]

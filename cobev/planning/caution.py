@@ -49,7 +49,7 @@ from __future__ import annotations
 import numpy as np
 
 from cobev.classes import BevClass
-from cobev.forecast.model import Forecast
+from cobev.forecast.types import Forecast
 from cobev.planning.costmap import D_MAX_M, sdf
 from cobev.planning.extract import FootprintPlan, ScoreTable, footprint_scores
 

@@ -37,7 +37,7 @@ import numpy as np
 
 from cobev.classes import BevClass
 from cobev.config import GridConfig
-from cobev.forecast.model import Forecast
+from cobev.forecast.types import Forecast
 from cobev.geometry import agent_from_world, se2_matrix, transform_poses
 from cobev.planning.costmap import D_MAX_M
 from cobev.planning.registry import Registry

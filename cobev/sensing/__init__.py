@@ -8,6 +8,14 @@ from cobev.sensing.observe import future_observations, observation_sequence, obs
 from cobev.sensing.oracle import cast_scan_bruteforce, raster_bruteforce
 from cobev.sensing.raster import observe_boxes
 from cobev.sensing.types import BevObservation, LidarScan
+from cobev.sensing.views import (
+    forecast_inputs,
+    never_seen,
+    scene_key,
+    scene_observation,
+    seen_future,
+    seen_in_window,
+)
 from cobev.sensing.visibility import seen_during, visibility
 
 __all__ = [
@@ -15,12 +23,18 @@ __all__ = [
     "LidarScan",
     "cast_scan",
     "cast_scan_bruteforce",
+    "forecast_inputs",
     "future_observations",
+    "never_seen",
     "observation_sequence",
     "observe",
     "observe_boxes",
     "raster_bruteforce",
+    "scene_key",
+    "scene_observation",
     "seen_during",
+    "seen_future",
+    "seen_in_window",
     "visibility",
     "visible_agents",
 ]
