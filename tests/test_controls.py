@@ -71,10 +71,36 @@ def _scene(shadow: bool):
     return _tables(future)
 
 
-def test_both_controls_are_registered_rows():
-    for key in (("ego+uncertainty", 0), ("ego+caution", 0)):
+def test_the_controls_are_registered_rows():
+    for key in (("ego+uncertainty", 0), ("ego+caution", 0), ("ego+brake", 0)):
         assert key in METHODS and key in CONTROLS
-    assert CONTROLS == (("ego", 0), ("ego+uncertainty", 0), ("ego+caution", 0))
+    assert CONTROLS == (("ego", 0), ("ego+uncertainty", 0), ("ego+caution", 0), ("ego+brake", 0))
+
+
+def _straight(speed_mps, accel_mps2):
+    """(T, 3) poses straight ahead at 10 Hz for 1 s, speed clamped at zero."""
+    t = np.arange(1, 11) * 0.1
+    v = np.maximum(speed_mps + accel_mps2 * t, 0.0)
+    x = np.cumsum(v * 0.1)
+    return np.stack([x, 0 * x, 0 * x], 1)
+
+
+def test_ego_brake_takes_the_hardest_braking_plan_within_a_tenth_of_a_metre():
+    # Three plans from 6 m/s: keep speed (best score 5.0), brake at -2 (4.95, in the band),
+    # brake at -6 (4.8, out of the band). The ego's plain ranking drives on; +brake takes the
+    # -2 plan, the hardest braking one within 0.1 m of the best; the -6 plan stays last.
+    cands = np.stack([_straight(6.0, 0.0), _straight(6.0, -2.0), _straight(6.0, -6.0)])
+    C = np.array([[5.0] * 10, [4.95] * 10, [4.8] * 10], np.float32)
+    z = np.zeros(3, np.float32)
+    ego = ScoreTable(C, z, z, z, z)
+    x = PlanInputs(ego, (), None, None, "more_concerned", np.arange(3),
+                   np.random.default_rng(0), None, candidates=cands)
+    assert _decide("ego", x).ranking.tolist() == [0, 1, 2]
+    d = _decide("ego+brake", x)
+    assert d.ranking.tolist() == [1, 0, 2] and d.links == () and d.bytes == 0
+    assert d.scores[1] > d.scores[0] > d.scores[2] == pytest.approx(4.8)
+    with pytest.raises(ValueError, match="candidates"):
+        _decide("ego+brake", _inputs(ego))
 
 
 def test_caution_drives_into_near_shadow_below_braking():

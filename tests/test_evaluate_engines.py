@@ -71,7 +71,7 @@ def test_the_dashboard_lists_exactly_the_scored_scenarios_with_the_same_twins(se
     from cobev.scenarios import apply_augmentation
     from cobev.scenarios.identify import identify
     from cobev.scenarios.windows import WindowConfig, make_scenario
-    from cobev_app.catalog import Catalog
+    from cobev_app.model.catalog import Catalog
 
     out, files = serial
     scored = []

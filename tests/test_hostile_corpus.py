@@ -60,8 +60,10 @@ def tree(path: Path, hashes: bool = False, skip: tuple[Path, ...] = ()) -> dict:
 
 
 def outputs(out: Path) -> dict[str, bytes]:
-    """A command's output files, without its manifest and evaluate's timings file."""
-    skip = ("scenarios.json",)
+    """A command's output files, without its manifest, evaluate's timings file and its
+    scenario set (which records the digests of the input files: a re-encoded root is other
+    files, by design)."""
+    skip = ("scenarios.json", "scenario_set.json")
     return {str(p.relative_to(out)): p.read_bytes() for p in sorted(out.rglob("*"))
             if p.is_file() and not p.name.startswith(".cobev-") and p.name not in skip}
 
@@ -71,8 +73,8 @@ def sandbox(tmp_path_factory):
     """A sandbox folder (cwd and $COBEV_CACHE inside it) and the base root's outputs."""
     import torch
 
-    from cobev_app import index as idx
     from cobev_app import server
+    from cobev_app.model import index as idx
 
     torch.set_num_threads(1)
     box = tmp_path_factory.mktemp("corpus")
@@ -107,7 +109,7 @@ def run(cmd: str, root: Path, out: Path, capsys) -> tuple[int, str, dict | None]
 
 def served_index(root: Path) -> bytes:
     from cobev.scenarios.windows import WindowConfig
-    from cobev_app import index as idx
+    from cobev_app.model import index as idx
 
     cfg = idx.quick_config(WindowConfig(), 0, idx.QUICK_WINDOWS)
     return (idx.quick_index_dir(root, cfg) / "criticality.csv").read_bytes()

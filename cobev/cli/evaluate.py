@@ -9,6 +9,10 @@ from cobev.cli.augment import add_occluder_option
 from cobev.cli.common import Staged, add_data_option, input_paths, open_root, prepare_out_dir
 from cobev.planning import TIE_RULES
 
+#: The collection flags and their defaults: ``--scenarios`` refuses any other value.
+COLLECT_DEFAULTS = {"scene": None, "max_scenarios": None, "max_per_recording": 200,
+                    "augment_per_recording": 60, "occluder": "both", "stride_frames": 10}
+
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
     p = subparsers.add_parser(
@@ -29,14 +33,15 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--max-scenarios", type=int, default=None, metavar="N",
                    help="at most N critical scenarios per location (scene), spread over its "
                         "recordings (default: all found)")
-    p.add_argument("--max-per-recording", type=int, default=200, metavar="N",
+    p.add_argument("--max-per-recording", type=int, default=COLLECT_DEFAULTS["max_per_recording"], metavar="N",
                    help="at most N identified critical scenarios per recording, seeded sample (default 200)")
-    p.add_argument("--augment-per-recording", type=int, default=60, metavar="N",
+    p.add_argument("--augment-per-recording", type=int,
+                   default=COLLECT_DEFAULTS["augment_per_recording"], metavar="N",
                    help="eligible non-critical windows per recording (moving ego, at least one "
                         "supporter) given a constructive augmentation (default 60; 0: identified "
                         "scenarios only)")
     add_occluder_option(p, both=True)
-    p.add_argument("--stride-frames", type=int, default=10, help="frames between scenario windows (default 10 = 1 s)")
+    p.add_argument("--stride-frames", type=int, default=COLLECT_DEFAULTS["stride_frames"], help="frames between scenario windows (default 10 = 1 s)")
     p.add_argument("--seed", type=int, default=0,
                    help="seeds scenario sampling, augmentation, random baselines and noise (default 0)")
     p.add_argument("--strategy", default="min", help="costmap extraction: min, max or avg")
@@ -58,9 +63,25 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                    help="parallel jobs, one recording each (default 1; outputs do not depend on it)")
     p.add_argument("--engine", choices=("process", "ray"), default="process",
                    help="process pool or Ray for --workers (identical outputs)")
+    p.add_argument("--method", action="append", default=[], metavar="MODULE:ATTR[:NAME[:N_COM]]",
+                   help="add a Table 1 row (and dashboard mode) from your own code: ATTR of "
+                        "MODULE is a function PlanInputs -> Decision or a cobev Method; NAME "
+                        "names the row (default: the function's name), N_COM the "
+                        "communicators it assumes, 0..3 (default: its n_com attribute, else "
+                        "3); repeatable; docs/methods.md")
+    p.add_argument("--no-plugins", action="store_true",
+                   help="do not load the methods of installed packages' 'cobev.methods' entry "
+                        "points (loaded by default)")
+    p.add_argument("--scenarios", type=Path, default=None, metavar="FILE",
+                   help="score exactly the scenarios of FILE (a scenario_set.json that an "
+                        "earlier evaluate wrote), in its order, instead of collecting them; the "
+                        "data root must hold the same files; the tables are byte-identical to "
+                        "that run's given the same method flags")
     p.add_argument("--title", default="", help="title of table.md and the plot")
     p.add_argument("--out", type=Path, required=True, metavar="DIR",
-                   help="output directory: table.csv, table.md, table.png, scenarios.json")
+                   help="output directory: table.csv, table.md, table.png, figure4.*, "
+                        "criticality.csv, scenarios.json and scenario_set.json (the frozen "
+                        "set of the scored scenarios, for --scenarios)")
     p.add_argument("--force", action="store_true",
                    help="write into a non-empty DIR, replacing what an earlier evaluate wrote")
     p.add_argument("--quiet", action="store_true", help="no progress output")
@@ -73,8 +94,10 @@ def run(args) -> int:
 
     from cobev.evaluation import CollectConfig
     from cobev.evaluation.run import run_evaluation
+    from cobev.evaluation.scenario_set import load_scenario_set
     from cobev.forecast import load_forecaster
     from cobev.pipeline import PipelineSettings
+    from cobev.pipeline.plugins import MethodSpec, load_for_cli
     from cobev.planning import EXTRACTION_STRATEGIES, SELECTION_RULES
 
     EXTRACTION_STRATEGIES.get_named(args.strategy)
@@ -83,16 +106,29 @@ def run(args) -> int:
         raise ValueError("--max-scenarios must be >= 1")
     if args.workers < 1:
         raise ValueError("--workers must be >= 1")
+    # Rows from outside first: a bad --method is one error line, nothing written.
+    specs = [MethodSpec.parse(text) for text in args.method]
+    load_for_cli(specs, not args.no_plugins, "evaluate")
+    frozen = None
+    if args.scenarios is not None:
+        given = [f"--{k.replace('_', '-')}" for k, v in COLLECT_DEFAULTS.items()
+                 if getattr(args, k) != v]
+        if given:
+            raise ValueError(f"--scenarios {args.scenarios} fixes the scenarios; "
+                             f"{', '.join(given)} cannot change them (drop {given[0]})")
+        frozen = load_scenario_set(args.scenarios)
     torch.set_num_threads(2)
     out = prepare_out_dir(args.out, args.force, "evaluate", input_paths(args))
     root = open_root(args.data)
+    if frozen is not None:
+        frozen.check_root(root, args.scenarios)
     weights = "" if args.weights is None else str(args.weights)
     by_scene = None
     if args.lolo_weights is not None:
         if args.weights is not None or args.forecaster != "cnn":
             raise ValueError("--lolo-weights is for --forecaster cnn and replaces --weights")
         by_scene = {}
-        for scene in args.scene or root.scenes():
+        for scene in (frozen.scenes if frozen is not None else args.scene or root.scenes()):
             path = args.lolo_weights / scene / "forecaster.pt"
             if not path.is_file():
                 raise ValueError(f"--lolo-weights {args.lolo_weights}: no {scene}/forecaster.pt "
@@ -117,7 +153,9 @@ def run(args) -> int:
             rows = run_evaluation(root, args.scene, settings, ccfg, stage.dir, args.title,
                                   progress=not args.quiet, workers=args.workers,
                                   engine=args.engine, max_per_location=args.max_scenarios,
-                                  weights_by_scene=by_scene)
+                                  weights_by_scene=by_scene, methods=specs,
+                                  entry_points=not args.no_plugins, scenario_set=frozen,
+                                  scenario_set_path=args.scenarios or "")
             stage.commit()
     except KeyboardInterrupt:  # main prints it: exit 130, one line, no worker tracebacks
         raise KeyboardInterrupt(f"{out} is as it was; rerun the same command to "

@@ -8,7 +8,10 @@ unknown agent types) are reported with ``warnings.warn(..., DataWarning)``.
 
 from __future__ import annotations
 
+import json
 import os
+from pathlib import Path
+from typing import Any
 
 
 class DataError(ValueError):
@@ -44,3 +47,23 @@ class DataError(ValueError):
 
 class DataWarning(UserWarning):
     """Input accepted, but something in it was unusual (extra column, CRLF, unknown type)."""
+
+
+def read_json(path: str | os.PathLike, max_bytes: int, what: str) -> Any:
+    """The JSON document in ``path`` (``what`` names the kind of file in the messages).
+
+    Raises:
+        DataError: missing, larger than ``max_bytes``, not UTF-8 or not JSON (with the line).
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise DataError(f"no such file ({what})", path)
+    if path.stat().st_size > max_bytes:
+        raise DataError(f"larger than {max_bytes // 2**20} MiB; not {what}", path)
+    try:
+        return json.loads(path.read_text(encoding="utf-8"))
+    except UnicodeDecodeError as exc:
+        raise DataError(f"not UTF-8 text ({exc.reason})", path) from None
+    except json.JSONDecodeError as exc:
+        raise DataError(f"not JSON: {exc.msg} (column {exc.colno})", path, line=exc.lineno) \
+            from None

@@ -32,12 +32,14 @@ def file_digest(path: str | os.PathLike) -> str:
     return _DIGESTS[key]
 
 
-def root_files(root, scenes: list[str] | None = None) -> list[Path]:
-    """The map and track files of ``scenes`` (default: all) of a :class:`DataRoot`, sorted."""
+def root_files(root, scenes: list[str] | None = None,
+               recordings: list[str] | None = None) -> list[Path]:
+    """The map and track files of ``scenes`` (default: all) of a :class:`DataRoot`, sorted;
+    with ``recordings``, only those recordings' track files (and the scenes' maps)."""
     files: set[Path] = set()
     for scene in scenes if scenes is not None else root.scenes():
         files.add(root.map_path(scene))
-        for rec in root.recordings(scene):
+        for rec in root.recordings(scene) if recordings is None else recordings:
             files.update(root.track_files(scene, rec))
     aug = Path(root.path) / "augmentation.json"
     if aug.is_file():
@@ -45,11 +47,13 @@ def root_files(root, scenes: list[str] | None = None) -> list[Path]:
     return sorted(files)
 
 
-def data_fingerprint(root, scenes: list[str] | None = None) -> dict[str, str]:
-    """``{path relative to the root: sha256}`` of the inputs of ``scenes``."""
+def data_fingerprint(root, scenes: list[str] | None = None,
+                     recordings: list[str] | None = None) -> dict[str, str]:
+    """``{path relative to the root: sha256}`` of the inputs of ``scenes`` (of only
+    ``recordings`` of them when given, :func:`root_files`)."""
     base = Path(root.path)
     out = {}
-    for f in root_files(root, scenes):
+    for f in root_files(root, scenes, recordings):
         try:
             out[str(f.relative_to(base))] = file_digest(f)
         except OSError as exc:  # a broken link, a folder: named, so it still compares equal

@@ -82,6 +82,9 @@ class CriticalScenario:
         family: the twin's occluder family (``"crossing"``, ``"parallel"``); "" when identified.
         resolvable: some supporter saw a hidden agent a candidate hits during the observation
             window (``Criticality.resolvable_by``): talking can fix it.
+        augmentation: the twin's ``cobev.scenarios.Augmentation`` (None when identified): its
+            seed and parameters go into the frozen scenario set
+            (``cobev.evaluation.scenario_set``).
     """
 
     recording: object
@@ -90,6 +93,7 @@ class CriticalScenario:
     n_collide_unseen: int
     family: str = ""
     resolvable: bool = False
+    augmentation: object = None
 
     @property
     def table_kind(self) -> str:
@@ -155,7 +159,8 @@ def critical_in_recording(recording, roadmap, cfg: CollectConfig, sim: SimConfig
             if crit.n_collide_unseen > 0:
                 counts.twins_critical += 1
                 yield CriticalScenario(rec2, sc2, "augmented", crit.n_collide_unseen,
-                                       family=family, resolvable=crit.resolvable)
+                                       family=family, resolvable=crit.resolvable,
+                                       augmentation=aug)
 
 
 def collect(root, scenes: Sequence[str] | None, cfg: CollectConfig, sim: SimConfig | None = None,

@@ -210,16 +210,12 @@ def occluder_index(critical) -> int | None:
 
 def _ego_seen(recording, scenario, settings, cache) -> np.ndarray:
     """(A,) bool: agents the ego's lidar hit at some observation frame (the identify step's
-    rule; the key of the pipeline's own ``"seen"`` stage, so a truth forecast's is reused)."""
-    from cobev.sensing import seen_during
+    rule, ``cobev.sensing.seen_in_window``: the pipeline's own ``"seen"`` stage, so a truth
+    forecast's is reused)."""
+    from cobev.sensing import seen_in_window
 
-    first = int(recording.frame_range[0])
-    f0 = int(scenario.frame0)
-    frames = np.arange(max(f0 - len(scenario.obs_frames) + 1, first), f0 + 1)
-    key = ("seen", recording, int(scenario.ego), int(frames[0]), int(frames[-1]),
-           settings.sim.lidar)
-    compute = lambda: seen_during(recording, scenario.ego, frames, settings.sim.lidar)  # noqa: E731
-    return cache.get(key, compute) if cache is not None else compute()
+    return seen_in_window(recording, scenario.ego, int(scenario.frame0),
+                          len(scenario.obs_frames), settings.sim.lidar, cache)
 
 
 def scenario_record(result, recording=None, settings=None, *, kind: str = "all",

@@ -19,6 +19,7 @@ import json
 import math
 import re
 import time
+from collections.abc import Sequence
 from dataclasses import asdict
 from pathlib import Path
 
@@ -26,6 +27,7 @@ from cobev.data.names import file_name
 from cobev.evaluation.collect import CollectConfig, WindowCounts, critical_in_recording
 from cobev.evaluation.metrics import record_of
 from cobev.evaluation.scenario import evaluate_scenario
+from cobev.evaluation.scenario_set import FILE_NAME as SET_FILE
 from cobev.evaluation.table1 import aggregate, kind_counts, markdown, plot, write_csv
 from cobev.pipeline import PipelineSettings, StageCache
 
@@ -38,21 +40,36 @@ class Job:
         root: data root path.
         scene, recording: what to load.
         cap: at most this many critical scenarios from it (None: all collected).
+        methods: the ``--method`` values (``cobev.pipeline.plugins.MethodSpec``) every
+            process registers before scoring.
+        entry_points: also register the installed ``cobev.methods`` entry points.
+        replay: the scenario set entries of this recording to score instead of collecting
+            (``cobev.evaluation.scenario_set``), or None.
+        set_path: the scenario set file (named in errors), with ``replay``.
     """
 
     root: str
     scene: str
     recording: str
     cap: int | None
+    methods: tuple = ()
+    entry_points: bool = False
+    replay: tuple | None = None
+    set_path: str = ""
 
 
 def run_job(job: Job, settings: PipelineSettings, ccfg: CollectConfig):
-    """(ScenarioRecords, WindowCounts) of one recording (``cobev.evaluation.metrics``)."""
+    """(ScenarioRecords, WindowCounts, scenario set entries without their ``data``) of one
+    recording (``cobev.evaluation.metrics``, ``cobev.evaluation.scenario_set``)."""
     import torch
 
     from cobev.data.root import DataRoot
+    from cobev.evaluation.scenario_set import SetEntry, replay_recording
+    from cobev.pipeline import METHODS
+    from cobev.pipeline.plugins import load_methods
 
     torch.set_num_threads(1)
+    load_methods(job.methods, job.entry_points, quiet=True)  # a worker: what the parent loaded
     root = DataRoot(Path(job.root))
     rec = root.load(job.scene, job.recording)
     try:
@@ -60,15 +77,21 @@ def run_job(job: Job, settings: PipelineSettings, ccfg: CollectConfig):
     except Exception:  # noqa: BLE001 - a scene without a usable map is evaluated unaugmented
         roadmap = None
     counts = WindowCounts()
-    crit = list(critical_in_recording(rec, roadmap, ccfg, settings.sim, counts))
+    if job.replay is not None:
+        crit = list(replay_recording(rec, roadmap, job.replay, settings.sim, job.set_path))
+    else:
+        crit = list(critical_in_recording(rec, roadmap, ccfg, settings.sim, counts))
     if job.cap is not None:
         crit = crit[: job.cap]
-    out = []
+    out, entries = [], []
+    keys = list(METHODS)
     for cs in crit:
         cache = StageCache()
-        r = evaluate_scenario(cs.recording, cs.scenario, settings, cache=cache)
+        r = evaluate_scenario(cs.recording, cs.scenario, settings, methods=keys, cache=cache)
         out.append(record_of(cs, r, settings, cache))
-    return out, counts
+        if job.replay is None:
+            entries.append(SetEntry.of(cs, job.recording, ccfg.seed, {}))
+    return out, counts, list(job.replay) if job.replay is not None else entries
 
 
 def _run_all(jobs, settings: list, ccfg, workers: int, engine: str, progress: bool):
@@ -94,7 +117,7 @@ def _run_all(jobs, settings: list, ccfg, workers: int, engine: str, progress: bo
     for j, s in zip(jobs, settings, strict=True):
         out.append(run_job(j, s, ccfg))
         if progress:
-            print(f"  {j.scene}/{j.recording}: {len(out[-1][1])} scenarios", flush=True)
+            print(f"  {j.scene}/{j.recording}: {len(out[-1][0])} scenarios", flush=True)
     return out
 
 
@@ -162,43 +185,86 @@ def figure4_rows(per_scene: dict[str, WindowCounts]) -> list[dict]:
 def run_evaluation(root, scenes, settings: PipelineSettings, ccfg: CollectConfig, out: Path,
                    title: str = "", progress: bool = True, workers: int = 1,
                    engine: str = "process", max_per_location: int | None = None,
-                   weights_by_scene: dict[str, str] | None = None) -> list:
+                   weights_by_scene: dict[str, str] | None = None, methods: Sequence = (),
+                   entry_points: bool = False, scenario_set=None,
+                   scenario_set_path: str | Path = "") -> list:
     """Evaluate and write ``table.{csv,md,png}`` (pooled), ``<scene>/table.*`` per location,
-    ``figure4.{csv,md}`` and ``scenarios.json``.
+    ``figure4.{csv,md}``, ``criticality.csv``, ``scenarios.json`` and ``scenario_set.json``
+    (the frozen set of what was scored, ``cobev.evaluation.scenario_set``).
 
     ``weights_by_scene`` gives each location its own forecaster weights (leave-one-location-
     out: the model that never trained on that location); other locations use ``settings``'.
+    ``methods`` (``--method`` values) and ``entry_points`` name the rows from outside that
+    every job registers (``cobev.pipeline.plugins.load_methods``). ``scenario_set`` (a
+    loaded ``ScenarioSet``, read from ``scenario_set_path``) scores exactly its scenarios, in
+    its order, instead of collecting (``scenes``, ``ccfg``'s selection and
+    ``max_per_location`` are then the set's); its Figure 4 counts are the set's collection.
     """
+    from cobev.data.fingerprint import code_version, data_fingerprint
+    from cobev.evaluation.scenario_set import ScenarioSet
+    from cobev.pipeline.plugins import external_methods, load_methods
+
     t0 = time.perf_counter()
-    scenes = list(scenes) if scenes else root.scenes()
-    jobs = []
-    for scene in scenes:
-        recs = root.recordings(scene)
-        cap = None if max_per_location is None else math.ceil(max_per_location / len(recs))
-        jobs += [Job(str(root.path), scene, r, cap) for r in recs]
+    notices = load_methods(methods, entry_points)
     by_scene = weights_by_scene or {}
+    if scenario_set is not None:
+        scenario_set.check_root(root, scenario_set_path)
+        scenes = list(scenario_set.scenes)
+        groups: dict[tuple[str, str], list] = {}
+        for e in scenario_set.entries:
+            groups.setdefault((e.scene, e.recording), []).append(e)
+        jobs = [Job(str(root.path), scene, rec, None, tuple(methods), entry_points, tuple(es),
+                    str(scenario_set_path)) for (scene, rec), es in groups.items()]
+    else:
+        scenes = list(scenes) if scenes else root.scenes()
+        jobs = []
+        for scene in scenes:
+            recs = root.recordings(scene)
+            cap = None if max_per_location is None else math.ceil(max_per_location / len(recs))
+            jobs += [Job(str(root.path), scene, r, cap, tuple(methods), entry_points)
+                     for r in recs]
     job_settings = [dataclasses.replace(settings, weights=by_scene[j.scene]) if j.scene in by_scene
                     else settings for j in jobs]
     got = _run_all(jobs, job_settings, ccfg, workers, engine, progress)
     per_scene: dict[str, list] = {}
+    set_entries: dict[str, list] = {}
     counts: dict[str, WindowCounts] = {}
-    for job, (res, cnt) in zip(jobs, got, strict=True):
-        per_scene.setdefault(job.scene, []).extend(res)
+    for job, (res, cnt, ents) in zip(jobs, got, strict=True):
+        if scenario_set is None:  # each entry's data: its recording's files, read here
+            data = data_fingerprint(root, [job.scene], [job.recording])
+            ents = [dataclasses.replace(e, data=data) for e in ents]
+        else:  # the set's own entries (a worker returns copies), in the job's order
+            ents = list(job.replay)
+        per_scene.setdefault(job.scene, []).extend(zip(res, ents, strict=True))
         c = counts.setdefault(job.scene, WindowCounts())
         for f in ("windows", "critical", "eligible", "augmented", "twins_critical"):
             setattr(c, f, getattr(c, f) + getattr(cnt, f))
         for k, v in cnt.failures.items():
             c.failures[k] = c.failures.get(k, 0) + v
-    if max_per_location is not None:
+    if scenario_set is not None:  # the set's order, and the collection that drew it
+        index = {id(e): i for i, e in enumerate(scenario_set.entries)}
+        for scene in per_scene:
+            per_scene[scene].sort(key=lambda pair: index[id(pair[1])])
+        counts = {s: scenario_set.collection[s] for s in scenes}
+    elif max_per_location is not None:
         for scene, res in per_scene.items():
             per_scene[scene] = res[:max_per_location]
-    records = [r for s in scenes for r in per_scene.get(s, [])]
+    for scene in scenes:
+        pairs = per_scene.get(scene, [])
+        per_scene[scene], set_entries[scene] = [r for r, _ in pairs], [e for _, e in pairs]
+    records = [r for s in scenes for r in per_scene[s]]
+    frozen = scenario_set if scenario_set is not None else ScenarioSet(
+        tuple(scenes), tuple(e for s in scenes for e in set_entries[s]),
+        {s: counts.get(s, WindowCounts()) for s in scenes},
+        collect_config={**asdict(ccfg), "max_per_location": max_per_location},
+        cobev_version=code_version())
     out.mkdir(parents=True, exist_ok=True)
     rows = _write_table(records, out, title, settings, ccfg)
     if len(scenes) > 1:
         for scene in scenes:
             _write_table(per_scene.get(scene, []), out / file_name(scene), f"{title} {scene}".strip(),
                          settings, ccfg)
+    counts = {s: frozen.collection[s] for s in scenes}
     if len(counts) > 1:
         pooled = WindowCounts()
         for c in counts.values():
@@ -220,11 +286,17 @@ def run_evaluation(root, scenes, settings: PipelineSettings, ccfg: CollectConfig
         "settings": {k: v for k, v in asdict(settings).items() if k not in ("sim", "candidates")},
         "weights_by_scene": dict(by_scene),
         "collect_config": asdict(ccfg),
+        "scenario_set": (str(scenario_set_path) if scenario_set is not None
+                         else "collected (written to scenario_set.json)"),
+        "external_methods": [{"name": m.name, "n_com": m.n_com, "source": m.source}
+                             for m in external_methods()],
+        "plugin_notices": notices,
         "figure4": fig4,
         "engine": engine, "workers": workers,
         "seconds_total": time.perf_counter() - t0,
     }
     (out / "scenarios.json").write_text(json.dumps(meta, indent=2, default=str))
+    frozen.write(out / SET_FILE)
     _write_index(records, out)
     return rows
 

@@ -50,7 +50,7 @@ COLUMNS = ("method", "n_com", "kind", "top1", "top1_rel", "top10", "top10_rel", 
 #: Table 1's kinds of scenario, in the order of the table (DESIGN section 4, "Kinds of scenario").
 KINDS = ("natural", "natural-resolvable", "twin-crossing", "twin-parallel", "all")
 #: The rows whose differences to ``ego`` and to the best single-agent control get intervals.
-HEADLINE = ("ego+concern+uncertainty", "ego+concern", "ego+all")
+HEADLINE = ("ego+concern+uncertainty", "ego+concern", "ego+all", "ego+all+brake", "ego+concern+brake")
 #: Bootstrap resamples per kind.
 N_BOOT = 2000
 

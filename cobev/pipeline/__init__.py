@@ -32,7 +32,7 @@ from cobev.pipeline.forecasts import (
     scene_observation,
 )
 from cobev.pipeline.methods import METHODS, MODE_METHODS, Decision, Method, PlanInputs
-from cobev.pipeline.run import run_scenario, scenario_rng
+from cobev.pipeline.run import ego_unseen, run_scenario, scenario_rng
 from cobev.pipeline.scoring import (
     FootprintPlan,
     candidates_ego,
@@ -71,6 +71,7 @@ __all__ = [
     "agent_forecast",
     "agent_forecasts",
     "candidates_ego",
+    "ego_unseen",
     "footprint_plan",
     "footprint_scores",
     "resolve_forecaster",

@@ -15,7 +15,7 @@ import numpy as np
 
 from cobev.data.recording import Recording
 from cobev.data.roadmap import RoadMap
-from cobev.forecast import Forecast
+from cobev.forecast.types import Forecast
 from cobev.geometry import se2_matrix, transform_poses
 from cobev.pipeline.cache import StageCache, _NoCache
 from cobev.pipeline.forecasts import ForecastRequest, agent_forecasts, resolve_forecaster
@@ -26,6 +26,7 @@ from cobev.planning import ScoreTable, brake_first_tie_order, reach_table, seede
 from cobev.planning import concern as concern_of
 from cobev.scenarios.identify import scenario_collisions
 from cobev.scenarios.windows import Scenario
+from cobev.sensing import seen_in_window
 
 
 def scenario_rng(seed: int, key: tuple, stream: str) -> np.random.Generator:
@@ -136,6 +137,10 @@ def run_scenario(
                    if cfg.tie_rule in ("seeded", "expected")
                    else brake_first_tie_order(cfg.candidates.accelerations())),
         rng=scenario_rng(cfg.seed, key, "methods"),
+        candidates=cands,
+        forecasts=(afs[own[ego]], *(afs[own[a]] for a in sc.comm)),
+        key=key,
+        seed=int(cfg.seed),
     )
     mode_keys = {m: MODE_METHODS[m](len(sc.comm)) for m in MODES}
     asked = [m.key for m in wanted]
@@ -169,7 +174,22 @@ def run_scenario(
         tables=tables,
         outcomes=outcomes,
         methods={m.key: decisions[m.key] for m in wanted},
+        collisions=col,
+        unseen=ego_unseen(recording, sc, cfg.sim.lidar, cache),
     )
+
+
+def ego_unseen(recording: Recording, scenario: Scenario, lidar, cache=None) -> np.ndarray:
+    """(A,) bool: the agents the ego's lidar hit at none of its observation frames, the ego
+    itself False (DESIGN.md section 4, "never seen"; ``ScenarioResult.unseen``): the complement
+    of ``cobev.sensing.seen_in_window``, the one ``"seen"`` stage the truth forecaster and the
+    evaluation share, so a cache computes it once; the dashboard asks it for a frame before the
+    pipeline has run."""
+    seen = seen_in_window(recording, scenario.ego, int(scenario.frame0),
+                          len(scenario.obs_frames), lidar, cache)
+    out = ~seen
+    out[scenario.ego] = False
+    return out
 
 
 def _to_world(cands: np.ndarray, pose: np.ndarray) -> np.ndarray:

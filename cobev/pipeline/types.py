@@ -10,17 +10,21 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from cobev.config import SimConfig
-from cobev.forecast import Forecast
+from cobev.forecast.types import Forecast
 from cobev.planning import (
     D_MAX_M,
     TIE_RULES,
     ScoreTable,
 )
 from cobev.scenarios.candidates import CandidateConfig
+from cobev.scenarios.collisions import CollisionResult
 from cobev.scenarios.windows import Scenario
 
-#: The dashboard's modes: the fusion registry's plus ground-truth vision (ego*, Table 1).
-MODES = ("ego", "naive", "selective", "uncertainty", "ego*")
+#: The dashboard's modes: the fusion registry's plus ground-truth vision (ego*, Table 1), then
+#: one per method from outside the package, appended in place when they are loaded
+#: (``cobev.pipeline.plugins.load_methods``; with ``MODE_LABELS`` and
+#: ``cobev.pipeline.methods.MODE_METHODS``), so whoever holds this list sees them.
+MODES: list[str] = ["ego", "naive", "selective", "uncertainty", "ego*"]
 MODE_LABELS = {
     "ego": "ego only",
     "naive": "naive (ego + all)",
@@ -155,6 +159,12 @@ class ScenarioResult:
         outcomes: mode -> ModeOutcome (every mode when ``settings.all_modes``).
         methods: (method, n_com) -> ``cobev.pipeline.methods.Decision`` of the Table 1 rows
             asked for (``run_scenario(..., methods=...)``).
+        collisions: what ``colliding`` is read from: which candidate hits which agent at which
+            planning step (``cobev.scenarios.collisions.CollisionResult``; None only for a
+            result built by hand).
+        unseen: (A,) bool over the recording's agents, those the ego's lidar hit at none of its
+            observation frames (the ego itself False): "never seen", the identify step's
+            criticality (``cobev.pipeline.ego_unseen``); None only for a result built by hand.
     """
 
     scenario: Scenario
@@ -170,6 +180,8 @@ class ScenarioResult:
     tables: dict[int, ScoreTable] = field(default_factory=dict)
     outcomes: dict[str, ModeOutcome] = field(default_factory=dict)
     methods: dict = field(default_factory=dict)
+    collisions: CollisionResult | None = None
+    unseen: np.ndarray | None = None
 
     @property
     def key(self) -> tuple:

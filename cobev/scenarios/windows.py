@@ -120,6 +120,31 @@ def eligible_vehicles(recording: Recording, frame0: int, cfg: WindowConfig) -> n
     return np.flatnonzero(present & ~recording.is_pedestrian)
 
 
+def supporter_pool(
+    recording: Recording, frame0: int, ego: int, cfg: WindowConfig,
+    eligible: np.ndarray | None = None,
+) -> np.ndarray:
+    """(P,) agent indices, ascending, of every vehicle that may support ``ego`` at ``frame0``:
+    eligible (present over the whole window, not a pedestrian), not the ego, its box centre
+    within ``cfg.comm_range_m`` of the ego's at ``frame0``. ``make_scenario`` draws the
+    scenario's supporters from it; the dashboard offers it to switch on.
+
+    Raises:
+        ValueError: ``ego`` is not an eligible vehicle.
+    """
+    if eligible is None:
+        eligible = eligible_vehicles(recording, frame0, cfg)
+    at = np.flatnonzero(eligible == ego)
+    if len(at) == 0:
+        raise ValueError(f"track {recording.track_ids[ego]} is not an eligible vehicle at "
+                         f"frame {frame0}")
+    boxes = recording.boxes_at(frame0)
+    pos = np.searchsorted(boxes.agent_index, eligible)  # eligible agents are present at frame0
+    xy = boxes.xy[pos]  # Shape: (K, 2)
+    near = (np.linalg.norm(xy - xy[int(at[0])], axis=1) <= cfg.comm_range_m) & (eligible != ego)
+    return eligible[near]
+
+
 def make_scenario(
     recording: Recording, frame0: int, ego: int, cfg: WindowConfig, seed: int,
     eligible: np.ndarray | None = None,
@@ -141,12 +166,7 @@ def make_scenario(
             f"track {ego_id} of {recording.scene}/{recording.name} is not a vehicle present "
             f"throughout frames {int(obs[0])}..{int(plan[-1])}"
         )
-    boxes = recording.boxes_at(frame0)
-    pos = np.searchsorted(boxes.agent_index, eligible)  # eligible agents are present at frame0
-    xy = boxes.xy[pos]  # Shape: (K, 2)
-    ego_xy = xy[int(np.flatnonzero(eligible == ego)[0])]
-    near = (np.linalg.norm(xy - ego_xy, axis=1) <= cfg.comm_range_m) & (eligible != ego)
-    pool = eligible[near]
+    pool = supporter_pool(recording, frame0, ego, cfg, eligible)
     rng = scenario_rng(seed, (recording.scene, recording.name, frame0, ego_id), "supporters")
     k = min(cfg.max_comm, len(pool))
     comm = np.sort(rng.choice(pool, size=k, replace=False)) if k > 0 else np.zeros(0, np.int64)
