@@ -141,7 +141,7 @@ def test_ctrl_c_on_a_real_process_pool(tmp_path, make_recording):
         root = _long_root(tmp_path / f"root{seconds}", make_recording, seconds)
         out, whole = tmp_path / f"out{seconds}", tmp_path / f"whole{seconds}"
         cmd = [sys.executable, "-m", "cobev.cli.main", "identify", "--data", str(root),
-               "--augment", "--workers", "2", "--no-progress", "--stride", "1"]
+               "--augment", "--workers", "2", "--no-progress", "--stride", "1", "--no-crime"]
         # SIGINT as a terminal delivers it: the child starts with the default handler even
         # when an earlier test (e.g. one that started Ray) left this process ignoring SIGINT,
         # which a child would inherit (Python then installs no KeyboardInterrupt at all).
@@ -284,9 +284,9 @@ def test_export_encodes_data_derived_names(tmp_path, monkeypatch):
     from cobev.data import Recording
     from cobev.data.archive import unpack_root
     from cobev.data.root import DataRoot
-    from cobev_app.catalog import Catalog, InMemorySource
-    from cobev_app.export import scenario_zip
-    from cobev_app.session import Session
+    from cobev_app.model.catalog import Catalog, InMemorySource
+    from cobev_app.model.export import scenario_zip
+    from cobev_app.model.session import Session
 
     monkeypatch.setenv("COBEV_CACHE", str(tmp_path / "cache"))
     rec = road_recording()
@@ -320,7 +320,7 @@ def test_export_encodes_data_derived_names(tmp_path, monkeypatch):
 
 def test_index_cache_follows_the_data_in_place(tmp_path, make_recording, monkeypatch):
     from cobev.scenarios.windows import WindowConfig
-    from cobev_app import index as idx
+    from cobev_app.model import index as idx
 
     monkeypatch.setenv("COBEV_CACHE", str(tmp_path / "cache"))
     root = _tiny_root(tmp_path / "root", make_recording)

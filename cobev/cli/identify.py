@@ -42,6 +42,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="local process pool (default) or Ray")
     p.add_argument("--address", default=None, metavar="A",
                    help="Ray cluster address (e.g. auto or ray://host:10001); default: local")
+    p.add_argument("--no-crime", action="store_true",
+                   help="leave the commonroad-crime criticality columns empty (by default the "
+                        "critical rows get them when the [crime] extra is installed)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--out", type=Path, required=True, metavar="DIR", help="output directory")
     p.add_argument("--force", action="store_true",
@@ -75,7 +78,7 @@ def run(args: argparse.Namespace) -> int:
                               "output to resume; pass --force to write there anyway")
     cfg = MiningConfig(window=WindowConfig(stride_frames=args.stride), seed=args.seed,
                        augment=args.augment, max_windows=args.max_windows,
-                       occluder=args.occluder)
+                       occluder=args.occluder, crime=not args.no_crime)
     index = mine(root.path, out, args.scene, cfg, workers=args.workers, engine=args.engine,
                  address=args.address, progress=not args.no_progress, force=args.force)
     counts = histogram_counts(read_index(index))

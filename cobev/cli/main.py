@@ -19,7 +19,7 @@ import sys
 import warnings
 
 #: Subcommands in the order ``--help`` lists them.
-SUBCOMMANDS = ("synth", "simulate", "identify", "augment", "train", "evaluate", "serve")
+SUBCOMMANDS = ("synth", "simulate", "identify", "augment", "train", "evaluate", "export", "serve")
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -58,7 +58,7 @@ class LaneNet:
 def lane_net(roadmap: RoadMap, spacing_m: float = 1.0, join_m: float = 1.5) -> LaneNet:
     """The lane graph of a map (cached per map object)."""
     lines = [
-        resample_polyline(ll.centerline, spacing_m)
+        resample_polyline(ll.oriented().centerline, spacing_m)  # in the driving direction
         for ll in roadmap.lanelets
         if ll.subtype not in _SKIP
     ]

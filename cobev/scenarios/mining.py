@@ -21,6 +21,12 @@ from the window's identity. The twin keeps the original ego and supporters. When
 passes (or the window is not eligible) the twin row repeats the original's numbers with
 ``aug_ok = 0`` and the reason in ``aug_error`` (the window stays as it was in the augmented
 dataset).
+
+With ``MiningConfig.crime`` (``cobev identify`` sets it unless ``--no-crime``) the critical rows
+(``n_collide_unseen > 0``, original or twin) also get commonroad-crime's measures of the ego's
+recorded planning window, the columns :data:`cobev.export.crime.CRIME_COLUMNS`; every other row
+has them empty with the reason in ``crime_note`` (not critical, measures off, the ``[crime]``
+extra not installed, or what crime raised).
 """
 
 from __future__ import annotations
@@ -34,6 +40,7 @@ from pathlib import Path
 import numpy as np
 
 from cobev.config import SimConfig
+from cobev.export.crime import CRIME_COLUMNS, crime_columns, crime_status, empty_row
 from cobev.scenarios.augment import AugmentationError, apply_augmentation
 from cobev.scenarios.candidates import CandidateConfig
 from cobev.scenarios.identify import identify
@@ -48,8 +55,10 @@ from cobev.scenarios.windows import (
 COLUMNS = (
     "scene", "recording", "frame0", "ego_id", "augmented", "comm_ids", "n_candidates",
     "n_collide", "n_collide_unseen", "unseen_collider_ids", "collider_ids", "resolvable_by",
-    "n_resolvable", "aug_ok", "aug_attempts", "aug_error", "occluder",
+    "n_resolvable", "aug_ok", "aug_attempts", "aug_error", "occluder", *CRIME_COLUMNS,
 )
+#: The note of the crime columns when ``MiningConfig.crime`` is off.
+CRIME_OFF = "not computed: criticality measures not asked for (MiningConfig.crime = False, cobev identify --no-crime)"
 
 
 @dataclass(frozen=True)
@@ -65,6 +74,9 @@ class MiningConfig:
         augment: also compute every window's augmented twin.
         max_windows: at most this many windows per recording, evenly spaced (None = all).
         chunk: windows per task.
+        crime: fill the commonroad-crime columns (``cobev.export.crime``) of the critical rows
+            (``n_collide_unseen > 0``; about 0.2 s each, too slow for every window); without the
+            ``[crime]`` extra they stay empty with a note saying so.
     """
 
     window: WindowConfig = field(default_factory=WindowConfig)
@@ -75,6 +87,7 @@ class MiningConfig:
     augment: bool = False
     max_windows: int | None = None
     chunk: int = 100
+    crime: bool = False
 
     def __post_init__(self) -> None:
         if self.occluder not in FAMILIES:
@@ -138,6 +151,12 @@ def window_rows(recording, roadmap, scene: str, rec_name: str, items, cfg: Minin
     is already loaded (what :func:`run_task` computes after loading it), appended to ``rows``
     as each finishes; ``rows``."""
     rows = [] if rows is None else rows
+
+    def crime(rec, sc, crit) -> dict:
+        if not cfg.crime:
+            return empty_row(CRIME_OFF)
+        return crime_columns(rec, roadmap, sc, crit.n_collide_unseen > 0)
+
     for frame0, ego_id, need_orig, need_aug in items:
         ego = recording.index_of(ego_id)
         sc = make_scenario(recording, frame0, ego, cfg.window, cfg.seed)
@@ -145,6 +164,7 @@ def window_rows(recording, roadmap, scene: str, rec_name: str, items, cfg: Minin
         base = {**crit.to_row(), "aug_ok": "", "aug_attempts": "", "aug_error": "",
                 "occluder": ""}
         if need_orig:
+            base.update(crime(recording, sc, crit))
             rows.append({**base, "augmented": 0})
         if need_aug:
             try:
@@ -152,12 +172,16 @@ def window_rows(recording, roadmap, scene: str, rec_name: str, items, cfg: Minin
                                 cand=cfg.candidates, wcfg=cfg.window)
             except AugmentationError as err:
                 msg = str(err).split(": ", 1)[-1]
+                if not need_orig:
+                    base.update(crime(recording, sc, crit))
                 rows.append({**base, "augmented": 1, "aug_ok": 0, "occluder": cfg.occluder,
                              "aug_attempts": int(err.numbers.get("tried", 0)), "aug_error": msg})
                 continue
-            twin = identify(apply_augmentation(recording, aug), sc, cfg.sim, cfg.candidates)
+            rec2 = apply_augmentation(recording, aug)
+            twin = identify(rec2, sc, cfg.sim, cfg.candidates)
             rows.append({**twin.to_row(), "augmented": 1, "aug_ok": 1,
-                         "aug_attempts": aug.attempts, "aug_error": "", "occluder": cfg.occluder})
+                         "aug_attempts": aug.attempts, "aug_error": "", "occluder": cfg.occluder,
+                         **crime(rec2, sc, twin)})
     return rows
 
 
@@ -284,7 +308,7 @@ def _drain_ray(tasks, workers: int, address: str | None, write) -> bool:
 
 
 #: Code version of the identify stage (in the fingerprint: a new version never resumes old rows).
-MINING_VERSION = "identify-v3"
+MINING_VERSION = "identify-v4"
 
 
 def index_fingerprint(root, scenes: list[str], cfg: MiningConfig) -> dict:
@@ -295,7 +319,8 @@ def index_fingerprint(root, scenes: list[str], cfg: MiningConfig) -> dict:
     from cobev.data.fingerprint import code_version, data_fingerprint, fingerprint
 
     config = (dataclasses.replace(cfg, chunk=0), sorted(scenes))
-    return fingerprint("identify", f"{MINING_VERSION} cobev {code_version()}", config,
+    crime = f" crime {crime_status()[0] or 'absent'}" if cfg.crime else ""
+    return fingerprint("identify", f"{MINING_VERSION} cobev {code_version()}{crime}", config,
                        data_fingerprint(root, scenes))
 
 
