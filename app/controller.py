@@ -1,9 +1,21 @@
-"""One connected browser: its session, its scene layers, its panels, and the named callbacks.
+"""One connected browser: its session, its scene, its camera, its panels, and the named
+callbacks.
 
 Every user action is a method ``on_*`` here; the GUI widgets call them and so do the tests.
 Each is wrapped by :func:`guarded`: an exception becomes a notification for that client and is
-logged; the server keeps running. Redraws happen inside ``server.atomic()`` so a client sees one
+logged; the server keeps running. Redraws happen inside ``client.atomic()`` so a client sees one
 consistent update.
+
+A :class:`ClientApp` is composed of components, each made here with what it needs:
+
+- ``session`` (``cobev_app.model.session.Session``): the state, the undo stack and the calls
+  into ``cobev``;
+- ``canvas`` (``cobev_app.view.Canvas``): the scene layers and gizmos;
+- ``camera`` (``cobev_app.camera_control.CameraControl``): presets, reset view, follow;
+- ``address`` (``cobev_app.address.AddressBar``): the shareable link in the address bar;
+- ``results_worker`` (``cobev_app.gui.worker.ResultsWorker``): the results panel's refresh
+  off the event-to-scene path;
+- ``panels`` (``cobev_app.gui.panels.Panels``, None without a GUI): the widgets.
 """
 
 from __future__ import annotations
@@ -17,20 +29,32 @@ import traceback
 import numpy as np
 import viser
 
-from cobev_app.catalog import Catalog, ScenarioEntry
-from cobev_app.edits import no_augmentation_sentence
-from cobev_app.layers import LAYERS, Layers
-from cobev_app.link import LinkMixin, check_pose
-from cobev_app.panels import clock_markdown
-from cobev_app.session import T_MAX, T_MIN, Session
-from cobev_app.textsafe import md, set_markdown
-from cobev_app.view import SceneView, pick_agent
+from cobev.pipeline import MODES
+from cobev.scenarios.augment import AugmentationError
+from cobev_app.address import AddressBar
+from cobev_app.camera_control import CameraControl
+from cobev_app.gui.panels import Panels, clock_markdown
+from cobev_app.gui.worker import ResultsWorker
+from cobev_app.model.catalog import Catalog, ScenarioEntry
+from cobev_app.model.edits import no_augmentation_sentence
+from cobev_app.model.export import commonroad_zip, scenario_zip
+from cobev_app.model.link import LinkState, check_link, check_pose, find_entry
+from cobev_app.model.playlist import OutcomeIndex
+from cobev_app.model.results import augmentation_outcome, compared_plans
+from cobev_app.model.session import Session
+from cobev_app.model.state import T_MAX, T_MIN
+from cobev_app.model.story import STEPS, choose_opening
+from cobev_app.model.textsafe import set_markdown
+from cobev_app.render.layers import LAYERS, Layers
+from cobev_app.render.playback import playback
+from cobev_app.view import Canvas, pick_agent
 
 log = logging.getLogger("cobev.app")
 
 
 #: Actions that do not mean the user took over the view (see ``ClientApp.auto_follow``).
-_PASSIVE = ("on_load", "on_layer", "on_export_zip", "on_export_playback", "on_playback_speed")
+_PASSIVE = ("on_load", "on_layer", "on_export_zip", "on_export_commonroad", "on_export_playback",
+            "on_playback_speed")
 
 
 def guarded(method=None, *, exclusive: bool = True):
@@ -49,12 +73,12 @@ def guarded(method=None, *, exclusive: bool = True):
         try:
             if not exclusive:
                 return method(self, *args, **kwargs)
-            self._action_begins()
+            self.results_worker.action_begins()
             try:
                 with self.lock:
                     return method(self, *args, **kwargs)
             finally:
-                self._action_ends()
+                self.results_worker.action_ends()
         except Exception as exc:  # noqa: BLE001 - the server must survive any user action
             log.warning("action %s failed: %s\n%s", method.__name__, exc, traceback.format_exc())
             self.errors.append(f"{method.__name__}: {exc}")
@@ -64,8 +88,8 @@ def guarded(method=None, *, exclusive: bool = True):
     return wrapper
 
 
-class ClientApp(SceneView, LinkMixin):
-    """The dashboard of one client.
+class ClientApp:
+    """The dashboard of one client (its components: the module docstring).
 
     Args:
         server: the viser server.
@@ -73,8 +97,23 @@ class ClientApp(SceneView, LinkMixin):
         catalog: the shared data catalog.
         build_gui: build the panels (tests may drive a headless app without them).
         settings: ``PipelineSettings`` of the session (default: the pipeline's defaults).
-        table1: the dashboard's background Table 1 (``cobev_app.paper.LiveTable1``) that the
-            Paper tab shows, or None.
+        table1: the dashboard's background Table 1 (``cobev_app.model.paper.LiveTable1``) that
+            the Paper tab shows, or None.
+        outcomes: the outcome classes of the playlist (``cobev_app.model.playlist.OutcomeIndex``,
+            shared by the server's clients); None: the client's own.
+
+    Attributes:
+        errors: every failed action's message, in order (tests read them).
+        ready: a scenario has been loaded.
+        timings: seconds of the last redraw of each kind (``all``, ``result``, ``frame``, and
+            ``scene``: an edit's first window).
+        follow_ego, rays_all, selected: what the user chose to see (the camera follows the ego;
+            every sensor's rays; the agent selected by a click).
+        compare_with: the compare view's second mode (``cobev_app.model.results.second_mode``;
+            the view is the ``compare`` layer).
+        auto_follow: the open scenario was opened for the user, who has not acted since.
+        playing, speed, player: playback on, its speed (1 = 10 Hz), its thread.
+        closed: the client left.
     """
 
     def __init__(
@@ -85,52 +124,41 @@ class ClientApp(SceneView, LinkMixin):
         build_gui: bool = True,
         settings=None,
         table1=None,
+        outcomes=None,
     ) -> None:
         self.server = server
         self.table1 = table1
         self.client = client
         self.catalog = catalog
         self.session = Session(catalog, settings)
-        self.layers: Layers | None = None
+        self.outcomes = outcomes if outcomes is not None else OutcomeIndex(catalog, settings)
         self.errors: list[str] = []
         self.lock = threading.RLock()
         self.ready = False
-        self._link_too_long = False  # LinkMixin.sync_url: the "too large" notice said once
-        self._panel_cond = threading.Condition()
-        self._panel_dirty = False
-        self._panel_stamp = 0.0
-        self._busy = 0  # exclusive actions running or waiting for the lock
-        self._idle_since = 0.0  # when the last one ended
-        self._panel_worker: threading.Thread | None = None
         self.timings: dict[str, float] = {}
         self.follow_ego = False
         self.rays_all = False
+        self.compare_with = "ego"
         self.auto_follow = False
         self.playing = False
         self.speed = 1.0
-        self.user_camera = False
+        self.player: threading.Thread | None = None
         self.selected: int | None = None
-        self._gizmos: dict[int, viser.TransformControlsHandle] = {}
-        self._keepers: list[viser.GlbHandle] = []  # SceneView._keep_programs
-        # SceneView._played: the chosen plan last drawn ((T, 3) world poses, candidate) and the
-        # last played view ((view id, candidate), view, played view).
-        self._plan: tuple[np.ndarray, int] | None = None
-        self._played_last: tuple | None = None
+        self.closed = False
         self._drag_pending: dict[int, tuple[float, float, float]] = {}
         self._drag_lock = threading.Lock()
-        self._rescale_cond = threading.Lock()  # the ribbons' scale (SceneView._rescale_ribbons)
-        self._rescale_px: float | None = None
-        self._rescale_busy = False
-        self.panels = None
-        # Every material of the dashboard is unlit: the environment map lights nothing, yet
-        # costs a software-WebGL frame about 17 ms of 150 (identical pixels without it).
-        client.scene.configure_environment_map(None)
-        client.camera.on_update(self._on_camera)
-        client.scene.on_click()(self._on_agent_click)  # anywhere on the canvas
+        self.results_worker = ResultsWorker(self.lock, self._refresh_results)
+        self.address = AddressBar(client, self.session, self.notify)
+        self.canvas = Canvas(client, self.session, self.on_select_at, self.on_drag_placed)
+        self.camera = CameraControl(client, self.session, self.canvas, self.lock)
+        self.panels: Panels | None = None
         if build_gui:
-            from cobev_app.panels import Panels
-
             self.panels = Panels(self)
+
+    @property
+    def layers(self) -> Layers | None:
+        """The scene layers of the open scenario (``Canvas.layers``)."""
+        return self.canvas.layers
 
     # ------------------------------------------------------------------ helpers
     def notify(self, title: str, body: str, color: str | None = None) -> None:
@@ -138,6 +166,64 @@ class ClientApp(SceneView, LinkMixin):
             self.client.add_notification(title, body, auto_close_seconds=8.0, color=color)
         except Exception:  # noqa: BLE001 - a closed connection must not raise again
             log.debug("notification to a closed client dropped")
+
+    # ------------------------------------------------------------------ drawing
+    def redraw(self, what: str = "all", moved: bool = True) -> None:
+        """Redraw the scene for the session's state: ``all`` (a new scenario: every layer and
+        the camera), ``result`` (an edit) or ``frame`` (a time step), in one window with the
+        camera (``Canvas.draw``, ``CameraControl``).
+
+        ``moved``: for ``result``, whether the edit changed what the simulator sees (an agent
+        added, moved or removed): then what it alone decides is sent first
+        (``Canvas.draw_scene_first``). A communicator or mode change leaves the scene as it is
+        and sends one window."""
+        t0 = time.perf_counter()
+        s, canvas, camera = self.session, self.canvas, self.camera
+        with s.lock:
+            view = s.frame_view()
+            if what == "result" and moved and canvas.layers is not None:
+                canvas.draw_scene_first(view, self.rays_all)
+                self.timings["scene"] = time.perf_counter() - t0
+            result = s.result(all_modes=False)
+            plans = (compared_plans(s, self.compare_with)
+                     if canvas.layers is not None and canvas.layers.visible["compare"] else None)
+            with self.client.atomic():
+                view = canvas.draw(view, result, reset=what == "all", gizmos=what != "frame",
+                                   rays_all=self.rays_all, selected=self.selected, plans=plans)
+                if what == "all":
+                    camera.restart_follow()
+                    camera.frame("ego")
+                if self.follow_ego and s.scenario0.ego in view.agent_index:
+                    camera.follow(view.xy[list(view.agent_index).index(s.scenario0.ego)])
+                if what != "all":  # "all" framed the ego, which set the reset view too
+                    camera.put_reset_view(camera.fit("ego"))
+        # Send the window now: viser otherwise holds a finished window up to a frame
+        # (1/60 s) before it sends it (nested in a caller's atomic block, the caller flushes).
+        self.client.flush()
+        self.timings[what] = time.perf_counter() - t0
+        if what != "frame":
+            self._refresh_panels("result")
+
+    def _refresh_panels(self, what: str = "all") -> None:
+        if self.panels is None:
+            return
+        if what != "result":
+            self.panels.refresh(what)
+            return
+        # The results panel needs every mode (ego* forecasts once more): off the
+        # event-to-scene path, once the edits pause (ResultsWorker).
+        self.results_worker.request()
+
+    def _refresh_results(self) -> None:
+        """What the results worker runs (under the lock): the results panel, and the address
+        bar follows every edit."""
+        if self.panels is not None:
+            self.panels.refresh("result")
+            self.address.sync_url()
+
+    def flush_panels(self, timeout_s: float = 10.0) -> None:
+        """Wait until a pending results-panel refresh has run (tests)."""
+        self.results_worker.flush(timeout_s)
 
     # ------------------------------------------------------------------ actions (named callbacks)
     @guarded
@@ -147,20 +233,19 @@ class ClientApp(SceneView, LinkMixin):
         self.auto_follow = bool(auto)
         self.session.load(entry)
         self.selected = None
-        self._plan = self._played_last = None  # the last scenario's plan never plays here
+        self.canvas.forget_plan()  # the last scenario's plan never plays here
         if self.panels is not None:
             self.panels.story.step = None
-        for i in list(self._gizmos):
-            self._drop_gizmo(i)
+        self.canvas.drop_gizmos()
         self.redraw("all")
         self._refresh_panels("all")
         self.ready = True
-        self.sync_url()
+        self.address.sync_url()
 
     @guarded
     def on_step_critical(self, step: int) -> None:
         """Open the next (+1) or previous (-1) scenario of the filtered ranked list."""
-        rows = self.panels.rows() if self.panels is not None else self.catalog.entries()
+        rows = self.panels.scenarios.rows() if self.panels is not None else self.catalog.entries()
         if not rows:
             raise ValueError("no scenario matches the filters")
         cur = self.session.entry
@@ -174,10 +259,10 @@ class ClientApp(SceneView, LinkMixin):
         with self.client.atomic():  # the scene, the clock and the URL in one message window
             self.redraw("frame")
             if self.panels is not None:
-                set_markdown(self.panels.clock, clock_markdown(
+                set_markdown(self.panels.scenarios.clock, clock_markdown(
                     self.session.scenario0.frame0, self.session.t
                 ))
-            self.sync_url()
+            self.address.sync_url()
         self.client.flush()
 
     @guarded
@@ -197,7 +282,7 @@ class ClientApp(SceneView, LinkMixin):
         self.session.set_comm(agent, on)
         self.redraw("result", moved=False)
         if self.panels is not None:
-            self.panels.sync_num_comm()
+            self.panels.talk.sync_num_comm()
 
     @guarded
     def on_num_comm(self, n: int) -> None:
@@ -226,10 +311,30 @@ class ClientApp(SceneView, LinkMixin):
         if layer not in LAYERS:
             raise KeyError(f"unknown layer {layer!r}")
         self.layers.set_visible(layer, visible)
-        if visible and layer in ("forecast", "sdf", "labels", "links"):
+        if visible and layer in ("forecast", "sdf", "labels", "links", "compare"):
             self.redraw("result", moved=False)  # hidden layers are not kept up to date
         if self.panels is not None:
             self.panels.story.refresh_legend()
+            if layer == "compare":
+                self.panels.talk.refresh_compare()
+
+    @guarded
+    def on_compare(self, on: bool, mode: str | None = None) -> None:
+        """The compare view on or off: the selected mode's chosen plan (blue) and ``mode``'s
+        (orange; default the last asked, first the ego alone), each with its outcome
+        (``cobev_app.model.results.compared_plans``)."""
+        if self.layers is None:
+            raise ValueError("open a scenario first")
+        if mode is not None:
+            if mode not in MODES:
+                raise ValueError(f"unknown mode {str(mode)[:40]!r}; modes: {', '.join(MODES)}")
+            self.compare_with = mode
+        self.layers.set_visible("compare", bool(on))
+        self.redraw("result", moved=False)
+        if self.panels is not None:
+            self.panels.story.refresh_legend()
+            self.panels.layers.refresh()
+            self.panels.talk.refresh_compare()
 
     @guarded
     def on_rays_all(self, on: bool) -> None:
@@ -259,7 +364,7 @@ class ClientApp(SceneView, LinkMixin):
     @guarded
     def on_move_placed(self, index: int, x: float, y: float, yaw: float) -> None:
         """Move placed agent ``index`` so its frame0 pose is (x, y, yaw), world frame (refused,
-        changing nothing, unless finite and near the ego: ``cobev_app.link.check_pose``)."""
+        changing nothing, unless finite and near the ego: ``cobev_app.model.link.check_pose``)."""
         x, y, yaw = check_pose(self.session, x, y, yaw, what="move")
         self.session.move_placed(whole_number("agent", index, 0,
                                               len(self.session.state.placed) - 1), x, y, yaw)
@@ -286,8 +391,6 @@ class ClientApp(SceneView, LinkMixin):
     def on_generate_adversarial(self, seed: int = 0) -> bool:
         """An occluder + pedestrian from the constructive generator (``generate_augmentation``);
         when none fits, one sentence says why (``no_augmentation_sentence``). True on success."""
-        from cobev.scenarios.augment import AugmentationError
-
         seed = whole_number("seed", seed, 0, 2**32 - 1)
         try:
             aug = self.session.generate_adversarial(seed)
@@ -298,24 +401,9 @@ class ClientApp(SceneView, LinkMixin):
             return False
         self.redraw("result")
         self._refresh_panels("edit")
-        self.notify("Adversarial augmentation", self.augmentation_outcome(aug), color="green")
+        self.notify("Adversarial augmentation", augmentation_outcome(self.session, aug),
+                    color="green")
         return True
-
-    def augmentation_outcome(self, aug) -> str:
-        """What the generated occluder and pedestrian do to the decisions, in one sentence
-        ("added occluder A2 hiding pedestrian PA2: the ego alone now collides with PA2 (never
-        seen) after 0.6 s; uncertainty-aware fusion with 2 links is safe"): the generator checks
-        the recorded path, not the ego's plan, so success is not assumed."""
-        from cobev.pipeline import MODE_LABELS
-        from cobev_app.results import PAPER_MODE, decision, plan_phrase
-
-        alone, fused = decision(self.session, "ego"), decision(self.session, PAPER_MODE)
-        head = f"added occluder {aug.occluder_id} hiding pedestrian {aug.pedestrian_id}"
-        ego = ("the ego alone stays safe (its plan brakes or steers clear)" if alone.safe
-               else f"the ego alone now {plan_phrase(alone)}")
-        talk = f" with {fused.links} link(s)" if fused.links else " (no supporter linked)"
-        mode = MODE_LABELS[PAPER_MODE]
-        return f"{head}: {ego}; {mode}{talk} {'is safe' if fused.safe else plan_phrase(fused)}."
 
     @guarded
     def on_undo(self) -> None:
@@ -338,8 +426,8 @@ class ClientApp(SceneView, LinkMixin):
         """Follow the ego: frame it now, then move the camera with it at every time step."""
         self.follow_ego = bool(on)
         if on:
-            self.frame_camera("ego")
-            self._follow_xy = None
+            self.camera.frame("ego")
+            self.camera.restart_follow()
             self.redraw("frame")
 
     @guarded
@@ -347,7 +435,7 @@ class ClientApp(SceneView, LinkMixin):
         """The "Frame ego" / "Frame scene" presets (top-down, fitted beside the panels)."""
         if what not in ("ego", "scene"):
             raise ValueError(f"unknown framing {what!r}; ego or scene")
-        self.frame_camera(what)
+        self.camera.frame(what)
 
     @guarded
     def on_select_at(self, x: float, y: float) -> None:
@@ -362,38 +450,15 @@ class ClientApp(SceneView, LinkMixin):
             opts = [f"{p.track_id} ({p.kind}, {p.origin})" for p in placed]
             hit = [o for o in opts if o.split(" ")[0] == tid]
             if hit:
-                self.panels.placed.value = hit[0]
+                self.panels.edit.placed.value = hit[0]
                 self._refresh_panels("pose")
         self.redraw("frame")
         self._refresh_panels("select")
 
-    def selection_markdown(self) -> str:
-        """Id, role, speed and whether the ego saw the selected agent."""
-        a = self.selected
-        if a is None:
-            return "*nothing selected (click an agent)*"
-        s = self.session
-        view = s.frame_view()
-        where = {int(k): i for i, k in enumerate(view.agent_index)}
-        rec = s.recording
-        st = rec.state_at(a, view.frame)
-        speed = "absent at this frame" if st is None else f"{float(np.hypot(st[3], st[4])):.1f} m/s"
-        role = view.roles[where[a]] if a in where else "absent"
-        role = {"comm": "communicator (on)", "idle": "could communicate (off)"}.get(role, role)
-        seen = "no, never seen in the 3 s observed" if s.unseen()[a] else "yes"
-        if a == s.scenario0.ego:
-            seen = "- (it is the ego)"
-        return (
-            f"**selected {md(rec.track_ids[a])}**: {md(role)}, {speed} at frame {view.frame}; "
-            f"seen by the ego: {seen}"
-        )
-
     @guarded
     def on_story_step(self, index: int) -> None:
-        """Step ``index`` of the guided sequence (``cobev_app.story.STEPS``): its mode, rays and
-        layers; the camera stays where it is."""
-        from cobev_app.story import STEPS
-
+        """Step ``index`` of the guided sequence (``cobev_app.model.story.STEPS``): its mode,
+        rays and layers; the camera stays where it is."""
         step = STEPS[int(index)]
         self.session.set_mode(step.mode)
         self.rays_all = step.rays_all
@@ -404,7 +469,7 @@ class ClientApp(SceneView, LinkMixin):
         self.redraw("result")
         self._refresh_panels("layers")
         self._refresh_panels("all")
-        self.sync_url()
+        self.address.sync_url()
 
     @guarded
     def on_playback_speed(self, speed: float) -> None:
@@ -416,9 +481,9 @@ class ClientApp(SceneView, LinkMixin):
     def on_play(self, on: bool) -> None:
         """Play the window at 10 Hz in a background thread (looping), or pause."""
         self.playing = bool(on)
-        if on and not getattr(self, "_player", None):
-            self._player = threading.Thread(target=self._play_loop, daemon=True)
-            self._player.start()
+        if on and self.player is None:
+            self.player = threading.Thread(target=self._play_loop, daemon=True)
+            self.player.start()
 
     def _play_loop(self) -> None:
         try:
@@ -431,23 +496,76 @@ class ClientApp(SceneView, LinkMixin):
             self.playing = False
             self.notify("Playback stopped", str(exc), color="red")
         finally:
-            self._player = None
+            self.player = None
 
     @guarded
     def on_export_zip(self) -> bytes:
-        from cobev_app.export import scenario_zip
-
         data, name = scenario_zip(self.session)
         self.client.send_file_download(name, data)
         return data
 
     @guarded
-    def on_export_playback(self, fmt: str = "html") -> bytes:
-        from cobev_app.export import playback
+    def on_export_commonroad(self) -> bytes:
+        """The window as a CommonRoad zip download (``cobev_app.model.export.commonroad_zip``;
+        without the ``[commonroad]`` extra the notification says how to install it)."""
+        data, name = commonroad_zip(self.session)
+        self.client.send_file_download(name, data)
+        return data
 
+    @guarded
+    def on_export_playback(self, fmt: str = "html") -> bytes:
         data, name = playback(self.session, fmt)
         self.client.send_file_download(name, data)
         return data
+
+    # ------------------------------------------------------------------ the link
+    def opening(self):
+        """The scenario to open on (chosen by outcome, ``cobev_app.model.story.choose_opening``)."""
+        return choose_opening(self.catalog, self.session.base_settings)
+
+    def restore_link(self, link: LinkState, final: bool) -> bool:
+        """Open the scenario ``link`` names and apply its state; False while the index does not
+        hold it yet (``final``: the index is complete, so a missing scenario is an error)."""
+        entry = find_entry(self.catalog, link)
+        if entry is None:
+            if final:
+                self.notify(
+                    "Link not restored",
+                    f"scenario {link.scene}/{link.recording} frame {link.frame0} ego "
+                    f"{link.ego_id} is not in this dashboard's data",
+                    color="red",
+                )
+                return True
+            return False
+        self.on_load(entry)
+        if self.session.entry != entry:  # the load failed (on_load said so)
+            return True
+        try:
+            self.apply_link(link)
+        except ValueError as exc:  # refused before anything changed
+            log.info("link refused: %s", exc)
+            self.notify("Link not restored",
+                        f"{exc}; the scenario opened without the link's changes", color="red")
+        except Exception as exc:  # noqa: BLE001 - the page goes on with the plain scenario
+            log.warning("link not applied: %r", exc, exc_info=True)
+            self.notify("Link not restored", f"link: not applicable ({exc})", color="red")
+        return True
+
+    def apply_link(self, link: LinkState) -> None:
+        """Apply a link's time, modes, communicators and placed agents to the open scenario.
+
+        Raises:
+            ValueError: naming what the scenario refuses (``cobev_app.model.link.check_link``);
+                nothing has changed then.
+        """
+        with self.lock:
+            state = check_link(self.session, link)
+            self.session.restore(state, link.t)
+            self.canvas.drop_gizmos()
+            self.redraw("result")
+            self.redraw("frame")
+            self._refresh_panels("all")
+        self.address.sync_url()
 
     def close(self) -> None:
         """The client left: stop playback, stop touching its widgets, and release the session's
@@ -455,13 +573,10 @@ class ClientApp(SceneView, LinkMixin):
         self.playing = False
         self.closed = True
         self.panels = None
-        cond = getattr(self, "_panel_cond", None)
-        if cond is not None:  # the results-panel worker exits now, not at its next poll
-            with cond:
-                cond.notify_all()
-        session = getattr(self, "session", None)
-        if session is not None:
-            session.cache.clear()
+        self.results_worker.close()  # its thread exits now, not at its next poll
+        self.address.close()
+        self.camera.close()
+        self.session.cache.clear()
 
 
 def whole_number(what: str, value, lo: int, hi: int) -> int:

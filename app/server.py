@@ -20,8 +20,9 @@ address a user copies as a shareable ``?view=`` link never carries the key.
 
 Start-up: :func:`serve` checks every data root (layout, scenes, maps, recording lists) before it
 binds; a bad root raises :class:`cobev.data.DataError` (the CLI prints one line, exit 2). A bad
-recording found while the index is mined in the background is skipped (:mod:`cobev_app.index`) and
-every browser gets a notification naming it (:attr:`Dashboard.notices`).
+recording found while the index is mined in the background is skipped
+(:mod:`cobev_app.model.index`) and every browser gets a notification naming it
+(:attr:`Dashboard.notices`).
 """
 
 from __future__ import annotations
@@ -44,17 +45,18 @@ from urllib.parse import parse_qs, urlsplit
 import viser
 import websockets.asyncio.server as _ws_server
 
-from cobev_app import index as idx
-from cobev_app.catalog import Catalog
 from cobev_app.controller import ClientApp
-from cobev_app.page import page_response
-from cobev_app.paper import TABLE_SCENARIOS, LiveTable1
+from cobev_app.gui.page import page_response
+from cobev_app.model import index as idx
+from cobev_app.model.catalog import Catalog
+from cobev_app.model.paper import TABLE_SCENARIOS, LiveTable1
+from cobev_app.model.playlist import OutcomeIndex
 
 log = logging.getLogger("cobev.app")
 
 _LOOPBACK_NAMES = {"localhost", "127.0.0.1", "::1", "[::1]"}
 #: Longest request line (bytes) the dashboard's server reads: a page request with a view link
-#: of up to four times ``cobev_app.link.MAX_LINK_CHARS`` is served (the link then refused with
+#: of up to four times ``cobev_app.model.link.MAX_LINK_CHARS`` is served (the link then refused with
 #: a notification above that bound); longer lines get websockets' empty response.
 REQUEST_LINE_BYTES = 64 * 1024
 
@@ -209,7 +211,7 @@ _STARTING: list[Door | None] = [None]
 
 def _guarded_serve(handler, *args, process_request=None, **kwargs):
     """``websockets`` ``serve`` with the starting dashboard's door in front of viser's handler,
-    and viser's page served with the software-WebGL script (:mod:`cobev_app.page`); servers
+    and viser's page served with the software-WebGL script (:mod:`cobev_app.gui.page`); servers
     started outside :func:`_start_viser` are passed through unchanged."""
     door = _STARTING[0]
     if door is None:
@@ -250,7 +252,7 @@ def _start_viser(host: str, port: int, door: Door) -> viser.ViserServer:
     """A ViserServer whose websocket (every port it tries) is guarded by ``door``."""
     import websockets.http11 as _http11
 
-    # A page request carries the view link (cobev_app.link.MAX_LINK_CHARS) in its first line:
+    # A page request carries the view link (cobev_app.model.link.MAX_LINK_CHARS) in its first line:
     # room for it and more, so an over-long link gets the page and a notification saying it
     # was refused, not an empty response (websockets' default line limit is 8 KiB).
     _http11.MAX_LINE_LENGTH = max(_http11.MAX_LINE_LENGTH, REQUEST_LINE_BYTES)
@@ -277,7 +279,7 @@ class Dashboard:
         settings: ``cobev.pipeline.PipelineSettings`` for every session (default: defaults).
         token: the per-run access token (None: no token, loopback ``host`` only).
         table_scenarios: compute Table 1 in the background on the first this many critical
-            scenarios of the index (:mod:`cobev_app.paper`) when no ``table.md`` of ``cobev
+            scenarios of the index (:mod:`cobev_app.model.paper`) when no ``table.md`` of ``cobev
             evaluate`` is at hand; 0: never (the Paper tab then says where one comes from).
 
     Raises:
@@ -309,7 +311,7 @@ class Dashboard:
             brand_color=(40, 110, 230),
         )
         # Only until a scenario is loaded: each client's "Reset View" then frames its ego
-        # (``SceneView._put_reset_view``).
+        # (``CameraControl.put_reset_view``).
         self.server.initial_camera.up = (0.0, 1.0, 0.0)
         self.server.initial_camera.position = (0.0, -0.01, 120.0)
         self.server.initial_camera.look_at = (0.0, 0.0, 0.0)
@@ -329,6 +331,9 @@ class Dashboard:
         self.table1: LiveTable1 | None = None
         if table_scenarios > 0 and catalog.output_file("table.md") is None:
             self.table1 = LiveTable1(catalog, settings, table_scenarios).start()
+        #: Every row's outcome class for the playlist, shared by the clients (its thread
+        #: starts when a client first asks for a class).
+        self.outcomes = OutcomeIndex(catalog, settings)
 
     @property
     def roots(self) -> list[str]:
@@ -364,7 +369,7 @@ class Dashboard:
         try:
             app = ClientApp(
                 self.server, client, self.catalog, build_gui=self.build_gui,
-                settings=self.settings, table1=self.table1,
+                settings=self.settings, table1=self.table1, outcomes=self.outcomes,
             )
             with self._lock:
                 self.apps[client.client_id] = app
@@ -434,9 +439,9 @@ def _notify(client, title: str, body: str) -> None:
 
 
 class _NoticeHandler(logging.Handler):
-    """Forwards the ``cobev_skipped`` log records of :mod:`cobev_app.index` about this dashboard's
-    roots, and the ``cobev_refused`` ones of its catalog (a results file over its bounds,
-    ``Catalog.output_file``), to its browsers."""
+    """Forwards the ``cobev_skipped`` log records of :mod:`cobev_app.model.index` about this
+    dashboard's roots, and the ``cobev_refused`` ones of its catalog (a results file over its
+    bounds, ``Catalog.output_file``), to its browsers."""
 
     def __init__(self, dash: Dashboard) -> None:
         super().__init__(logging.WARNING)
@@ -460,7 +465,7 @@ def check_roots(data_roots: Sequence[str | Path]) -> list[Path]:
         DataError: naming the root, file and line.
     """
     from cobev.data import DataError, DataRoot
-    from cobev_app.reopen import read_augmentations, read_pinned
+    from cobev_app.model.reopen import read_augmentations, read_pinned
 
     out = []
     for path in data_roots:

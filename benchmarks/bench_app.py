@@ -1,7 +1,7 @@
 """Dashboard latency: from a user event to the updated scene arriving at the client.
 
 A real ViserServer runs the dashboard on the synthetic root (or ``--data``); clients speak
-viser's websocket protocol (``cobev_app.headless``): they send exactly what a browser sends when a
+viser's websocket protocol (``cobev_app.testing.headless``): they send exactly what a browser sends when a
 widget changes or a gizmo is dragged, and the clock stops when the redrawn scene node arrives
 back (the first scene-node message of the redraw: layers are updated in place and only what
 changed is sent). Browser rendering is not included: ``bench_browser.py`` measures that. Scenario: the most critical one with ego + 3 communicators.
@@ -37,9 +37,9 @@ sys.path.insert(0, str(HERE.parent))
 
 from cobev.forecast import DEFAULT_WEIGHTS  # noqa: E402
 from cobev.pipeline import MODE_LABELS, PipelineSettings  # noqa: E402
-from cobev_app.catalog import Catalog  # noqa: E402
-from cobev_app.headless import HeadlessClient  # noqa: E402
+from cobev_app.model.catalog import Catalog  # noqa: E402
 from cobev_app.server import Dashboard  # noqa: E402
+from cobev_app.testing.headless import HeadlessClient  # noqa: E402
 
 BARS_MS = {"edit": 100.0, "scrub": 50.0}
 
@@ -83,7 +83,7 @@ def scene_update(client, t: float, timeout_s: float = 60.0) -> float:
 
 
 def drag_once(client, app, gizmo, k: int) -> float:
-    pos = np.asarray(app._gizmos[0].position, dtype=float) + [0.25 * ((k % 8) - 4), 0.2, 0.0]
+    pos = np.asarray(app.canvas.gizmos[0].position, dtype=float) + [0.25 * ((k % 8) - 4), 0.2, 0.0]
     yaw = 0.05 * (k % 5)
     t = client.drag(gizmo.name, pos, (np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)), gizmo.owner)
     return scene_update(client, t)

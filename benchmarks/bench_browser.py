@@ -2,7 +2,7 @@
 
 Debian's headless chromium (SwiftShader WebGL, software rendering) opens the dashboard on the
 synthetic root, on the opening scenario it chooses by outcome (shipped CNN forecaster). A probe
-installed before viser's scripts (``cobev_app.headless.PROBE_JS``) time-stamps each trusted input
+installed before viser's scripts (``cobev_app.testing.headless.PROBE_JS``) time-stamps each trusted input
 event and watches the animation frames for the first one whose canvas pixels differ from a
 snapshot taken just before the input: the whole WebGL drawing buffer, read back with
 ``readPixels`` and only after a frame drew something (the canvas keeps its drawing buffer, and
@@ -13,7 +13,7 @@ adaptive resolution changing pixels by itself; the full-resolution cost).
 
 Two page variants, each a fresh page per pass, in alternation in the same run (served, stock,
 served, stock with the default two passes): **served**, the dashboard as it serves itself (its
-software-WebGL script, :mod:`cobev_app.page`, active: no multisampling, no background quad), and
+software-WebGL script, :mod:`cobev_app.gui.page`, active: no multisampling, no background quad), and
 **stock**, viser's canvas as viser makes it (``?gl=stock``), the peer. This VM's speed moves by
 a third within the hour, so only figures of the same run are compared.
 
@@ -54,7 +54,7 @@ import numpy as np
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parent))
 
-from cobev_app.headless import (  # noqa: E402
+from cobev_app.testing.headless import (  # noqa: E402
     first_changed_pixels,
     launch_chromium,
     project,
@@ -144,7 +144,7 @@ def scenario_of(app) -> list:
 def pick_scenario(page, app, entry, timeout_s: float = 300.0) -> None:
     """Open ``entry`` through the Scenario dropdown (Scenario tab), like a user."""
     page.get_by_role("tab", name="Scenario").click()
-    label = app.panels._label(entry)
+    label = app.panels.scenarios.label(entry)
     page.get_by_label("Scenario", exact=True).click()
     option = page.get_by_role("option", name=label, exact=True)
     option.scroll_into_view_if_needed(timeout=30_000)
@@ -163,7 +163,7 @@ def pick_scenario(page, app, entry, timeout_s: float = 300.0) -> None:
 
 def with_supporters(app):
     """The highest-ranked entry of the Scenario dropdown that has seeded supporters."""
-    for e in app.panels._rows:
+    for e in app.panels.scenarios.shown:
         if e.comm_ids:
             return e
     raise LookupError("no scenario of the index has supporters")
@@ -219,7 +219,7 @@ def drags(page, app, repeats: int) -> list[dict]:
     app.on_add_occluder()
     time.sleep(1.0)
     wait_still(page)
-    g = app._gizmos[0]
+    g = app.canvas.gizmos[0]
     pos = np.asarray(g.position, dtype=float)
     yaw = 2 * np.arctan2(g.wxyz[3], g.wxyz[0])
     axis = np.array([np.cos(yaw), np.sin(yaw), 0.0])
@@ -283,7 +283,15 @@ def add_peer_nodes(app) -> list:
     """The opening scene's shadow, rays, boxes and candidates drawn the way the previous
     release drew them, with viser's own node types (a transparent double-sided image node,
     screen-unit line segments, lit batched boxes): the peer of ``frame_costs``."""
-    from cobev_app.style import BOX_HEIGHT_M, CUBE_F, CUBE_V, LINE_PX_PER_M, Z, lift, yaw_wxyz
+    from cobev_app.render.style import (
+        BOX_HEIGHT_M,
+        CUBE_F,
+        CUBE_V,
+        LINE_PX_PER_M,
+        Z,
+        lift,
+        yaw_wxyz,
+    )
 
     L, scene, out = app.layers, app.client.scene, []
     img, pos, (h_m, w_m) = L.rasters["/shadow/0"]
@@ -420,7 +428,7 @@ def main() -> int:
     from playwright.sync_api import sync_playwright
 
     from cobev.data import default_data_root
-    from cobev_app.catalog import Catalog
+    from cobev_app.model.catalog import Catalog
     from cobev_app.server import Dashboard
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -484,7 +492,7 @@ def markdown(r: dict) -> str:
         f"Two page variants, {r['passes']} fresh page(s) each, in alternation (served, stock, "
         f"...), {r['repeats']} inputs per action and page: **served**, the dashboard as it "
         "serves itself (its software-WebGL script active: no multisampling, no background "
-        "quad, `cobev_app.page`), and **stock**, viser's canvas as viser makes it (`?gl=stock`), "
+        "quad, `cobev_app.gui.page`), and **stock**, viser's canvas as viser makes it (`?gl=stock`), "
         "the peer.",
         "",
         "| frame interval, continuous rendering, opening scene | served | stock | n per cell |",

@@ -1,7 +1,7 @@
 """Soak: a long dashboard session, edits without pause, memory and latency over time.
 
 One dashboard (in this process) on the synthetic root with the shipped CNN forecaster, one
-connected websocket client (``cobev_app.headless``, which drains every message the server sends).
+connected websocket client (``cobev_app.testing.headless``, which drains every message the server sends).
 For ``--minutes`` the session is edited without pause: occluder moves, communicator toggles,
 fusion-mode switches (among naive, selective and uncertainty-aware fusion, so every toggle
 changes the ranking) and time scrubs (alternating between t = 0 and an earlier frame), in turn;
@@ -33,7 +33,7 @@ sys.path.insert(0, str(HERE))
 from bench_app import connect, free_port, machine  # noqa: E402
 
 from cobev.pipeline import PipelineSettings  # noqa: E402
-from cobev_app.catalog import Catalog  # noqa: E402
+from cobev_app.model.catalog import Catalog  # noqa: E402
 from cobev_app.server import Dashboard  # noqa: E402
 
 CHURN = os.environ.get("SOAK_CHURN", "1") == "1"

@@ -92,7 +92,7 @@ def client_app(dash):
     fixture: a dashboard on ``test_app_scene.road_catalog``)."""
     from test_app_scene import ego_entry
 
-    from cobev_app.headless import HeadlessClient
+    from cobev_app.testing.headless import HeadlessClient
 
     before = set(dash.apps)
     c = HeadlessClient(dash.port)

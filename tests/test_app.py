@@ -1,5 +1,5 @@
 """Browser-free dashboard tests: a real ViserServer on a free port, clients that speak viser's
-websocket protocol (cobev_app.headless), and the same named callbacks the GUI widgets call."""
+websocket protocol (cobev_app.testing.headless), and the same named callbacks the GUI widgets call."""
 
 from __future__ import annotations
 
@@ -14,8 +14,8 @@ from test_app_progressive import wait_until
 from test_app_scene import FRAME0, TEST_SETTINGS, ego_entry, free_port, road_catalog
 
 from cobev.classes import BevClass
-from cobev_app.headless import HeadlessClient
 from cobev_app.server import Dashboard
+from cobev_app.testing.headless import HeadlessClient
 
 
 @pytest.fixture(scope="module")
@@ -62,7 +62,7 @@ def _dist_to_polyline(p: np.ndarray, line: np.ndarray) -> float:
 
 
 def test_map_polylines_are_simplified_within_tolerance():
-    from cobev_app.style import simplify_polyline
+    from cobev_app.render.style import simplify_polyline
 
     t = np.linspace(0, np.pi / 2, 200)  # a 20 m radius quarter circle, then 30 m straight
     arc = np.stack([20 * np.cos(t), 20 * np.sin(t)], axis=1)
@@ -76,7 +76,7 @@ def test_map_polylines_are_simplified_within_tolerance():
 
 
 def test_rasters_composite_into_one_cropped_north_up_image():
-    from cobev_app.style import composite_rgba
+    from cobev_app.render.style import composite_rgba
 
     img = np.zeros((40, 20, 4), np.uint8)  # 40 rows (agent y) x 20 columns (agent x), 0.5 m
     img[0:2, 18:20] = (200, 0, 0, 100)  # the agent's front-left corner (+x, +y)
@@ -103,7 +103,7 @@ def test_composite_matches_a_cell_by_cell_reference(colours):
     centre, on rotated rasters with one, a few (the palette scan) and many (the sort) colours;
     cells whose centre lies within 1e-6 of a raster pixel's edge are skipped (either side is
     right)."""
-    from cobev_app.style import composite_rgba
+    from cobev_app.render.style import composite_rgba
 
     rng = np.random.default_rng(colours)
     size, (h, w) = (12.0, 9.0), (24, 18)
@@ -193,7 +193,7 @@ def test_gizmo_drag_message_moves_the_occluder(client_app):
     app.on_add_occluder()
     gizmo = c.wait_for(lambda r: r.type == "TransformControlsMessage", since=0.0)
     before = app.session.state.placed[0].pose_at(FRAME0).copy()
-    pos = np.asarray(app._gizmos[0].position) + [2.0, 0.0, 0.0]
+    pos = np.asarray(app.canvas.gizmos[0].position) + [2.0, 0.0, 0.0]
     yaw = 0.3
     t = c.drag(gizmo.name, pos, (np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)), gizmo.owner)
     c.node_received("/agents/outline", t)  # the moved occluder's outline, updated in place
@@ -347,8 +347,7 @@ def test_opening_prefers_a_story_told_by_talking_and_skips_loads_it_cannot_use(m
     loaded (each load runs the forecaster); none telling the story gives the first entry."""
     from types import SimpleNamespace
 
-    import cobev_app.session
-    from cobev_app import story
+    from cobev_app.model import story
 
     # name -> (comm_ids, tells the story, links of the paper's mode)
     rows = {"lone": ((), True, 0), "quiet": ((), False, 0), "sup_no": (("5",), False, 1),
@@ -375,7 +374,7 @@ def test_opening_prefers_a_story_told_by_talking_and_skips_loads_it_cannot_use(m
         def pinned(self, e):
             return None
 
-    monkeypatch.setattr(cobev_app.session, "Session", FakeSession)
+    monkeypatch.setattr(story, "Session", FakeSession)
     monkeypatch.setattr(story, "tells_the_story", lambda s: rows[s.entry.name][1])
     monkeypatch.setattr(story, "decision", lambda s, mode: SimpleNamespace(links=rows[s.entry.name][2]))
     cat = FakeCatalog(["lone", "quiet", "sup_no", "sup_unlinked", "talks", "later"])
@@ -391,28 +390,29 @@ def test_unchecking_a_communicator_moves_the_count_slider(client_app):
     """The "Number of communicators" slider follows the checkboxes (it stayed at 3)."""
     _, app = client_app
     on = list(app.session.state.comm)
-    assert app.panels.num_comm.value == len(on) >= 2
+    assert app.panels.talk.num_comm.value == len(on) >= 2
     app.on_toggle_comm(on[0], False)
-    assert app.panels.num_comm.value == len(on) - 1 == len(app.session.state.comm)
+    assert app.panels.talk.num_comm.value == len(on) - 1 == len(app.session.state.comm)
     app.on_toggle_comm(on[0], True)
-    assert app.panels.num_comm.value == len(on)
+    assert app.panels.talk.num_comm.value == len(on)
     assert app.errors == []
 
 
 def test_the_scenario_list_says_when_it_is_capped(client_app, monkeypatch):
-    """More matching rows than the list shows: the hint says how many match and that Next
-    critical walks them all (the list was cut at 300 without a word), and it does."""
-    from cobev_app import panels as panels_mod
+    """More matching rows than a page of the list: the hint says how many match, the page,
+    and that Next critical walks them all (the list was cut at 300 without a word), and it
+    does; the "List page" dropdown reaches every row (``test_app_features``)."""
+    from cobev_app.gui import tabs as tabs_mod
 
     _, app = client_app
-    matching = app.panels.rows()
+    matching = app.panels.scenarios.rows()
     assert len(matching) >= 3
-    monkeypatch.setattr(panels_mod, "MAX_LIST", 1)
+    monkeypatch.setattr(tabs_mod, "MAX_LIST", 1)
     app.panels.refresh("list")
-    hint = app.panels.scenario.hint
+    hint = app.panels.scenarios.scenario.hint
     assert hint.startswith(f"{len(matching)} of {len(app.catalog.snapshot())} scenarios pass")
-    assert f"the list shows the 1 most critical, Next / Previous critical walk all {len(matching)}" \
-        in hint
+    assert f"page 1 of {len(matching)} (1 a page: List page), Next / Previous critical walk " \
+        f"all {len(matching)}" in hint
     seen = set()
     for _ in range(len(matching)):
         app.on_step_critical(+1)

@@ -14,8 +14,8 @@ from cobev.data import LaneBoundary, Lanelet, RoadMap
 from cobev.scenarios.augment import REQUIRED_CHECKS, AugmentationError
 from cobev.scenarios.constructive import construct_augmentation
 from cobev.scenarios.windows import WindowConfig, make_scenario
-from cobev_app.edits import no_augmentation_sentence
-from cobev_app.session import Session
+from cobev_app.model.edits import no_augmentation_sentence
+from cobev_app.model.session import Session
 
 
 def one_plain_sentence(text: str) -> None:

@@ -1,5 +1,5 @@
 """The exported scenario round trip, browser-free: a session's edits exported as a zip data
-root (``cobev_app.export.scenario_zip``), the zip opened as ``cobev serve --data X.zip`` opens it
+root (``cobev_app.model.export.scenario_zip``), the zip opened as ``cobev serve --data X.zip`` opens it
 (``resolve_data`` unpacks it into the cache, ``check_roots`` checks it), and the reopened session
 compared with the one that exported it: the same scenario, ego, supporters switched on, mode,
 added agents (an added occluder stays an added agent, never a supporter candidate) and the same
@@ -24,12 +24,12 @@ from test_browser import STORY, story_source
 from cobev.cli.common import resolve_data
 from cobev.data import DataError
 from cobev.pipeline import MODES
-from cobev_app.catalog import Catalog
-from cobev_app.export import scenario_zip
-from cobev_app.reopen import read_pinned, without_tracks
-from cobev_app.results import decision
+from cobev_app.model.catalog import Catalog
+from cobev_app.model.export import scenario_zip
+from cobev_app.model.reopen import read_pinned, without_tracks
+from cobev_app.model.results import decision
+from cobev_app.model.session import Session
 from cobev_app.server import check_roots
-from cobev_app.session import Session
 
 
 def story_session() -> Session:
@@ -131,7 +131,7 @@ def test_without_tracks_keeps_the_others_in_order():
 def test_tour_words_keep_id_case_and_say_why_nobody_talks():
     """Step 1 keeps ids as they are ("P1", was "p1" from str.capitalize); step 4 with every
     communicator switched off says so ("the ego's best plan is collides with A1" before)."""
-    from cobev_app.story import step_markdown
+    from cobev_app.model.story import step_markdown
 
     s = story_session()
     blind = step_markdown(s, 0)
@@ -148,9 +148,9 @@ def test_the_chosen_plan_plays_out_in_the_planning_window(tmp_path):
     recorded track: the "safe" car drove into the pedestrian), its recorded box is drawn too,
     washed out; the ego-only plan's box overlaps the pedestrian it hits, the fused one's not."""
     from cobev.scenarios.collisions import obb_overlap
-    from cobev_app.headless import HeadlessClient
+    from cobev_app.render.style import RECORDED_EGO_COLOR
     from cobev_app.server import Dashboard
-    from cobev_app.style import RECORDED_EGO_COLOR
+    from cobev_app.testing.headless import HeadlessClient
 
     cat = Catalog([story_source()])
     entry = next(e for e in cat.entries() if (e.scene, e.frame0, e.ego_id) == (STORY, 30, "1"))
@@ -190,9 +190,9 @@ def test_generate_adversarial_uses_the_sessions_supporters_and_says_what_it_did(
     be one), and the notice says what the new agents do to the decisions (it said "added
     occluder A1 hiding pedestrian PA1" whatever the outcome)."""
     from cobev.scenarios import adversary
-    from cobev_app.headless import HeadlessClient
-    from cobev_app.results import PAPER_MODE
+    from cobev_app.model.results import PAPER_MODE
     from cobev_app.server import Dashboard
+    from cobev_app.testing.headless import HeadlessClient
 
     cat = Catalog([story_source()])
     entry = next(e for e in cat.entries() if (e.scene, e.frame0, e.ego_id) == (STORY, 30, "1"))
@@ -233,7 +233,7 @@ def test_a_supporter_keeps_its_colour_when_another_is_switched_off():
     """Box, ray and link colours follow ``Session.color_slot`` (fixed per scenario): they were
     the position among the communicators switched on, so switching one off recoloured the
     others."""
-    from cobev_app import draw
+    from cobev_app.render import draw
 
     s = story_session()
     first, second = s.scenario.comm[:2]

@@ -1,5 +1,5 @@
 """viser's page as the dashboard serves it: one script inserted first in ``<head>``
-(:mod:`cobev_app.page`), everything else byte for byte viser's ``index.html``, gzip or not.
+(:mod:`cobev_app.gui.page`), everything else byte for byte viser's ``index.html``, gzip or not.
 What the script does in a real browser is checked in ``test_browser.py``."""
 
 from __future__ import annotations
@@ -15,7 +15,7 @@ from test_app_scene import TEST_SETTINGS, free_port, road_catalog
 from websockets.datastructures import Headers
 from websockets.http11 import Request, Response
 
-from cobev_app import page as pg
+from cobev_app.gui import page as pg
 from cobev_app.server import Dashboard
 
 VISER_PAGE = Path(viser.__file__).parent / "client" / "build" / "index.html"

@@ -1,6 +1,6 @@
-"""Table 1 computed in the background on the loaded data (``cobev_app.paper``): the evaluation's
+"""Table 1 computed in the background on the loaded data (``cobev_app.model.paper``): the evaluation's
 own aggregate over the index's first critical scenarios, shown in the Paper tab while it runs.
-Browser-free (cobev_app.headless); the real-browser check is in test_browser."""
+Browser-free (cobev_app.testing.headless); the real-browser check is in test_browser."""
 
 from __future__ import annotations
 
@@ -9,9 +9,9 @@ import time
 from test_app_scene import TEST_SETTINGS, free_port
 from test_browser import STORY, demo_catalog
 
-from cobev_app.headless import HeadlessClient
-from cobev_app.paper import LiveTable1
+from cobev_app.model.paper import LiveTable1
 from cobev_app.server import Dashboard
+from cobev_app.testing.headless import HeadlessClient
 
 
 def test_live_table1_aggregates_the_first_critical_scenarios():
@@ -47,12 +47,12 @@ def test_paper_tab_shows_the_table_and_its_progress():
         dash.table1.thread.join(120)
         assert dash.table1.finished and dash.table1.error == ""
         t0 = time.monotonic()
-        while "complete" not in app.panels.table1.content:
-            assert time.monotonic() - t0 < 10, app.panels.table1.content
+        while "complete" not in app.panels.paper.table1.content:
+            assert time.monotonic() - t0 < 10, app.panels.paper.table1.content
             time.sleep(0.05)
-        text = app.panels.table1.content
+        text = app.panels.paper.table1.content
         assert "computed on 1 scenario(s) of this root" in text and "| ego\\+all | 3 |" in text
-        assert not app.panels.table1_progress.visible
+        assert not app.panels.paper.progress.visible
     finally:
         client.close()
         dash.stop()

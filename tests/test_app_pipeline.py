@@ -110,8 +110,8 @@ def test_session_recording_reapplies_only_what_moved(monkeypatch):
     built from scratch."""
     from test_app_scene import TEST_SETTINGS, ego_entry, road_catalog
 
-    from cobev_app import session as session_mod
-    from cobev_app.session import Session
+    from cobev_app.model import session as session_mod
+    from cobev_app.model.session import Session
 
     cat = road_catalog()
     s = Session(cat, TEST_SETTINGS)
@@ -151,7 +151,7 @@ def test_stage_cache_bounds_each_stage():
 
 def test_quick_index_is_cached_outside_the_root_and_twins_regenerate(tmp_path, monkeypatch):
     from cobev.data import default_data_root
-    from cobev_app.catalog import Catalog
+    from cobev_app.model.catalog import Catalog, rank_key
 
     root = default_data_root()
     before = sorted(p.name for p in root.rglob("*"))
@@ -159,7 +159,7 @@ def test_quick_index_is_cached_outside_the_root_and_twins_regenerate(tmp_path, m
     cat = Catalog([root], quick_windows=3)
     rows = cat.entries()
     assert (
-        rows and cat.ready and rows == sorted(rows, key=__import__("cobev_app.catalog").catalog.rank_key)
+        rows and cat.ready and rows == sorted(rows, key=rank_key)
     )
     assert list(tmp_path.glob("dashboard-index/*/criticality.csv"))  # cached in the cache dir
     assert sorted(p.name for p in root.rglob("*")) == before  # nothing written into the root

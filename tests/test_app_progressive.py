@@ -1,6 +1,6 @@
 """The progressive scenario index: on a new data root the first rows are published (and a
 scenario opens) long before the whole index is mined, and later rows only extend the dropdown:
-what a client has open never changes under it. Browser-free (cobev_app.headless)."""
+what a client has open never changes under it. Browser-free (cobev_app.testing.headless)."""
 
 from __future__ import annotations
 
@@ -13,10 +13,10 @@ from test_app_scene import TEST_SETTINGS, free_port
 from test_browser import STORY, story_source
 
 from cobev.data import write_map, write_recording
-from cobev_app import index as idx
-from cobev_app.catalog import Catalog
-from cobev_app.headless import HeadlessClient
+from cobev_app.model import index as idx
+from cobev_app.model.catalog import Catalog
 from cobev_app.server import Dashboard
+from cobev_app.testing.headless import HeadlessClient
 
 RECORDINGS = ("000", "001", "002")
 
@@ -87,18 +87,18 @@ def test_first_batch_opens_and_later_rows_never_change_the_loaded_scenario(
         assert first and not cat.ready and cat.first_batch_ready
         assert {e.recording for e in first} == {RECORDINGS[0]}
         shown = app.session.entry
-        assert shown in first and shown.label in str(app.panels.scenario.value)
+        assert shown in first and shown.label in str(app.panels.scenarios.scenario.value)
         assert not list((tmp_path / "cache").glob("dashboard-index/*/criticality.csv"))
-        options = list(app.panels.scenario.options)
+        options = list(app.panels.scenarios.scenario.options)
         gate.set()
         rows = cat.entries()
         assert {e.recording for e in rows} == set(RECORDINGS) and len(rows) > len(first)
-        wait_until(lambda: len(app.panels.scenario.options) == len(rows), what="the list")
-        assert len(app.panels.scenario.options) > len(options)  # the dropdown grew
+        wait_until(lambda: len(app.panels.scenarios.scenario.options) == len(rows), what="the list")
+        assert len(app.panels.scenarios.scenario.options) > len(options)  # the dropdown grew
         time.sleep(0.5)  # the follower's last refresh
         assert app.session.entry == shown  # ... and what is shown stayed
-        assert shown.label in str(app.panels.scenario.value)
-        assert not app.panels.progress.visible and app.errors == []
+        assert shown.label in str(app.panels.scenarios.scenario.value)
+        assert not app.panels.scenarios.progress.visible and app.errors == []
         # The finished index was written once, whole, and the next start reads it back.
         assert list((tmp_path / "cache").glob("dashboard-index/*/criticality.csv"))
         assert Catalog([story_root], quick_windows=2).entries() == rows

@@ -20,7 +20,7 @@ import numpy as np
 
 from cobev.data import LaneBoundary, Lanelet, Recording, RoadMap
 from cobev.pipeline import PipelineSettings
-from cobev_app.catalog import Catalog, InMemorySource
+from cobev_app.model.catalog import Catalog, InMemorySource
 
 FRAMES = np.arange(1, 61)
 FRAME0 = 40

@@ -1,5 +1,5 @@
 """Text from data never runs as markup: the escaping rules by hand, the source rule that every
-markdown and HTML the dashboard sends goes through ``cobev_app.textsafe``, every message a
+markdown and HTML the dashboard sends goes through ``cobev_app.model.textsafe``, every message a
 server sends for hostile names, and a real Chromium page on hostile names, a hostile track id
 and a hostile ``table.md``.
 """
@@ -17,8 +17,8 @@ import pytest
 from test_app_scene import TEST_SETTINGS, free_port, road_map, road_recording
 
 from cobev.data.writer import write_map, write_recording
-from cobev_app.catalog import Catalog, InMemorySource
-from cobev_app.textsafe import html, markdown, md, untrusted_markdown, visible
+from cobev_app.model.catalog import Catalog, InMemorySource
+from cobev_app.model.textsafe import html, markdown, md, untrusted_markdown, visible
 
 APP = Path(__file__).resolve().parents[1] / "app"
 #: Names that would run script, make a link, break a table or a line if rendered as markup.
@@ -92,13 +92,13 @@ def _calls_and_content(tree: ast.AST):
 
 
 def test_every_markdown_and_html_goes_through_textsafe():
-    """The dashboard adds and sets markdown / HTML only through ``cobev_app.textsafe``."""
+    """The dashboard adds and sets markdown / HTML only through ``cobev_app.model.textsafe``."""
     offenders = []
-    for path in sorted(APP.glob("*.py")):
+    for path in sorted(APP.rglob("*.py")):
         if path.name == "textsafe.py":
             continue
         for line, what in _calls_and_content(ast.parse(path.read_text())):
-            offenders.append(f"{path.name}:{line} {what}")
+            offenders.append(f"{path.relative_to(APP)}:{line} {what}")
     assert offenders == []
     # The rule sees what it claims to see (a file that breaks it is caught).
     bad = ast.parse("h = gui.add_markdown(x)\nh.content = y\ng.add_html(z)\n")
@@ -154,8 +154,8 @@ def test_a_track_id_with_markup_is_refused_at_load(tmp_path):
 def test_every_message_for_hostile_names_is_text(tmp_path, monkeypatch):
     """Through a real websocket: every markdown holds no tag, every HTML snippet no element or
     attribute from data, and the names arrive escaped."""
-    from cobev_app.headless import HeadlessClient
     from cobev_app.server import Dashboard
+    from cobev_app.testing.headless import HeadlessClient
 
     monkeypatch.setenv("COBEV_CACHE", str(tmp_path / "cache"))
     d = Dashboard(hostile_catalog(tmp_path), port=free_port(), settings=TEST_SETTINGS)
@@ -197,8 +197,8 @@ def test_nothing_from_data_runs_in_a_real_browser(tmp_path, monkeypatch):
     if not CHROMIUM.exists():
         pytest.skip(f"{CHROMIUM} not installed")
     sync_api = pytest.importorskip("playwright.sync_api")
-    from cobev_app.headless import launch_chromium
     from cobev_app.server import Dashboard
+    from cobev_app.testing.headless import launch_chromium
 
     monkeypatch.setenv("COBEV_CACHE", str(tmp_path / "cache"))
     d = Dashboard(hostile_catalog(tmp_path), port=free_port(), settings=TEST_SETTINGS)

@@ -25,11 +25,11 @@ from test_app_scene import TEST_SETTINGS, free_port, road_catalog
 
 from cobev.data import LaneBoundary, Lanelet, RoadMap
 from cobev.pipeline import MODE_LABELS
-from cobev_app import headless
-from cobev_app.camera import Viewport
-from cobev_app.catalog import Catalog, InMemorySource
-from cobev_app.headless import launch_chromium, probed_page, project, wait_still
-from cobev_app.style import BOX_HEIGHT_M
+from cobev_app.model.catalog import Catalog, InMemorySource
+from cobev_app.render.camera import Viewport
+from cobev_app.render.style import BOX_HEIGHT_M
+from cobev_app.testing import headless
+from cobev_app.testing.headless import launch_chromium, probed_page, project, wait_still
 
 pytestmark = pytest.mark.browser
 #: Debian chromium and the flags that work headless (imported by other browser tests).
@@ -206,14 +206,14 @@ def test_legend_on_the_canvas_names_every_colour(demo):
 
 def test_shadow_raster_is_drawn_where_the_cells_are(demo):
     """The shadow layer alone on the canvas: a pixel is tinted exactly where the raster (row 0 =
-    its +y: north for a composite, ``cobev_app.style.composite_rgba``) has a shadow cell, in the
-    cell's colour blended over the page (its cells drawn as flat quads, ``cobev_app.glb``: a
+    its +y: north for a composite, ``cobev_app.render.style.composite_rgba``) has a shadow cell, in the
+    cell's colour blended over the page (its cells drawn as flat quads, ``cobev_app.render.glb``: a
     quad misplaced, mirrored, facing down or tone-mapped shows here)."""
     from io import BytesIO
 
     from PIL import Image
 
-    from cobev_app.style import LAYERS
+    from cobev_app.render.style import DEFAULT_HIDDEN, LAYERS
 
     _, _, page, app = demo
     try:
@@ -249,14 +249,14 @@ def test_shadow_raster_is_drawn_where_the_cells_are(demo):
         assert np.median(colour_err) <= 2 and np.mean(np.array(colour_err) <= 3) > 0.9
     finally:
         for layer in LAYERS:
-            app.on_layer(layer, layer not in ("sdf", "forecast"))
+            app.on_layer(layer, layer not in DEFAULT_HIDDEN)
     assert app.errors == []
 
 
 def test_agent_boxes_show_their_role_colours_exactly(demo):
     """Inside each box (its rear-left quarter, off the label, the heading tick and the plans)
     the canvas shows the box's colour byte for byte: the flat tops are unlit and their vertex
-    colours undo the canvas's tone mapping (``cobev_app.glb.tone_unmap``)."""
+    colours undo the canvas's tone mapping (``cobev_app.render.glb.tone_unmap``)."""
     from io import BytesIO
 
     from PIL import Image
@@ -279,7 +279,7 @@ def test_agent_boxes_show_their_role_colours_exactly(demo):
 
 
 def test_candidate_ribbons_keep_their_width_in_pixels_when_zooming(demo):
-    """The candidates are flat ribbons in metres (``cobev_app.glb``); zooming with the mouse
+    """The candidates are flat ribbons in metres (``cobev_app.render.glb``); zooming with the mouse
     wheel reports a new camera, and the ribbons are redrawn at the new scale: the scale they
     were drawn at stays within 1.3 x of the camera's (the nominal pixel widths)."""
     _, _, page, app = demo
@@ -306,11 +306,11 @@ def test_candidate_ribbons_keep_their_width_in_pixels_when_zooming(demo):
 def test_updates_link_no_shader_and_the_probe_sees_them(demo):
     """Time steps and a mode switch replace the shadow, rays and boxes
     (new glTF nodes) without linking a shader program: the program keepers
-    (``cobev_app.glb.keeper_glbs``) hold every variant, where a replaced shadow, the only
+    (``cobev_app.render.glb.keeper_glbs``) hold every variant, where a replaced shadow, the only
     blended mesh, used to free its program and compile it again. The latency probe
-    (``cobev_app.headless.PROBE_JS``) reports each update's first changed frame, and reads
+    (``cobev_app.testing.headless.PROBE_JS``) reports each update's first changed frame, and reads
     nothing back while the page draws nothing."""
-    from cobev_app.headless import first_changed_pixels
+    from cobev_app.testing.headless import first_changed_pixels
 
     _, _, page, app = demo
     settle(page, app)
@@ -363,7 +363,7 @@ SAME_FRAME_JS = r"""async (keep) => {
 
 
 def test_software_gl_script_drops_multisampling_and_the_idle_background_quad(demo):
-    """Under SwiftShader the page's script (``cobev_app.page``) creates the canvas without
+    """Under SwiftShader the page's script (``cobev_app.gui.page``) creates the canvas without
     multisampling and skips viser's background quad while it has no image, and the skip
     changes no pixel: the same frame with and without it is identical. ``?gl=stock`` leaves
     viser's canvas as it is."""
@@ -430,16 +430,16 @@ def test_filters_never_desynchronise_the_dropdown(demo):
     story = app.session.entry
     page.get_by_label("Scene", exact=True).click()
     page.get_by_role("option", name="TEST_Road").click()
-    wait_until(lambda: str(app.panels.scene.value) == "TEST_Road", what="the scene filter")
+    wait_until(lambda: str(app.panels.scenarios.scene.value) == "TEST_Road", what="the scene filter")
     # The dropdown still names what is loaded (the story scene, outside the filter).
-    wait_until(lambda: story.label in str(app.panels.scenario.value), what="dropdown in sync")
+    wait_until(lambda: story.label in str(app.panels.scenarios.scenario.value), what="dropdown in sync")
     assert app.session.entry == story
     page.get_by_label("Scenario", exact=True).click()
     road = next(o for o in page.get_by_role("option").all() if "TEST_Road" in o.inner_text())
     label = road.inner_text()
     road.click()
     wait_until(lambda: app.session.entry.scene == "TEST_Road", what="the picked scenario")
-    assert str(app.panels.scenario.value).split() == label.split()
+    assert str(app.panels.scenarios.scenario.value).split() == label.split()
     assert_ego_framed(page, app)
     page.get_by_role("button", name="Next critical").click()
     wait_until(lambda: app.session.entry.label.split() != label.split()[1:], what="next")
@@ -447,7 +447,7 @@ def test_filters_never_desynchronise_the_dropdown(demo):
     assert_ego_framed(page, app)
     page.get_by_label("Scene", exact=True).click()
     page.get_by_role("option", name="all").click()
-    wait_until(lambda: str(app.panels.scene.value) == "all", what="the filter reset")
+    wait_until(lambda: str(app.panels.scenarios.scene.value) == "all", what="the filter reset")
     app.on_load(story)
     assert_ego_framed(page, app)
 
@@ -538,15 +538,15 @@ def test_follow_ego_keeps_it_framed_and_user_moves_are_kept(demo):
     page.mouse.down(button="right")
     page.mouse.move(100, 600, steps=5)
     page.mouse.up(button="right")
-    wait_until(lambda: app.user_camera, what="the user's camera move")
+    wait_until(lambda: app.camera.user_camera, what="the user's camera move")
     look = camera_at_rest(app, quiet_s=1.5)
-    sent = app._cam_sent[2]
+    sent = app.camera.cam_sent[2]
     app.on_mode("naive")
     settle(page, app)
-    assert app._cam_sent[2] == sent  # the server sent no camera pose
+    assert app.camera.cam_sent[2] == sent  # the server sent no camera pose
     assert np.allclose(camera_at_rest(app, quiet_s=1.0), look, atol=0.05)
     page.get_by_role("button", name="Frame ego").click()
-    wait_until(lambda: not app.user_camera, what="frame ego")
+    wait_until(lambda: not app.camera.user_camera, what="frame ego")
     assert_ego_framed(page, app)
     app.on_time(0)
 
@@ -559,11 +559,11 @@ def test_reset_view_and_frame_scene_presets(demo):
     page.mouse.down(button="right")
     page.mouse.move(60, 300, steps=5)
     page.mouse.up(button="right")
-    wait_until(lambda: app.user_camera, what="the user's camera move")
+    wait_until(lambda: app.camera.user_camera, what="the user's camera move")
     # The pose "Reset View" returns to is the dashboard's own top-down ego framing as last
     # sent (it is refitted on redraws; the canvas size it was fitted for may differ a little
     # from the one reported since), never the map centre: the ego's pixels are in the canvas.
-    sent = np.asarray(app._reset_sent)  # position (3) + look-at (3)
+    sent = np.asarray(app.camera.reset_sent)  # position (3) + look-at (3)
 
     def arrived() -> bool:
         return np.allclose(np.asarray(app.client.camera.look_at)[:2], sent[3:5], atol=0.6)
@@ -585,11 +585,11 @@ def test_reset_view_and_frame_scene_presets(demo):
     look = camera_at_rest(app)
     assert np.allclose(look[:2], sent[3:5], atol=0.6), (look, sent)
     assert abs(app.client.camera.position[2] - sent[2]) < 0.05 * sent[2]
-    want = app._fit("ego")
+    want = app.camera.fit("ego")
     assert np.linalg.norm(sent[3:5] - want.look_at) < 0.25 * want.height_m, (sent, want)
     assert_ego_framed(page, app)
     page.get_by_role("button", name="Frame scene").click(force=True)
-    wait_until(lambda: getattr(app, "_framing", None) == "scene", what="frame scene")
+    wait_until(lambda: app.camera.framing == "scene", what="frame scene")
     camera_at_rest(app)
     xmin, ymin, xmax, ymax = app.session.roadmap.bounds
     corners = [app.layers.local(np.array([x, y])) for x in (xmin, xmax) for y in (ymin, ymax)]
@@ -759,7 +759,7 @@ def test_dropdown_grows_while_the_loaded_title_stays(demo, tmp_path, monkeypatch
         before = options()
         gate.set()
         rows = cat.entries()
-        wait_until(lambda: len(app2.panels.scenario.options) == len(rows), 30, "the list")
+        wait_until(lambda: len(app2.panels.scenarios.scenario.options) == len(rows), 30, "the list")
         after = options()
         assert len(after) > len(before)
         assert any(f"/{RECORDINGS[-1]} " in o for o in after)  # the later recordings are listed
@@ -782,8 +782,8 @@ def save_screenshots(out_dir: str, data_root: str | None = None) -> None:
     from playwright.sync_api import sync_playwright
 
     from cobev.data import default_data_root
+    from cobev_app.model.story import STEPS
     from cobev_app.server import Dashboard
-    from cobev_app.story import STEPS
 
     torch.set_num_threads(1)
     catalog = Catalog([data_root or default_data_root()])

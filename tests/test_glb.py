@@ -4,7 +4,7 @@ the binary itself read back field by field."""
 import numpy as np
 import pytest
 
-from cobev_app.glb import (
+from cobev_app.render.glb import (
     LINES,
     TRIANGLES,
     accessor,
@@ -138,7 +138,7 @@ def test_segments_and_quads():
 
 
 def test_ribbons_by_hand():
-    from cobev_app.glb import ribbon_quads
+    from cobev_app.render.glb import ribbon_quads
 
     # A 4 m segment along +x, 1 m wide: extended by 0.5 m at both ends, 0.5 m either side.
     q = ribbon_quads(np.array([[[0, 0, 2], [4, 0, 2]]], float), 1.0)
@@ -156,7 +156,7 @@ def test_ribbons_by_hand():
 def test_keepers_cover_every_variant_and_no_pixel():
     """One keeper per (primitive, alpha mode) the writers produce; each covers no pixel (a
     zero-area triangle whose bounds still span any view, a zero-length line)."""
-    from cobev_app.glb import KEEPER_EXTENT_M, TRIANGLES, keeper_glbs
+    from cobev_app.render.glb import KEEPER_EXTENT_M, TRIANGLES, keeper_glbs
 
     seen = set()
     for data in keeper_glbs().values():

@@ -20,8 +20,8 @@ from test_app_scene import TEST_SETTINGS, free_port, road_catalog
 from cobev.data import DataError
 from cobev.scenarios.identify import identify
 from cobev.scenarios.windows import make_scenario
-from cobev_app.catalog import Catalog
-from cobev_app.export import scenario_zip
+from cobev_app.model.catalog import Catalog
+from cobev_app.model.export import scenario_zip
 from cobev_app.server import Dashboard, check_roots
 
 
@@ -45,7 +45,7 @@ def test_bad_index_rows_are_skipped_and_named_and_the_page_opens(tmp_path):
     """A results folder's index: the good row opens; a ghost ego (ranked first, found when
     the opening tries it), a frame that is no number, an id with markup and an unknown
     recording are each skipped with a notice naming criticality.csv and the line."""
-    from cobev_app.headless import HeadlessClient
+    from cobev_app.testing.headless import HeadlessClient
 
     good = _road_row()
     rows = [
@@ -208,7 +208,7 @@ def test_a_bad_scenario_file_is_refused_at_start_up(tmp_path, name, change, patt
 def test_a_twin_row_names_its_family_and_the_catalog_regenerates_that_one():
     """``cobev evaluate --occluder both`` writes twins of both families into one index: each
     row's ``occluder`` column says which, and the dashboard regenerates that family."""
-    from cobev_app.catalog import _row_entry
+    from cobev_app.model.catalog import _row_entry
 
     row = {"scene": "S", "recording": "000", "frame0": "40", "ego_id": "1", "comm_ids": "2;3",
            "n_collide_unseen": "5", "augmented": "1", "aug_ok": "1"}
@@ -224,8 +224,8 @@ def test_a_twin_row_names_its_family_and_the_catalog_regenerates_that_one():
 def test_results_files_that_link_out_of_their_folder_are_not_read(tmp_path):
     """A ``table.md`` that is a symbolic link (to any file of the machine) is refused and never
     shown; so is one reached through a linked subfolder (a data root's ``evaluate/``)."""
-    from cobev_app import figures
-    from cobev_app.catalog import _within
+    from cobev_app.model.catalog import _within
+    from cobev_app.render import figures
 
     secret = tmp_path / "secret.txt"
     secret.write_text("SECRET-CONTENT")

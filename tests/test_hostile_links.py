@@ -35,14 +35,13 @@ from test_app_scene import FRAME0, OX, OY, SCENE, TEST_SETTINGS, ego_entry, free
 from websockets.exceptions import InvalidStatus
 from websockets.sync.client import connect
 
-from cobev_app import headless
-from cobev_app import link as link_mod
-from cobev_app.catalog import Catalog
 from cobev_app.controller import ClientApp
-from cobev_app.headless import HeadlessClient
-from cobev_app.link import decode_link
+from cobev_app.model import link as link_mod
+from cobev_app.model.catalog import Catalog
+from cobev_app.model.link import LinkState, decode_link, encode_link
 from cobev_app.server import Dashboard
-from cobev_app.state import LinkState, encode_link
+from cobev_app.testing import headless
+from cobev_app.testing.headless import HeadlessClient
 
 PROTOCOL = [f"viser-v{viser.__version__}"]
 
@@ -120,7 +119,7 @@ def test_the_dashboards_own_links_decode_to_what_they_encode(client_app):
     app.on_add_pedestrian()
     app.on_mode("naive")
     app.on_time(3)
-    state = app.link_state()
+    state = app.address.link_state()
     back = decode_link(encode_link(state))
     assert (back.scene, back.recording, back.frame0, back.ego_id, back.t, back.mode) == (
         state.scene, state.recording, state.frame0, state.ego_id, 3, "naive")
@@ -247,12 +246,12 @@ def test_a_link_over_the_bound_gets_the_page_and_a_notification(dash):
 def test_a_view_too_large_for_a_link_leaves_no_view_and_says_so(client_app, monkeypatch):
     _, app = client_app
     sent, told = [], []
-    monkeypatch.setattr(app, "_run_js", sent.append)
-    monkeypatch.setattr(app, "notify", lambda title, body, color=None: told.append(title))
-    app.sync_url()
+    monkeypatch.setattr(app.address, "run_js", sent.append)
+    monkeypatch.setattr(app.address, "notify", lambda title, body, color=None: told.append(title))
+    app.address.sync_url()
     assert 'q.set("view"' in sent[-1] and "q.delete('token')" in sent[-1]
     monkeypatch.setattr(link_mod, "MAX_LINK_CHARS", 20)
-    app.sync_url()
+    app.address.sync_url()
     assert 'q.delete("view")' in sent[-1] and told == ["View too large for a link"]
 
 
@@ -423,7 +422,7 @@ def test_a_huge_png_is_refused_from_its_header_without_decoding(tmp_path, monkey
     """Old code: cv2.imread decoded a 20000 x 20000 histogram.png (1.2 GB per page)."""
     import cv2
 
-    from cobev_app import figures
+    from cobev_app.render import figures
 
     (tmp_path / "histogram.png").write_bytes(_png_header(20000, 20000) + b"\0" * 4096)
     cat = _results_catalog(tmp_path)
@@ -448,7 +447,7 @@ def test_a_huge_png_is_refused_from_its_header_without_decoding(tmp_path, monkey
 
 
 def test_an_oversized_table_is_refused_and_the_browsers_told(tmp_path):
-    from cobev_app.catalog import OUTPUT_MAX_BYTES
+    from cobev_app.model.catalog import OUTPUT_MAX_BYTES
 
     (tmp_path / "table.md").write_text("| a |\n" * (OUTPUT_MAX_BYTES[".md"] // 6 + 10))
     d = Dashboard(_results_catalog(tmp_path), port=free_port(), settings=TEST_SETTINGS,

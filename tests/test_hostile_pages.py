@@ -20,8 +20,8 @@ from websockets.exceptions import InvalidStatus
 from websockets.sync.client import connect
 
 from cobev.cli.main import main
-from cobev_app.headless import HeadlessClient
 from cobev_app.server import Dashboard
+from cobev_app.testing.headless import HeadlessClient
 
 CHROMIUM = Path("/usr/bin/chromium")
 #: DESIGN.md section 10 (never --disable-software-rasterizer: WebGL needs SwiftShader).
@@ -234,8 +234,8 @@ def test_bad_recording_in_the_background_is_skipped_and_notified(tmp_path, monke
     """Two recordings; one has a NaN: the index holds the other, every browser is told."""
     from test_hostile_cases import VEH, build_base, set_cell
 
-    from cobev_app import index as idx
-    from cobev_app.catalog import Catalog
+    from cobev_app.model import index as idx
+    from cobev_app.model.catalog import Catalog
 
     monkeypatch.setenv("COBEV_CACHE", str(tmp_path / "cache"))
     root = build_base(tmp_path / "root")

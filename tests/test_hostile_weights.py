@@ -321,8 +321,8 @@ def test_tampered_synthetic_root_is_regenerated(tmp_path, monkeypatch):
 
 
 def test_tampered_index_cache_is_mined_again(tiny_root, tmp_path, monkeypatch, caplog):
-    from cobev_app import index as idx
-    from cobev_app.catalog import Catalog
+    from cobev_app.model import index as idx
+    from cobev_app.model.catalog import Catalog
 
     monkeypatch.setenv("COBEV_CACHE", str(tmp_path / "cache"))
     first = Catalog([tiny_root], quick_windows=2).entries()

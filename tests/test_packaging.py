@@ -22,7 +22,10 @@ def test_pyproject_lists_every_package_and_maps_app_to_cobev_app():
     assert cfg["package-dir"] == {"cobev_app": "app"}
     found = {".".join(p.parent.relative_to(ROOT).parts) for p in (ROOT / "cobev").rglob(
         "__init__.py")}
-    assert set(cfg["packages"]) == found | {"cobev_app"}
+    # app/ is cobev_app: its subpackages (model, render, gui, testing) are cobev_app.<name>.
+    found |= {".".join(("cobev_app", *p.parent.relative_to(ROOT / "app").parts))
+              for p in (ROOT / "app").rglob("__init__.py")}
+    assert set(cfg["packages"]) == found
     assert (ROOT / "app" / "__init__.py").is_file()
 
 

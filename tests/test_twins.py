@@ -141,7 +141,7 @@ def test_mining_evaluate_and_the_dashboard_build_the_same_twin(make_recording, m
     import cobev.scenarios.twins as twins
     from cobev.evaluation.collect import CollectConfig, critical_in_recording
     from cobev.scenarios.mining import MiningConfig, window_rows
-    from cobev_app.catalog import Catalog, InMemorySource, ScenarioEntry
+    from cobev_app.model.catalog import Catalog, InMemorySource, ScenarioEntry
 
     rec, road = _scene(make_recording), _cross_road()
     made = []

@@ -5,19 +5,20 @@ A :class:`Catalog` is shared by every client of a server and never changes what 
 scenarios by criticality (``Criticality.n_collide_unseen``, the x axis of Figure 4). It is read
 from an identify output (``criticality.csv`` in a results folder, the root, or under
 ``<root>/identify/``) when present; else a data root gets a quick index mined on the fly with
-augmented twins (:mod:`cobev_app.index`, cached under the cache dir) and an in-memory source has every
-window identified. Rows stream in while the index is built (``snapshot``, ``wait_change``;
-``first_batch_ready`` once the first ``first_batch`` rows are in): they only ever extend the
-index, so what a client has open never changes under it.
+augmented twins (:mod:`cobev_app.model.index`, cached under the cache dir) and an in-memory
+source has every window identified. Rows stream in while the index is built (``snapshot``,
+``wait_change``; ``first_batch_ready`` once the first ``first_batch`` rows are in): they only
+ever extend the index, so what a client has open never changes under it.
 An augmented twin is regenerated when opened (``twin``) from the seed ``cobev identify`` used.
-A root exported by the dashboard (``scenario.json``, :mod:`cobev_app.reopen`) is pinned: its index is
-that one scenario, and the tracks its ``augmentation.json`` added are placed agents again
-(``opened``), never data (no supporter candidate or ego among them).
+A root exported by the dashboard (``scenario.json``, :mod:`cobev_app.model.reopen`) is pinned:
+its index is that one scenario, and the tracks its ``augmentation.json`` added are placed agents
+again (``opened``), never data (no supporter candidate or ego among them).
 """
 
 from __future__ import annotations
 
 import logging
+import math
 import threading
 import time
 from collections.abc import Callable
@@ -27,14 +28,15 @@ from pathlib import Path
 from cobev.data import DataError, DataRoot, Recording, RoadMap
 from cobev.data.bounds import LIMITS
 from cobev.data.names import id_problem, inside, shown_id
+from cobev.export.crime import CRIME_COLUMNS
 from cobev.scenarios import Augmentation, AugmentationError
 from cobev.scenarios.augment import apply_augmentation
 from cobev.scenarios.identify import identify
 from cobev.scenarios.twins import FAMILIES, make_twin
 from cobev.scenarios.windows import WindowConfig, make_scenario, make_scenarios
-from cobev_app import index as idx
-from cobev_app import reopen
-from cobev_app.edits import placed_from_augmentation
+from cobev_app.model import index as idx
+from cobev_app.model import reopen
+from cobev_app.model.edits import placed_from_augmentation
 
 log = logging.getLogger("cobev.app")
 
@@ -45,6 +47,40 @@ FIRST_BATCH = 24
 #: for the vehicle crossing ahead in 90-98% of twins and hits the hidden pedestrian in 1.5-6%,
 #: so those twins seldom show what the dashboard is for; beside a parallel truck in 39-51%.
 QUICK_OCCLUDER = "parallel"
+
+
+#: A ``crime_note`` is shown cut at this many characters.
+MAX_NOTE_CHARS = 300
+
+
+@dataclass(frozen=True)
+class Measures:
+    """commonroad-crime's measures of a window (the ``crime_*`` columns of ``criticality.csv``,
+    ``cobev.export.crime``: the ego's recorded planning window).
+
+    Attributes:
+        dce_m: distance of closest encounter, metres (>= 0; ``inf`` when no agent was
+            measured); None when not computed.
+        ttce_s: time to that closest encounter, seconds (>= 0 or ``inf``); None when not
+            computed.
+        dce_agent: the track id of the closest encounter ("" when none).
+        ttc_s: the smallest time to collision, seconds (``inf``: no agent on the ego's lane has
+            one); None when not computed.
+        ttc_agent: its track id ("" when ``inf``).
+        note: "" when computed; else why not (the file's words, cut at
+            :data:`MAX_NOTE_CHARS`).
+    """
+
+    dce_m: float | None = None
+    ttce_s: float | None = None
+    dce_agent: str = ""
+    ttc_s: float | None = None
+    ttc_agent: str = ""
+    note: str = ""
+
+    @property
+    def computed(self) -> bool:
+        return self.dce_m is not None
 
 
 @dataclass(frozen=True)
@@ -65,6 +101,9 @@ class ScenarioEntry:
             mined here), for the notice when it turns out not to open.
         family: a twin row's occluder family (``occluder`` column: ``crossing``,
             ``parallel``); "" when the index does not say (the catalog's ``occluder`` then).
+        crime: the row's commonroad-crime measures (:class:`Measures`); None when the index
+            has no ``crime_*`` columns (an identify output written before them, a row mined
+            here without them). Not part of the row's identity.
     """
 
     source: int
@@ -80,6 +119,7 @@ class ScenarioEntry:
     twin: bool = False
     origin: str = field(default="", compare=False)
     family: str = ""
+    crime: Measures | None = field(default=None, compare=False)
 
     @property
     def label(self) -> str:
@@ -258,8 +298,9 @@ class Catalog:
 
     def opened(self, entry: ScenarioEntry):
         """(base recording, placed agents) to open ``entry`` with: an exported root's added
-        tracks stripped and placed again (``cobev_app.reopen.split_exported``), an augmented twin's
-        regenerated ones placed, else the recording as stored and nothing placed."""
+        tracks stripped and placed again (``cobev_app.model.reopen.split_exported``), an
+        augmented twin's regenerated ones placed, else the recording as stored and nothing
+        placed."""
         rec = self.load(entry.source, entry.scene, entry.recording)
         pin, augs = self.exported(entry.source)
         if augs:
@@ -567,6 +608,65 @@ def _row_entry(
         twin=aug_row and ok and not augmented,
         origin=f"{path}, line {line}" if path is not None else "",
         family=_family(row, path, line) if aug_row else "",
+        crime=_measures(row, path, line),
+    )
+
+
+def _measure(text: dict, column: str, path, line) -> float:
+    """A crime column as a float: a non-negative number or ``inf`` (no NaN, nothing below 0)."""
+    value = text[column]
+    if not value:
+        raise DataError("is empty, and crime_note gives no reason", path, line, column)
+    try:
+        x = float(value)
+    except ValueError:
+        raise DataError(f"{shown_id(value)} is not a number", path, line, column) from None
+    if math.isnan(x):
+        raise DataError("NaN is not a measure", path, line, column)
+    if x < 0:
+        raise DataError(f"{shown_id(value)} is negative", path, line, column)
+    return x
+
+
+def _measure_agent(text: dict, column: str, value: float, of: str, path, line) -> str:
+    """The agent of a measure: an id when the measure is finite, "" when it is ``inf``."""
+    agent = text[column]
+    if math.isinf(value):
+        if agent:
+            raise DataError(f"names agent {shown_id(agent)} but {of} is inf", path, line,
+                            column)
+        return ""
+    problem = id_problem(agent)
+    if problem is not None:
+        raise DataError(f"{shown_id(agent)} {problem}", path, line, column)
+    return agent
+
+
+def _measures(row: dict, path, line) -> Measures | None:
+    """The ``crime_*`` columns of a row (None when the file has none of them).
+
+    Raises:
+        DataError: a measure that is not a number >= 0 or ``inf``, a finite measure without a
+            valid agent id, an ``inf`` one with an agent, a measure missing without a
+            ``crime_note``, or measures beside a note saying they were not computed.
+    """
+    if all(row.get(c) is None for c in CRIME_COLUMNS):
+        return None
+    text = {c: str(row.get(c) or "").strip() for c in CRIME_COLUMNS}
+    note = text["crime_note"]
+    if note:
+        given = [c for c in CRIME_COLUMNS if c != "crime_note" and text[c]]
+        if given:
+            raise DataError(f"{shown_id(text[given[0]])} given, but crime_note says the "
+                            "measures were not computed", path, line, given[0])
+        cut = note if len(note) <= MAX_NOTE_CHARS else note[:MAX_NOTE_CHARS] + "..."
+        return Measures(note=cut)
+    dce = _measure(text, "crime_dce_m", path, line)
+    ttce = _measure(text, "crime_ttce_s", path, line)
+    ttc = _measure(text, "crime_ttc_s", path, line)
+    return Measures(
+        dce, ttce, _measure_agent(text, "crime_dce_agent", dce, "crime_dce_m", path, line),
+        ttc, _measure_agent(text, "crime_ttc_agent", ttc, "crime_ttc_s", path, line),
     )
 
 
@@ -581,7 +681,7 @@ def _family(row: dict, path, line) -> str:
 def _entries(
     rows: list[dict], source: int, augmented: bool, scenes: set[str]
 ) -> list[ScenarioEntry]:
-    """Rows of an index the dashboard mined itself (``cobev_app.index``) for ``scenes``."""
+    """Rows of an index the dashboard mined itself (``cobev_app.model.index``) for ``scenes``."""
     return [_row_entry(row, source, augmented) for row in rows if row.get("scene") in scenes]
 
 

@@ -1,6 +1,6 @@
-"""Placement edits of a session (mixed into :class:`cobev_app.session.Session`): add an occluder or a
-pedestrian, move or remove one, or generate an adversarial pair. Each pushes a new
-``EditState``; none touches the base recording."""
+"""Placement edits of an opened scenario (:class:`Placements`, ``Session.placements``): add an
+occluder or a pedestrian, move or remove one, or generate an adversarial pair. Each returns a
+new ``EditState`` (the session pushes it on its undo stack); none touches the base recording."""
 
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ import numpy as np
 from cobev.geometry import se2_matrix, transform_poses
 from cobev.scenarios.augment import Augmentation
 from cobev.scenarios.collisions import obb_overlap
-from cobev_app.state import EditState, Placed
+from cobev_app.model.state import EditState, Placed
 
 #: Spawn offsets tried in the ego's frame (x ahead, y left, metres), nearest first: the first
 #: one whose box (inflated by ``SPAWN_GAP_M``) overlaps no agent at frame0 is used.
@@ -114,44 +114,67 @@ def placed_from_augmentation(aug: Augmentation, origin: str = "adversarial") -> 
     return tuple(out)
 
 
-class EditsMixin:
-    """Needs ``state``, ``scenario0``, ``base``, ``recording``, ``roadmap``, ``catalog``,
-    ``base_settings`` and ``_push`` (see ``Session``)."""
+class Placements:
+    """The placement edits of one opened scenario, as pure functions of the edit state.
 
-    def _next_id(self, prefix: str) -> str:
-        """The smallest ``<prefix><n>`` not yet a track id of the edited recording."""
-        have = set(self.recording.track_ids.tolist())
+    Each method takes the session's current ``EditState`` (and, where a placement must avoid
+    the agents already there, its edited recording) and returns the new state with what it
+    placed; the caller (``Session``) pushes the state on its undo stack.
+
+    Args:
+        base: the scenario's recording as opened, without placed agents.
+        roadmap: its map (the generator keeps the truck on the road).
+        scenario0: the scenario as opened (ego, window, seeded supporters).
+        window: the catalog's window config (the generator's supporter range).
+        sim: the simulator config the generator re-simulates with.
+    """
+
+    def __init__(self, base, roadmap, scenario0, window, sim) -> None:
+        self.base = base
+        self.roadmap = roadmap
+        self.scenario0 = scenario0
+        self.window = window
+        self.sim = sim
+
+    @staticmethod
+    def next_id(recording, prefix: str) -> str:
+        """The smallest ``<prefix><n>`` not yet a track id of ``recording``."""
+        have = set(recording.track_ids.tolist())
         n = 1
         while f"{prefix}{n}" in have:
             n += 1
         return f"{prefix}{n}"
 
-    def _spawn(self, size) -> np.ndarray:
+    def _spawn(self, recording, size) -> np.ndarray:
         sc = self.scenario0
         ego = self.base.state_at(sc.ego, sc.frame0)[:3]
-        pose = free_spawn(self.recording.boxes_at(int(sc.frame0)), ego, size)
+        pose = free_spawn(recording.boxes_at(int(sc.frame0)), ego, size)
         if pose is None:
             raise ValueError("no free spot near the ego to add an agent: move or remove one")
         return pose
 
-    def add_occluder(self, pose: np.ndarray | None = None, size=(10.0, 2.5)) -> Placed:
+    def add_occluder(
+        self, state: EditState, recording, pose: np.ndarray | None = None, size=(10.0, 2.5)
+    ) -> tuple[EditState, Placed]:
         """A parked truck over the whole window, by default at the first free spot of
         ``SPAWN_OFFSETS`` (8 m ahead and 4 m left of the ego when that is free)."""
         sc = self.scenario0
         if pose is None:
-            pose = self._spawn(size)
+            pose = self._spawn(recording, size)
         frames = sc.frames
         p = Placed(
             "occluder",
-            self._next_id("A"),
+            self.next_id(recording, "A"),
             frames,
             np.tile(np.asarray(pose, float), (len(frames), 1)),
             (float(size[0]), float(size[1])),
         )
-        self._push(replace(self.state, placed=self.state.placed + (p,)))
-        return p
+        return replace(state, placed=state.placed + (p,)), p
 
-    def add_pedestrian(self, pose: np.ndarray | None = None, speed_mps: float = 1.4) -> Placed:
+    def add_pedestrian(
+        self, state: EditState, recording, pose: np.ndarray | None = None,
+        speed_mps: float = 1.4,
+    ) -> tuple[EditState, Placed]:
         """A pedestrian walking across the ego's path from its left, by default 1.4 m left of
         it at t = 1 s, where the ego would be after 1 s (or farther ahead when another agent
         stands at its frame0 spot)."""
@@ -162,7 +185,7 @@ class EditsMixin:
             xs = max(speed * 1.0, 3.0) + 3.0 * np.arange(8)
             # Free spot for its frame0 position (1 s before t = 1 s, speed_mps farther left).
             start = free_spawn(
-                self.recording.boxes_at(int(sc.frame0)),
+                recording.boxes_at(int(sc.frame0)),
                 ego[:3],
                 (1.0, 1.0),
                 offsets=[(float(x), 1.4 + speed_mps) for x in xs],
@@ -177,51 +200,48 @@ class EditsMixin:
         heading = np.array([np.cos(pose[2]), np.sin(pose[2])])
         xy = np.asarray(pose[:2]) + dt[:, None] * speed_mps * heading
         poses = np.concatenate([xy, np.full((len(frames), 1), pose[2])], axis=1)
-        p = Placed("pedestrian", self._next_id("PA"), frames, poses, (1.0, 1.0))
-        self._push(replace(self.state, placed=self.state.placed + (p,)))
-        return p
+        p = Placed("pedestrian", self.next_id(recording, "PA"), frames, poses, (1.0, 1.0))
+        return replace(state, placed=state.placed + (p,)), p
 
-    def move_placed(
-        self, index: int, x: float, y: float, yaw: float, gesture: bool = False
-    ) -> Placed:
-        """Move a placed agent so that its pose at frame0 is (x, y, yaw), world frame.
-
-        ``gesture``: part of one drag; the moves of a drag share one undo entry.
-        """
-        placed = list(self.state.placed)
+    def move(
+        self, state: EditState, index: int, x: float, y: float, yaw: float
+    ) -> tuple[EditState, Placed]:
+        """Placed agent ``index`` moved so that its pose at frame0 is (x, y, yaw), world frame
+        (the whole track rigidly, ``Placed.moved``)."""
+        placed = list(state.placed)
         placed[index] = placed[index].moved(self.scenario0.frame0, np.array([x, y, yaw], float))
-        tag = f"move:{placed[index].track_id}" if gesture else None
-        self._push(replace(self.state, placed=tuple(placed)), tag=tag)
-        return placed[index]
+        return replace(state, placed=tuple(placed)), placed[index]
 
-    def remove_placed(self, index: int) -> EditState:
-        placed = list(self.state.placed)
+    @staticmethod
+    def remove(state: EditState, index: int) -> EditState:
+        placed = list(state.placed)
         placed.pop(index)
-        return self._push(replace(self.state, placed=tuple(placed)))
+        return replace(state, placed=tuple(placed))
 
-    def generate_adversarial(self, seed: int = 0) -> Augmentation:
-        """An adversarial occluder + pedestrian for the ego (``generate_augmentation``), on the
-        session's recording (placed agents are obstacles to it) with the session's
-        communicators as the supporters that must see the pedestrian (the generator used to draw
-        its own, and could count a placed agent as one)."""
+    def adversarial(
+        self, state: EditState, recording, scenario, seed: int = 0
+    ) -> tuple[EditState, Augmentation]:
+        """An adversarial occluder + pedestrian for the ego (``generate_augmentation``), on
+        ``recording`` (the session's: placed agents are obstacles to it) with ``scenario``'s
+        communicators (the session's, switched on: base agents only) as the supporters that
+        must see the pedestrian (the generator used to draw its own, and could count a placed
+        agent as one)."""
         from cobev.scenarios.adversary import generate_augmentation
 
-        sc = self.scenario  # the communicators switched on: base agents only
         aug = generate_augmentation(
-            self.recording,
+            recording,
             self.roadmap,
-            sc.ego_id,
-            sc.frame0,
+            scenario.ego_id,
+            scenario.frame0,
             seed=seed,
-            sim_cfg=self.base_settings.sim,
-            wcfg=self.catalog.window,
-            scenario=sc,
+            sim_cfg=self.sim,
+            wcfg=self.window,
+            scenario=scenario,
         )
         new = placed_from_augmentation(aug)
-        self._push(replace(self.state, placed=self.state.placed + tuple(new)))
-        return aug
+        return replace(state, placed=state.placed + tuple(new)), aug
 
-    def augmentations(self) -> list[Augmentation]:
+    def augmentations(self, state: EditState) -> list[Augmentation]:
         """The placed agents as augmentations of the base recording (for export)."""
         sc = self.scenario0
-        return [p.augmentation(sc.ego_id, sc.frame0) for p in self.state.placed]
+        return [p.augmentation(sc.ego_id, sc.frame0) for p in state.placed]

@@ -1,34 +1,39 @@
-"""Share what a session built: a zip data root, or a standalone playback of the scenario.
+"""Share what a session built: a zip data root (the standalone playback of the scenario is
+:func:`cobev_app.render.playback.playback`).
 
 - :func:`scenario_zip`: an INTERACTION v1.0 data root (the edited recording + the map) with
   ``augmentation.json`` (the added tracks) and ``scenario.json`` (the scenario, supporters,
   mode and added agents as the user left them); ``cobev serve --data X.zip`` (or the unzipped
-  folder) reopens on that scenario with the same added agents (:mod:`cobev_app.reopen`).
+  folder) reopens on that scenario with the same added agents (:mod:`cobev_app.model.reopen`).
   Every data-derived name (scene, recording, ego id, track ids in file names) is encoded
   (:func:`cobev.data.names.file_name`), every file is written inside the temporary folder
   (checked after resolving), and the zip's members are checked as ``--data X.zip`` checks them
   (no absolute or ``..`` names).
-- :func:`playback`: every frame of the window drawn into a private viser server's scene while its
-  serializer records, 10 Hz; returned as a ``.viser`` file or a standalone HTML page.
+- :func:`commonroad_zip`: the window as CommonRoad XML with the 64 candidates as solutions
+  (``cobev.export.commonroad.export_window_zip``, issue 22), the opened twin named as such while
+  its occluder and pedestrian are as generated (:func:`applied_twin`); the download's name is
+  cobev's encoded window stem, checked once more (:func:`safe_download_name`), and the zip's
+  members are checked like every other zip; :func:`commonroad_status` says whether the
+  ``[commonroad]`` extra is there (the button is disabled with the install command otherwise).
 """
 
 from __future__ import annotations
 
 import io
 import json
-import socket
+import re
 import tempfile
 import zipfile
 from pathlib import Path
+
+import numpy as np
 
 from cobev.data import write_map, write_recording
 from cobev.data.archive import check_members
 from cobev.data.names import file_name, inside
 from cobev.scenarios.augment import Augmentation
-from cobev_app import draw
-from cobev_app.layers import Layers
-from cobev_app.reopen import SCENARIO_FORMAT, SCENARIO_VERSION
-from cobev_app.session import T_MAX, T_MIN
+from cobev_app.model.edits import placed_from_augmentation
+from cobev_app.model.reopen import SCENARIO_FORMAT, SCENARIO_VERSION
 
 
 def merged_augmentation(session) -> Augmentation | list[Augmentation] | None:
@@ -83,7 +88,7 @@ def scenario_zip(session) -> tuple[bytes, str]:
 
 def scenario_meta(session) -> dict:
     """``scenario.json``: what pins the exported root to the session's scenario as the user
-    left it (read back by :func:`cobev_app.reopen.read_pinned`)."""
+    left it (read back by :func:`cobev_app.model.reopen.read_pinned`)."""
     sc, st = session.scenario, session.state
     return {
         "format": SCENARIO_FORMAT,
@@ -115,36 +120,78 @@ def member_name(path: Path, tmp: Path) -> str:
     return rel.as_posix()
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
+#: What a download's file name may hold: what ``cobev.data.names.file_name`` emits, the ``+``
+#: joining a CommonRoad window stem's parts and the ``.`` of its suffixes; never a leading dot.
+_DOWNLOAD_NAME = re.compile(r"[A-Za-z0-9_%~+\-][A-Za-z0-9_.%~+\-]{0,199}")
+#: The suffix of a CommonRoad export of a window whose placed agents are hand-made (or a twin's,
+#: moved): cobev names only natural windows and twins, so the edited one gets its own name.
+EDITED_SUFFIX = "+edited"
 
 
-def playback(session, fmt: str = "html") -> tuple[bytes, str]:
-    """(bytes, file name) of a 10 Hz playback of the window, ``fmt`` ``html`` or ``viser``."""
-    import viser
+def safe_download_name(name: str) -> str:
+    """``name`` when it is one safe file name (:data:`_DOWNLOAD_NAME`: no path, no control
+    character, no leading dot, at most 200 characters); else a ValueError."""
+    if not isinstance(name, str) or not _DOWNLOAD_NAME.fullmatch(name) or ".." in name:
+        raise ValueError(f"refusing the download name {str(name)[:60]!r}")
+    return name
 
-    if fmt not in ("html", "viser"):
-        raise ValueError(f"playback format must be html or viser, got {fmt!r}")
-    sc = session.scenario
-    server = viser.ViserServer(host="127.0.0.1", port=_free_port(), verbose=False)
-    try:
-        xmin, ymin, xmax, ymax = session.roadmap.bounds
-        layers = Layers(server.scene, [round((xmin + xmax) / 2), round((ymin + ymax) / 2)])
-        ego = session.base.state_at(sc.ego, sc.frame0)
-        p = layers.local(ego[:2])
-        server.initial_camera.position = (float(p[0]), float(p[1]) - 0.01, 90.0)
-        server.initial_camera.look_at = (float(p[0]), float(p[1]), 0.0)
-        server.initial_camera.up = (0.0, 1.0, 0.0)
-        layers.draw_map(session.roadmap.boundaries)
-        res = session.result()
-        serializer = server.get_scene_serializer()
-        for t in range(T_MIN, T_MAX + 1):
-            draw.frame(layers, session.frame_view(t), session)
-            draw.result(layers, res, session, t)
-            serializer.insert_sleep(0.1)
-        data = serializer.as_html().encode() if fmt == "html" else serializer.serialize()
-    finally:
-        server.stop()
-    return data, f"{export_name(sc)}.{fmt}"
+
+def commonroad_status() -> tuple[bool, str]:
+    """(the ``[commonroad]`` extra is installed, the button's hint: what it downloads, or the
+    command that installs what it needs)."""
+    from cobev.export.extras import INSTALL, missing_modules
+
+    missing = missing_modules("commonroad")
+    if not missing:
+        return True, ("the window as CommonRoad XML (commonroad-io): map, agents, the ego's "
+                      "planning problem, its 64 candidates as solutions")
+    return False, (f"needs the optional [commonroad] extra (missing: {', '.join(missing)}); "
+                   f"install it with: {INSTALL['commonroad']}")
+
+
+def applied_twin(session):
+    """The opened twin's augmentation while the session's placed agents are exactly its
+    occluder and pedestrian (kinds, ids, sizes, frames and poses); None for a natural window,
+    a twin whose agents were moved or removed, or hand-made ones."""
+    e = session.entry
+    twin = session.catalog.twin(e) if e is not None else None
+    if twin is None:
+        return None
+    want, have = placed_from_augmentation(twin), session.state.placed
+    same = len(want) == len(have) and all(
+        a.kind == b.kind and a.track_id == b.track_id and tuple(a.size) == tuple(b.size)
+        and np.array_equal(a.frames, b.frames) and np.array_equal(a.poses, b.poses)
+        for a, b in zip(want, have, strict=True)
+    )
+    return twin if same else None
+
+
+def commonroad_zip(session) -> tuple[bytes, str]:
+    """(zip bytes, file name) of the session's window as CommonRoad XML
+    (``cobev.export.commonroad.export_window_zip``): the recording with the placed agents, the
+    supporters switched on; an unchanged twin as ``twin-<family>`` (the window ``cobev export
+    commonroad --twin`` writes), any other placed agents as an edited window (the name ends in
+    :data:`EDITED_SUFFIX`; the sidecar names the added agents when there is one of each kind).
+
+    Raises:
+        cobev.export.extras.MissingExtra: the ``[commonroad]`` extra is not installed.
+        ValueError: the name or a member of the zip is refused.
+    """
+    from cobev.export.commonroad import export_window_zip
+
+    twin = applied_twin(session)
+    family, aug = "", None
+    if twin is not None:
+        family = session.entry.family or session.catalog.occluder
+        aug = twin
+    elif session.state.placed:
+        merged = merged_augmentation(session)
+        aug = merged if isinstance(merged, Augmentation) else None
+    name, data = export_window_zip(session.recording, session.roadmap, session.scenario,
+                                   family=family, augmentation=aug, seed=session.catalog.seed)
+    if twin is None and session.state.placed:
+        stem = name.removesuffix(".commonroad.zip")
+        name = f"{stem}{EDITED_SUFFIX}.commonroad.zip"
+    name = safe_download_name(name)
+    check_members(zipfile.ZipFile(io.BytesIO(data)), Path(name))
+    return data, name

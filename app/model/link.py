@@ -1,39 +1,26 @@
-"""The page URL as a shareable link (mixed into :class:`cobev_app.controller.ClientApp`).
+"""The shareable link's state and its one validated decoding (pure: no viser).
 
-The browser's address bar holds ``?view=<text>`` (:func:`cobev_app.state.encode_link`: scenario,
-time, mode, communicators and placed agents). viser gives the server no access to the page URL,
-so two of its own messages carry it: a ``RunJavascriptMessage`` copies ``location.search`` into
-the page's localStorage, which the server reads back with ``client.local_storage``; after each
-change another one rewrites the address bar with ``history.replaceState`` (no reload). Opening
-a link restores the view; a link that no longer matches the data gives a notification.
-
-A link is input from anyone: :func:`decode_link` is its one validated decoding (a stated size
-bound, ``MAX_LINK_CHARS``; types, finite integers, ranges, known names, unique ids) and
-:meth:`LinkMixin.apply_link` checks it against the opened scenario before anything changes
+The browser's address bar holds ``?view=<text>`` (:func:`encode_link`: scenario, time, mode,
+communicators and placed agents); ``cobev_app.address.AddressBar`` reads and writes it through
+viser's messages. A link is input from anyone: :func:`decode_link` is its one validated decoding
+(a stated size bound, ``MAX_LINK_CHARS``; types, finite integers, ranges, known names, unique
+ids) and :func:`check_link` checks it against the opened scenario before anything changes
 (communicators, placed ids, poses within ``PLACE_RANGE_M`` of the ego: :func:`check_pose`, the
-same check a typed or dragged pose gets). What is refused is named in a notification; the
-scenario then opens without the link's changes.
+same check a typed or dragged pose gets). What is refused is named in the ValueError; the
+dashboard shows it in a notification and the scenario opens without the link's changes.
 """
 
 from __future__ import annotations
 
 import json
-import logging
 import math
-from urllib.parse import parse_qs
+from dataclasses import dataclass
 
 import numpy as np
-from viser import _messages
 
 from cobev.data.names import id_problem
-from cobev_app.state import LINK_VERSION, EditState, LinkState, Placed, encode_link
+from cobev_app.model.state import MAX_COMM_CHOICES, T_MAX, T_MIN, EditState, Placed
 
-log = logging.getLogger("cobev.app")
-
-#: localStorage key (viser namespaces it) the page's query string is copied to.
-URL_KEY = "cobev-url"
-#: Query parameter holding the state.
-PARAM = "view"
 #: The longest ``view`` value (characters) a link may carry: the dashboard writes none longer
 #: into the address bar and refuses a longer one with a notification that states this bound.
 #: (The page request itself may be up to ``cobev_app.server.REQUEST_LINE_BYTES`` long, so an
@@ -55,165 +42,105 @@ SIZE_RANGE_M = (0.1, 30.0)
 PLACE_RANGE_M = 150.0
 MAX_YAW_DEG = 360.0
 
+#: Version tag of the shared-link format (``?view=...``).
+LINK_VERSION = 1
 
-class LinkMixin:
-    """Needs ``client``, ``session``, ``catalog``, ``notify``, ``on_load``, ``redraw``,
-    ``_refresh_panels`` and ``lock``."""
 
-    def _run_js(self, source: str) -> None:
-        self.client._websock_connection.queue_message(_messages.RunJavascriptMessage(source))
+@dataclass(frozen=True)
+class LinkState:
+    """What a shared link restores: the scenario, the time, the mode, the communicators and
+    the placed agents.
 
-    def read_link(self, timeout_s: float = 5.0) -> LinkState | None:
-        """The state in the page's URL (None when it has none or cannot be read)."""
-        key = json.dumps("viser-user:" + URL_KEY)
-        # The page got in (its token cookie is set), so the token leaves the address bar: a
-        # copied address never carries the key.
-        self._run_js(f"localStorage.setItem({key}, window.location.search);" + _DROP_TOKEN_JS)
-        try:
-            query = self.client.local_storage.get_item(URL_KEY, timeout=timeout_s) or ""
-        except (RuntimeError, TimeoutError) as exc:
-            log.debug("page URL not readable: %s", exc)
-            return None
-        try:
-            values = parse_qs(str(query).lstrip("?")).get(PARAM)
-            if not values:
-                return None
-            return decode_link(values[0])
-        except ValueError as exc:
-            log.info("link refused: %s", exc)
-            self.notify("Link not restored", str(exc), color="red")
-            return None
-        except Exception as exc:  # noqa: BLE001 - a link must never stop the page opening
-            log.warning("link refused: %r", exc, exc_info=True)
-            self.notify("Link not restored", f"link: not readable ({type(exc).__name__})",
-                        color="red")
-            return None
+    Attributes:
+        scene, recording, frame0, ego_id: the scenario's identity (as in the index).
+        t: time offset from frame0.
+        mode, selection, extraction: as in ``EditState``.
+        comm_ids: track ids of the communicators switched on.
+        placed: (kind, track_id, origin, frames (F,), poses (F, 3), size) per placed agent.
+    """
 
-    def link_state(self) -> LinkState:
-        s = self.session
-        sc, st = s.scenario0, s.state
-        ids = s.base.track_ids
-        return LinkState(
-            sc.scene, sc.recording, int(sc.frame0), sc.ego_id, int(s.t), st.mode,
-            st.selection, st.extraction, tuple(str(ids[a]) for a in st.comm), st.placed,
-        )
+    scene: str
+    recording: str
+    frame0: int
+    ego_id: str
+    t: int
+    mode: str
+    selection: str
+    extraction: str
+    comm_ids: tuple[str, ...]
+    placed: tuple[Placed, ...] = ()
 
-    def link_url_query(self) -> str:
-        return f"?{PARAM}={encode_link(self.link_state())}"
 
-    def sync_url(self) -> None:
-        """Write the current state into the address bar (no reload, no history entry); viser's
-        own query parameters are kept, the access token never (the cookie carries it: the
-        address is the link a user shares). A view whose link would be over
-        ``MAX_LINK_CHARS`` leaves no ``view`` there, and the user is told once."""
-        if self.session.entry is None or getattr(self, "closed", False):
-            return
-        try:
-            text = encode_link(self.link_state())
-            too_long = len(text) > MAX_LINK_CHARS
-            if too_long and not self._link_too_long:
-                self.notify(
-                    "View too large for a link",
-                    f"its link would be {len(text)} characters, over the {MAX_LINK_CHARS} this "
-                    "dashboard accepts: the address bar holds no view now (download the "
-                    "scenario as a .zip to share it)", color="yellow")
-            self._link_too_long = too_long
-            if too_long:
-                change = f"q.delete({json.dumps(PARAM)});"
-            else:
-                change = f"q.set({json.dumps(PARAM)}, {json.dumps(text)});"
-            self._run_js(
-                "const q = new URLSearchParams(window.location.search);"
-                f"{change}q.delete('token');"
-                "window.history.replaceState(null, '', '?' + q.toString());"
-            )
-        except Exception as exc:  # noqa: BLE001 - a link that cannot be written is not fatal
-            log.debug("URL not updated: %s", exc)
+def encode_link(link: LinkState) -> str:
+    """``LinkState`` -> URL-safe text (JSON, zlib, base64url; poses rounded to 1 cm / 1 mrad)."""
+    import base64
+    import zlib
 
-    def restore_link(self, link: LinkState, final: bool) -> bool:
-        """Open the scenario ``link`` names and apply its state; False while the index does not
-        hold it yet (``final``: the index is complete, so a missing scenario is an error)."""
-        entry = next(
-            (
-                e
-                for e in self.catalog.snapshot()
-                if (e.scene, e.recording, e.frame0, e.ego_id)
-                == (link.scene, link.recording, link.frame0, link.ego_id)
-                and e.augmented == any(p.origin == "adversarial" for p in link.placed)
-            ),
-            None,
-        ) or next(
-            (
-                e
-                for e in self.catalog.snapshot()
-                if (e.scene, e.recording, e.frame0, e.ego_id)
-                == (link.scene, link.recording, link.frame0, link.ego_id)
-            ),
-            None,
-        )
-        if entry is None:
-            if final:
-                self.notify(
-                    "Link not restored",
-                    f"scenario {link.scene}/{link.recording} frame {link.frame0} ego "
-                    f"{link.ego_id} is not in this dashboard's data",
-                    color="red",
-                )
-                return True
-            return False
-        self.on_load(entry)
-        if self.session.entry != entry:  # the load failed (on_load said so)
-            return True
-        try:
-            self.apply_link(link)
-        except ValueError as exc:  # refused before anything changed
-            log.info("link refused: %s", exc)
-            self.notify("Link not restored",
-                        f"{exc}; the scenario opened without the link's changes", color="red")
-        except Exception as exc:  # noqa: BLE001 - the page goes on with the plain scenario
-            log.warning("link not applied: %r", exc, exc_info=True)
-            self.notify("Link not restored", f"link: not applicable ({exc})", color="red")
-        return True
+    doc = {
+        "v": LINK_VERSION,
+        "sc": [link.scene, link.recording, int(link.frame0), link.ego_id],
+        "t": int(link.t),
+        "m": [link.mode, link.selection, link.extraction],
+        "c": list(link.comm_ids),
+        "p": [
+            [
+                p.kind,
+                p.track_id,
+                p.origin,
+                int(p.frames[0]),
+                [round(float(v), 3) for v in p.size],
+                np.round(np.asarray(p.poses) * [100, 100, 1000]).astype(int).ravel().tolist(),
+            ]
+            for p in link.placed
+        ],
+    }
+    raw = zlib.compress(json.dumps(doc, separators=(",", ":")).encode(), 9)
+    return base64.urlsafe_b64encode(raw).decode().rstrip("=")
 
-    def apply_link(self, link: LinkState) -> None:
-        """Apply a link's time, modes, communicators and placed agents to the open scenario.
 
-        Raises:
-            ValueError: naming what the scenario refuses (an unknown communicator, one that
-                cannot communicate, the ego, a placed id the recording already has, a placed
-                agent out of reach or that cannot be added); nothing has changed then.
-        """
-        with self.lock:
-            s = self.session
-            ids = [str(v) for v in s.base.track_ids]
-            ego_id = str(s.scenario0.ego_id)
-            if ego_id in link.comm_ids:
-                raise ValueError(f"link: the ego {ego_id} cannot be its own communicator")
-            missing = [c for c in link.comm_ids if c not in ids]
-            if missing:
-                raise ValueError(f"link: communicator(s) {', '.join(missing)} not in the scenario")
-            comm = tuple(sorted(ids.index(c) for c in link.comm_ids))
-            bad = [a for a in comm if a not in s.comm_choices]
-            if bad:
-                raise ValueError(f"link: vehicle(s) {', '.join(ids[a] for a in bad)} cannot "
-                                 "communicate in this scenario")
-            check_names(link)
-            check_placed(s, link.placed)
-            state = EditState(comm, link.mode, link.selection, link.extraction, link.placed)
-            s.restore(state, link.t)
-            for i in list(self._gizmos):
-                self._drop_gizmo(i)
-            self.redraw("result")
-            self.redraw("frame")
-            self._refresh_panels("all")
-        self.sync_url()
+def link_state(session) -> LinkState:
+    """What a link to the session's open scenario, as it is now, restores."""
+    sc, st = session.scenario0, session.state
+    ids = session.base.track_ids
+    return LinkState(
+        sc.scene, sc.recording, int(sc.frame0), sc.ego_id, int(session.t), st.mode,
+        st.selection, st.extraction, tuple(str(ids[a]) for a in st.comm), st.placed,
+    )
 
-    def opening(self):
-        """The scenario to open on (chosen by outcome, see ``cobev_app.story.choose_opening``)."""
-        from cobev_app.story import choose_opening
 
-        return choose_opening(self.catalog, self.session.base_settings)
+def find_entry(catalog, link: LinkState):
+    """The catalog row ``link`` names (an augmented twin's row when its placed agents came from
+    the generator), or None while the index does not hold it."""
+    rows = catalog.snapshot()
+    same = [e for e in rows if (e.scene, e.recording, e.frame0, e.ego_id)
+            == (link.scene, link.recording, link.frame0, link.ego_id)]
+    twin = any(p.origin == "adversarial" for p in link.placed)
+    return next((e for e in same if e.augmented == twin), None) or next(iter(same), None)
 
+
+def check_link(session, link: LinkState) -> EditState:
+    """The edit state ``link`` gives the session's open scenario (its time is ``link.t``).
+
+    Raises:
+        ValueError: naming what the scenario refuses (an unknown communicator, one that cannot
+            communicate, the ego, a placed id the recording already has, a placed agent out of
+            reach or that cannot be added); nothing has changed then.
+    """
+    ids = [str(v) for v in session.base.track_ids]
+    ego_id = str(session.scenario0.ego_id)
+    if ego_id in link.comm_ids:
+        raise ValueError(f"link: the ego {ego_id} cannot be its own communicator")
+    missing = [c for c in link.comm_ids if c not in ids]
+    if missing:
+        raise ValueError(f"link: communicator(s) {', '.join(missing)} not in the scenario")
+    comm = tuple(sorted(ids.index(c) for c in link.comm_ids))
+    bad = [a for a in comm if a not in session.comm_choices]
+    if bad:
+        raise ValueError(f"link: vehicle(s) {', '.join(ids[a] for a in bad)} cannot "
+                         "communicate in this scenario")
+    check_names(link)
+    check_placed(session, link.placed)
+    return EditState(comm, link.mode, link.selection, link.extraction, link.placed)
 
 
 def check_names(link: LinkState) -> None:
@@ -231,15 +158,8 @@ def check_names(link: LinkState) -> None:
             raise ValueError(f"link: unknown {field} {name!r}; known: {', '.join(registry)}")
 
 
-_DROP_TOKEN_JS = (
-    "{const q = new URLSearchParams(window.location.search);"
-    "if (q.has('token')) {q.delete('token'); const s = q.toString();"
-    "window.history.replaceState(null, '', s ? '?' + s : window.location.pathname);}}"
-)
-
-
 def decode_link(text: str) -> LinkState:
-    """The one validated decoding of a ``view`` value (:func:`cobev_app.state.encode_link`'s
+    """The one validated decoding of a ``view`` value (:func:`encode_link`'s
     inverse): at most ``MAX_LINK_CHARS`` characters, ``MAX_LINK_JSON_BYTES`` once inflated;
     every field of the right type, integers where the format has them (so no NaN, no
     Infinity), within range (time, frames, sizes), names known (mode, rule, strategy, kinds,
@@ -288,8 +208,6 @@ def _name(v, what: str) -> str:
 
 
 def _link_from_doc(doc: dict) -> LinkState:
-    from cobev_app.session import MAX_COMM_CHOICES, T_MAX, T_MIN
-
     def field(name, check, what):
         if name not in doc or not check(doc[name]):
             raise ValueError(f"link: field {name!r} is missing or malformed ({what})")

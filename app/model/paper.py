@@ -13,6 +13,7 @@ for longer than one scenario's load; a failure becomes the table's error line, n
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import logging
 import os
@@ -21,7 +22,8 @@ import threading
 from cobev.evaluation.scenario import evaluate_scenario
 from cobev.evaluation.table1 import PAPER, Row, aggregate
 from cobev.pipeline import PipelineSettings, StageCache
-from cobev_app.textsafe import md
+from cobev_app.model.session import Session
+from cobev_app.model.textsafe import md
 
 log = logging.getLogger("cobev.app")
 
@@ -73,10 +75,11 @@ class LiveTable1:
             self._cond.wait_for(lambda: self.version != version or self.finished, timeout_s)
             return self.version
 
-    def _bump(self, **fields) -> None:
+    @contextlib.contextmanager
+    def _change(self):
+        """Change the table's fields inside the block; the waiters see one new version."""
         with self._cond:
-            for k, v in fields.items():
-                setattr(self, k, v)
+            yield
             self.version += 1
             self._cond.notify_all()
 
@@ -86,32 +89,37 @@ class LiveTable1:
             self._compute()
         except Exception as exc:  # noqa: BLE001 - a background failure is shown, never raised
             log.warning("background Table 1 failed: %s", exc)
-            self._bump(error=str(exc))
+            with self._change():
+                self.error = str(exc)
         finally:
-            self._bump(finished=True)
+            with self._change():
+                self.finished = True
 
     def _compute(self) -> None:
-        from cobev_app.session import Session
-
         entries = self.catalog.entries()  # waits for the dashboard's index build
         critical = [e for e in entries if e.n_collide_unseen > 0][: self.n]
-        self._bump(total=len(critical))
+        with self._change():
+            self.total = len(critical)
         session = Session(self.catalog, self.settings)
         results, sources = [], set()
         for e in critical:
             try:
                 session.load(e)
             except ValueError:  # a row naming what is not in the data: dropped and notified
-                self._bump(total=self.total - 1 if self.total else 0)
+                with self._change():
+                    self.total = self.total - 1 if self.total else 0
                 continue
             r = evaluate_scenario(session.recording, session.scenario0, self.settings,
                                   cache=StageCache())
             sources |= {af.source for af in r.forecasts.values()}
+            horizon = r.forecasts[r.scenario.ego].forecast.horizon
             results.append(dataclasses.replace(r, forecasts={}, tables={}))  # keep it small
-            rows = aggregate(results, seed=self.settings.seed, horizon=10,
+            rows = aggregate(results, seed=self.settings.seed, horizon=horizon,
                              tie_rule=self.settings.tie_rule,
                              grid=self.settings.sim.grid.size)
-            self._bump(rows=rows, done=len(results), forecaster="+".join(sorted(sources)))
+            with self._change():
+                self.rows, self.done = rows, len(results)
+                self.forecaster = "+".join(sorted(sources))
 
     def markdown(self) -> str:
         """The table as the Paper tab shows it: what it was computed on, its progress, then one

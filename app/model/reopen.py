@@ -1,4 +1,4 @@
-"""An exported scenario read back (the other half of :func:`cobev_app.export.scenario_zip`).
+"""An exported scenario read back (the other half of :func:`cobev_app.model.export.scenario_zip`).
 
 What goes in: a data root (folder, or the unpacked ``--data X.zip``) that may hold
 
@@ -30,8 +30,8 @@ from cobev.data.names import id_problem, shown_id
 from cobev.pipeline import MODES
 from cobev.planning import EXTRACTION_STRATEGIES, SELECTION_RULES
 from cobev.scenarios.augment import Augmentation
-from cobev_app.edits import placed_from_augmentation
-from cobev_app.state import Placed
+from cobev_app.model.edits import placed_from_augmentation
+from cobev_app.model.state import T_MAX, T_MIN, Placed
 
 #: ``scenario.json``'s ``format`` tag and version.
 SCENARIO_FORMAT = "cobev-scenario"
@@ -73,8 +73,6 @@ def read_pinned(root: str | Path) -> Pinned | None:
         DataError: not JSON, or a field missing, of the wrong type, out of range, an unknown
             mode or rule, or an id that is not an id (named).
     """
-    from cobev_app.session import T_MAX, T_MIN  # (session imports the catalog, which imports us)
-
     path = Path(root) / "scenario.json"
     if not path.is_file():
         return None

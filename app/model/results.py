@@ -1,9 +1,12 @@
 """What the numbers say, in words: the results table, the story title and outcome banner,
 and the summary of agents the ego never saw. Text only (markdown); every number comes from
-``Session.result`` (``cobev.pipeline.run_scenario``) and ``Session.collisions``.
+``Session.result`` (``cobev.pipeline.run_scenario``): its rankings, links and bytes, which
+candidate hits whom and when (``ScenarioResult.collisions``) and the agents the ego never saw
+(``ScenarioResult.unseen``).
 
 Ids, scene and recording names come from data: inside markdown they go through
-:func:`cobev_app.textsafe.md`, inside the banner's HTML through :func:`cobev_app.textsafe.html`;
+:func:`cobev_app.model.textsafe.md`, inside the banner's HTML through
+:func:`cobev_app.model.textsafe.html`;
 :func:`plan_phrase` and :func:`unseen_summary` pass each id through their ``esc`` argument
 (``md`` where the phrase goes into markdown; the banner escapes the whole phrase as HTML)."""
 
@@ -14,7 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from cobev.pipeline import MODE_LABELS, MODES
-from cobev_app.textsafe import html, md
+from cobev_app.model.textsafe import html, md, visible
 
 #: The paper's method, the mode the story ends on.
 PAPER_MODE = "uncertainty"
@@ -50,11 +53,63 @@ class Decision:
         return not self.hits
 
 
+@dataclass(frozen=True, eq=False)
+class ShownPlan:
+    """One plan of the compare view.
+
+    Attributes:
+        mode: the mode that chose it; label: its words (``MODE_LABELS``) and colour.
+        poses: (T, 3) world (x, y, yaw) of the chosen candidate at t = 1..T.
+        decision: what it runs into (:func:`decision`); outcome: that in words
+            (:func:`plan_phrase`, ids through ``textsafe.visible``: a scene label is text,
+            never markup).
+        result: the pipeline result it comes from.
+    """
+
+    mode: str
+    label: str
+    poses: np.ndarray
+    decision: Decision
+    outcome: str
+    result: object
+
+
+def second_mode(selected: str, asked: str) -> str:
+    """The compare view's other mode: ``asked``, unless that is the one on screen (then the
+    ego alone, or the paper's mode when the ego alone is on screen)."""
+    if asked != selected:
+        return asked
+    return PAPER_MODE if selected == "ego" else "ego"
+
+
+def compared_plans(session, asked: str = "ego") -> tuple[ShownPlan, ShownPlan]:
+    """The chosen plans of the selected mode (blue) and of :func:`second_mode` (orange), each
+    with its outcome: the compare view (by default the ego alone against the fused mode)."""
+    sel = session.state.mode
+    out = []
+    for m, colour in ((sel, "blue"), (second_mode(sel, asked), "orange")):
+        res = session.result(all_modes=False, mode=m)
+        d = decision(session, m)
+        out.append(ShownPlan(m, f"{MODE_LABELS[m]} ({colour})", res.candidates_world[d.candidate],
+                             d, plan_phrase(d, visible), res))
+    return out[0], out[1]
+
+
+def compare_markdown(session, asked: str = "ego") -> str:
+    """The compare view's two plans in words (the Talk tab, beside the canvas labels)."""
+    rows = []
+    for p in compared_plans(session, asked):
+        d = p.decision
+        talk = f", {d.links} link(s)" if d.links else ""
+        rows.append(f"**{md(p.label)}**: candidate {d.candidate}, {plan_phrase(d, md)}{talk}")
+    return "  \n".join(rows)
+
+
 def unseen_present(session) -> np.ndarray:
     """Agents in the window (present at any of its frames, the ego excluded) the ego never saw."""
     rec, sc = session.recording, session.scenario0
     _, present = rec.window(sc.frames)
-    mask = session.unseen() & present.any(axis=1)
+    mask = session.result(all_modes=False).unseen & present.any(axis=1)
     mask[sc.ego] = False
     return np.flatnonzero(mask)
 
@@ -62,12 +117,12 @@ def unseen_present(session) -> np.ndarray:
 def decision(session, mode: str) -> Decision:
     """The top-ranked plan of ``mode`` on the session's state and what it runs into."""
     res = session.result(all_modes=False, mode=mode)
-    col = session.collisions()
+    col = res.collisions
     ids = session.recording.track_ids
     best = int(res.ranking[0])
     hit_k = np.flatnonzero(col.collides[best]) if len(col.agents) else np.zeros(0, int)
     agents = [int(col.agents[k]) for k in hit_k]
-    unseen = session.unseen()
+    unseen = res.unseen
     first = [int(col.first_step[best, k]) for k in hit_k]
     return Decision(
         mode,
@@ -86,6 +141,29 @@ def plan_phrase(d: Decision, esc=str) -> str:
         return "safe"
     names = ", ".join(f"{esc(h)} (never seen)" if h in d.hit_unseen else esc(h) for h in d.hits)
     return f"collides with {names} after {d.first_s:.1f} s"
+
+
+def collision_step(d: Decision) -> int | None:
+    """The time offset (frames after t = 0) at which ``d``'s plan first overlaps an agent."""
+    return None if d.first_s is None else int(round(10 * d.first_s))
+
+
+def collision_mark(d: Decision, esc=str) -> str:
+    """The time slider's mark at the collision instant: "✕ PA1" (ids through ``esc``)."""
+    return "\u2715 " + ", ".join(esc(h) for h in d.hits)
+
+
+def collision_markdown(session) -> str:
+    """The selected mode's chosen plan on the timeline, in words: "Chosen plan
+    (uncertainty-aware): **collides at +0.6 s with PA1 (never seen)**" or "... safe through
+    +1.0 s" (ids escaped)."""
+    d = decision(session, session.state.mode)
+    head = f"Chosen plan ({md(MODE_LABELS[d.mode])})"
+    if d.safe:
+        return f"{head}: safe through +1.0 s (no overlap in the planning window)"
+    names = ", ".join(f"{md(h)} (never seen)" if h in d.hit_unseen else md(h) for h in d.hits)
+    return (f"{head}: **collides at +{d.first_s:.1f} s with {names}** (\u2715 on the time "
+            "slider)")
 
 
 def title_markdown(session) -> str:
@@ -134,7 +212,7 @@ def unseen_summary(session, esc=str) -> str:
         dist.append(np.inf if st is None else float(np.linalg.norm(st[:2] - ego_xy)))
     order = np.argsort(dist, kind="stable")
     near = [esc(str(ids[agents[i]])) for i in order if dist[i] <= NEAR_M]
-    col = session.collisions()
+    col = session.result(all_modes=False).collisions
     hit = {int(col.agents[k]) for k in np.flatnonzero(col.collides.any(axis=0))}
     hit_unseen = [esc(str(ids[a])) for a in agents if int(a) in hit]
     more = f" (+{len(near) - MAX_NAMED} more)" if len(near) > MAX_NAMED else ""
@@ -188,3 +266,39 @@ def results_markdown(session) -> str:
         unseen_summary(session, md),
     ]
     return "\n".join(lines)
+
+
+def selection_markdown(session, selected: int | None) -> str:
+    """Id, role, speed and whether the ego saw the ``selected`` agent (None: nothing)."""
+    a = selected
+    if a is None:
+        return "*nothing selected (click an agent)*"
+    view = session.frame_view()
+    where = {int(k): i for i, k in enumerate(view.agent_index)}
+    rec = session.recording
+    st = rec.state_at(a, view.frame)
+    speed = "absent at this frame" if st is None else f"{float(np.hypot(st[3], st[4])):.1f} m/s"
+    role = view.roles[where[a]] if a in where else "absent"
+    role = {"comm": "communicator (on)", "idle": "could communicate (off)"}.get(role, role)
+    unseen = session.result(all_modes=False).unseen
+    seen = "no, never seen in the 3 s observed" if unseen[a] else "yes"
+    if a == session.scenario0.ego:
+        seen = "- (it is the ego)"
+    return (
+        f"**selected {md(rec.track_ids[a])}**: {md(role)}, {speed} at frame {view.frame}; "
+        f"seen by the ego: {seen}"
+    )
+
+
+def augmentation_outcome(session, aug) -> str:
+    """What a generated occluder and pedestrian do to the decisions, in one sentence ("added
+    occluder A2 hiding pedestrian PA2: the ego alone now collides with PA2 (never seen) after
+    0.6 s; uncertainty-aware fusion with 2 links is safe"): the generator checks the recorded
+    path, not the ego's plan, so success is not assumed."""
+    alone, fused = decision(session, "ego"), decision(session, PAPER_MODE)
+    head = f"added occluder {aug.occluder_id} hiding pedestrian {aug.pedestrian_id}"
+    ego = ("the ego alone stays safe (its plan brakes or steers clear)" if alone.safe
+           else f"the ego alone now {plan_phrase(alone)}")
+    talk = f" with {fused.links} link(s)" if fused.links else " (no supporter linked)"
+    mode = MODE_LABELS[PAPER_MODE]
+    return f"{head}: {ego}; {mode}{talk} {'is safe' if fused.safe else plan_phrase(fused)}."

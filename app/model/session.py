@@ -6,6 +6,13 @@ come from ``cobev.pipeline.run_scenario`` (the same function the CLI uses) throu
 ``StageCache``: a mode switch re-runs only fusion, a communicator toggle only scores the new
 supporter, an occluder drag re-forecasts (the recording changed), a time scrub recomputes only
 that frame's scans and rasters, cached per frame.
+
+What the science says comes from ``cobev``, never re-derived here: collisions and the agents
+the ego never saw from the pipeline's result (``ScenarioResult.collisions`` / ``unseen``; a
+frame, drawn before the pipeline runs, asks the same cached stage, ``cobev.pipeline.ego_unseen``),
+and the vehicles that may be switched on as supporters from the window rule
+(``cobev.scenarios.windows.supporter_pool``, the pool ``make_scenario`` draws from). The
+placement edits are a component, :class:`cobev_app.model.edits.Placements`.
 """
 
 from __future__ import annotations
@@ -23,27 +30,32 @@ from cobev.pipeline import (
     PipelineSettings,
     ScenarioResult,
     StageCache,
+    ego_unseen,
     run_scenario,
     scene_observation,
 )
-from cobev.scenarios.augment import apply_augmentation
-from cobev.scenarios.windows import Scenario, eligible_vehicles, make_scenario
-from cobev.sensing import seen_during
-from cobev_app.catalog import Catalog, ScenarioEntry
-from cobev_app.edits import EditsMixin
-from cobev_app.state import EditState, FrameView
+from cobev.scenarios.augment import Augmentation, apply_augmentation
+from cobev.scenarios.windows import Scenario, make_scenario, supporter_pool
+from cobev_app.model.catalog import Catalog, ScenarioEntry
+from cobev_app.model.edits import Placements
+from cobev_app.model.state import MAX_COMM_CHOICES, T_MAX, T_MIN, EditState, FrameView, Placed
 
-#: Time offsets relative to frame0 the slider covers (observation and planning window).
-T_MIN, T_MAX = -29, 10
-MAX_COMM_CHOICES = 8
 #: Edited recordings a session keeps (least recently used dropped; one per placed prefix).
 RECORDINGS_KEPT = 24
 
 
-class Session(EditsMixin):
+class Session:
     """One client's state and the calls into ``cobev`` (thread-safe: one lock per session).
 
-    The placement edits (add, move, remove, generate) come from :class:`cobev_app.edits.EditsMixin`.
+    Attributes:
+        catalog, base_settings: what it was made with.
+        cache: the stage cache every pipeline call of the session shares.
+        entry: the scenario open (None before the first :meth:`load`); with it, ``base`` (its
+            recording without placed agents), ``roadmap``, ``scenario0`` (the scenario as
+            opened: its seeded supporters), ``comm_choices`` (the vehicles that may be
+            switched on as supporters) and ``placements`` (the placement edits).
+        state: the current edit state; ``undo_stack`` / ``redo_stack`` the others.
+        t: the time offset shown (not part of the edit state: scrubbing is not undone).
     """
 
     def __init__(self, catalog: Catalog, settings: PipelineSettings | None = None) -> None:
@@ -52,6 +64,12 @@ class Session(EditsMixin):
         self.cache = StageCache()
         self.lock = threading.RLock()
         self.entry: ScenarioEntry | None = None
+        self.base: Recording | None = None
+        self.roadmap: RoadMap | None = None
+        self.scenario0: Scenario | None = None
+        self.comm_choices: tuple[int, ...] = ()
+        self.placements: Placements | None = None
+        self.state = EditState(comm=())
         self.undo_stack: list[EditState] = []
         self.redo_stack: list[EditState] = []
         self.t = 0
@@ -85,10 +103,12 @@ class Session(EditsMixin):
                                  f"{entry.frame0} ego {entry.ego_id} does not open: "
                                  f"{reason}") from None
             self.base = rec
-            self.roadmap: RoadMap = roadmap
-            self.scenario0: Scenario = scenario0
+            self.roadmap = roadmap
+            self.scenario0 = scenario0
             self.entry = entry
             self.comm_choices = self._comm_choices()
+            self.placements = Placements(rec, roadmap, scenario0, self.catalog.window,
+                                         self.base_settings.sim)
             self.state = EditState(comm=tuple(self.scenario0.comm), placed=placed)
             self.t = 0
             if pin is not None:  # an exported scenario: as the user left it
@@ -111,21 +131,16 @@ class Session(EditsMixin):
             return 1 + len(self.comm_choices)
 
     def _comm_choices(self) -> tuple[int, ...]:
-        """Vehicles that may be switched on as supporters: present over the whole window, within
-        the communication range; the scenario's own supporters first, then by distance."""
+        """The vehicles that may be switched on as supporters: the window rule's pool
+        (``supporter_pool``: present over the whole window, within the communication range),
+        the scenario's own supporters first, then by distance to the ego; at most
+        ``MAX_COMM_CHOICES``."""
         sc, rec = self.scenario0, self.base
-        pool = eligible_vehicles(rec, sc.frame0, self.catalog.window)
-        pool = pool[pool != sc.ego]
+        pool = supporter_pool(rec, int(sc.frame0), sc.ego, self.catalog.window)
         ego_xy = rec.state_at(sc.ego, sc.frame0)[:2]
-        dist = np.array(
-            [np.linalg.norm(rec.state_at(int(a), sc.frame0)[:2] - ego_xy) for a in pool]
-        )
-        near = [
-            int(a)
-            for a in pool[np.argsort(dist, kind="stable")]
-            if np.linalg.norm(rec.state_at(int(a), sc.frame0)[:2] - ego_xy)
-            <= self.catalog.window.comm_range_m
-        ]
+        dist = np.array([np.linalg.norm(rec.state_at(int(a), sc.frame0)[:2] - ego_xy)
+                         for a in pool])
+        near = [int(a) for a in pool[np.argsort(dist, kind="stable")]]
         ordered = list(sc.comm) + [a for a in near if a not in sc.comm]
         return tuple(ordered[:MAX_COMM_CHOICES])
 
@@ -187,30 +202,6 @@ class Session(EditsMixin):
             key = ("result", rec, sc.comm, st)
             return self.cache.get(key, lambda: run_scenario(rec, self.roadmap, sc, st, self.cache))
 
-    def collisions(self):
-        """``CollisionResult`` of the ego's candidates in the edited recording (which agent
-        each candidate hits, and when)."""
-        from cobev.scenarios.identify import scenario_collisions
-
-        with self.lock:
-            rec, sc = self.recording, self.scenario
-            cands = self.base_settings.candidates
-            return self.cache.get(
-                ("story-collide", rec, sc.ego, int(sc.frame0), cands),
-                lambda: scenario_collisions(rec, sc, cands),
-            )
-
-    def unseen(self) -> np.ndarray:
-        """(A,) bool over the edited recording: agents the ego saw at no observation frame."""
-        rec, sc = self.recording, self.scenario0
-        seen = self.cache.get(
-            ("seen", rec, sc.ego, sc.frame0),
-            lambda: seen_during(rec, sc.ego, sc.obs_frames, self.base_settings.sim.lidar),
-        )
-        out = ~seen
-        out[sc.ego] = False  # the ego is not an agent it failed to see
-        return out
-
     def frame_view(self, t: int | None = None) -> FrameView:
         """Boxes, roles, scans and rasters at time offset ``t`` (default: the current one)."""
         with self.lock:
@@ -238,6 +229,9 @@ class Session(EditsMixin):
             else "other"
             for a in boxes.agent_index.tolist()
         )
+        # The pipeline's "never seen" stage: the value the result holds (``unseen``), asked for
+        # here because an edit's first window is drawn before the pipeline runs.
+        unseen = ego_unseen(rec, sc, self.base_settings.sim.lidar, self.cache)
         sensors = (sc.ego, *sc.comm)
         scans, obs = [], []
         present = set(boxes.agent_index.tolist())
@@ -259,7 +253,7 @@ class Session(EditsMixin):
             boxes.length,
             boxes.width,
             roles,
-            self.unseen()[boxes.agent_index],
+            unseen[boxes.agent_index],
             sensors,
             tuple(scans),
             tuple(obs),
@@ -340,3 +334,48 @@ class Session(EditsMixin):
 
         EXTRACTION_STRATEGIES.get_named(strategy)
         return self._push(replace(self.state, extraction=strategy))
+
+    # ------------------------------------------------------------------ placements
+    def add_occluder(self, pose: np.ndarray | None = None, size=(10.0, 2.5)) -> Placed:
+        """A parked truck over the whole window (``Placements.add_occluder``)."""
+        with self.lock:
+            new, p = self.placements.add_occluder(self.state, self.recording, pose, size)
+            self._push(new)
+            return p
+
+    def add_pedestrian(self, pose: np.ndarray | None = None, speed_mps: float = 1.4) -> Placed:
+        """A pedestrian crossing the ego's path (``Placements.add_pedestrian``)."""
+        with self.lock:
+            new, p = self.placements.add_pedestrian(self.state, self.recording, pose, speed_mps)
+            self._push(new)
+            return p
+
+    def move_placed(
+        self, index: int, x: float, y: float, yaw: float, gesture: bool = False
+    ) -> Placed:
+        """Move a placed agent so that its pose at frame0 is (x, y, yaw), world frame.
+
+        ``gesture``: part of one drag; the moves of a drag share one undo entry.
+        """
+        with self.lock:
+            new, p = self.placements.move(self.state, index, x, y, yaw)
+            self._push(new, tag=f"move:{p.track_id}" if gesture else None)
+            return p
+
+    def remove_placed(self, index: int) -> EditState:
+        with self.lock:
+            return self._push(self.placements.remove(self.state, index))
+
+    def generate_adversarial(self, seed: int = 0) -> Augmentation:
+        """An adversarial occluder + pedestrian on the session's recording, with the session's
+        communicators as the supporters that must see the pedestrian
+        (``Placements.adversarial``)."""
+        with self.lock:
+            new, aug = self.placements.adversarial(self.state, self.recording, self.scenario,
+                                                   seed)
+            self._push(new)
+            return aug
+
+    def augmentations(self) -> list[Augmentation]:
+        """The placed agents as augmentations of the base recording (for export)."""
+        return self.placements.augmentations(self.state)

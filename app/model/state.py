@@ -1,5 +1,5 @@
 """The session's value types: placed agents, the editable state (one undo entry), and what
-one time step shows. All frozen; actions make new ones."""
+one time step shows (all frozen; actions make new ones); the time range a session covers."""
 
 from __future__ import annotations
 
@@ -10,6 +10,11 @@ import numpy as np
 from cobev.geometry import se2_inverse, se2_matrix, transform_poses
 from cobev.scenarios.augment import Augmentation
 from cobev.sensing import BevObservation, LidarScan
+
+#: Time offsets relative to frame0 the slider covers (observation and planning window).
+T_MIN, T_MAX = -29, 10
+#: At most this many vehicles a session offers as communicators (``Session.comm_choices``).
+MAX_COMM_CHOICES = 8
 
 
 @dataclass(frozen=True, eq=False)
@@ -126,104 +131,3 @@ def played_view(view: FrameView, ego: int, plan_world: np.ndarray | None) -> Fra
     recorded = np.array([xy[i, 0], xy[i, 1], yaw[i]])
     xy[i], yaw[i] = pose[:2], pose[2]
     return replace(view, xy=xy, yaw=yaw, recorded_ego=recorded)
-
-
-#: Version tag of the shared-link format (``?view=...``).
-LINK_VERSION = 1
-
-
-@dataclass(frozen=True)
-class LinkState:
-    """What a shared link restores: the scenario, the time, the mode, the communicators and
-    the placed agents.
-
-    Attributes:
-        scene, recording, frame0, ego_id: the scenario's identity (as in the index).
-        t: time offset from frame0.
-        mode, selection, extraction: as in ``EditState``.
-        comm_ids: track ids of the communicators switched on.
-        placed: (kind, track_id, origin, frames (F,), poses (F, 3), size) per placed agent.
-    """
-
-    scene: str
-    recording: str
-    frame0: int
-    ego_id: str
-    t: int
-    mode: str
-    selection: str
-    extraction: str
-    comm_ids: tuple[str, ...]
-    placed: tuple[Placed, ...] = ()
-
-
-def encode_link(link: LinkState) -> str:
-    """``LinkState`` -> URL-safe text (JSON, zlib, base64url; poses rounded to 1 cm / 1 mrad)."""
-    import base64
-    import json
-    import zlib
-
-    doc = {
-        "v": LINK_VERSION,
-        "sc": [link.scene, link.recording, int(link.frame0), link.ego_id],
-        "t": int(link.t),
-        "m": [link.mode, link.selection, link.extraction],
-        "c": list(link.comm_ids),
-        "p": [
-            [
-                p.kind,
-                p.track_id,
-                p.origin,
-                int(p.frames[0]),
-                [round(float(v), 3) for v in p.size],
-                np.round(np.asarray(p.poses) * [100, 100, 1000]).astype(int).ravel().tolist(),
-            ]
-            for p in link.placed
-        ],
-    }
-    raw = zlib.compress(json.dumps(doc, separators=(",", ":")).encode(), 9)
-    return base64.urlsafe_b64encode(raw).decode().rstrip("=")
-
-
-def decode_link(text: str) -> LinkState:
-    """The inverse of :func:`encode_link`; a ValueError naming the broken field otherwise."""
-    import base64
-    import binascii
-    import json
-    import zlib
-
-    try:
-        raw = base64.urlsafe_b64decode(text + "=" * (-len(text) % 4))
-        doc = json.loads(zlib.decompress(raw))
-    except (binascii.Error, zlib.error, ValueError) as exc:
-        raise ValueError(f"link: 'view' is not a dashboard link ({exc})") from None
-    if not isinstance(doc, dict) or doc.get("v") != LINK_VERSION:
-        raise ValueError(f"link: unsupported version {doc.get('v') if isinstance(doc, dict) else doc!r}")
-
-    def field(name, check):
-        if name not in doc or not check(doc[name]):
-            raise ValueError(f"link: field {name!r} is missing or malformed")
-        return doc[name]
-
-    sc = field("sc", lambda v: isinstance(v, list) and len(v) == 4)
-    t = field("t", lambda v: isinstance(v, int))
-    m = field("m", lambda v: isinstance(v, list) and len(v) == 3 and all(isinstance(x, str) for x in v))
-    c = field("c", lambda v: isinstance(v, list) and all(isinstance(x, str) for x in v))
-    placed = []
-    for i, row in enumerate(field("p", lambda v: isinstance(v, list))):
-        try:
-            kind, tid, origin, f0, size, flat = row
-            poses = np.asarray(flat, dtype=np.float64).reshape(-1, 3) / [100, 100, 1000]
-            frames = np.arange(int(f0), int(f0) + len(poses), dtype=np.int64)
-            if kind not in ("occluder", "pedestrian") or len(poses) == 0:
-                raise ValueError(kind)
-            placed.append(
-                Placed(str(kind), str(tid), frames, poses, (float(size[0]), float(size[1])),
-                       str(origin))
-            )
-        except (TypeError, ValueError, IndexError):
-            raise ValueError(f"link: placed agent {i} ('p'[{i}]) is malformed") from None
-    return LinkState(
-        str(sc[0]), str(sc[1]), int(sc[2]), str(sc[3]), t, m[0], m[1], m[2], tuple(c),
-        tuple(placed),
-    )

@@ -1,9 +1,9 @@
-"""The story on the canvas: a floating panel over the top of the scene with the title, the
-outcome of every mode, the guided sequence of the paper's Figure 1 on live data (blind ego ->
-who is concerned -> talk -> fused plan), and the legend of every colour in use.
+"""The story a scenario tells: the guided sequence of the paper's Figure 1 on live data (blind
+ego -> who is concerned -> talk -> fused plan) and the scenario the dashboard opens on.
 
 :data:`STEPS` says what each step shows; :func:`step_markdown` says it in words from the live
-result; :class:`StoryPanel` is the viser panel (it only calls ``cobev_app.on_*``).
+result; :func:`choose_opening` picks the opening scenario by outcome. The panel that shows them
+over the canvas is ``cobev_app.gui.story_panel.StoryPanel``.
 """
 
 from __future__ import annotations
@@ -11,19 +11,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from cobev.pipeline import MODE_LABELS
-from cobev_app.legend import legend_html
-from cobev_app.results import (
-    PAPER_MODE,
-    banner_html,
-    decision,
-    plan_phrase,
-    title_markdown,
-    unseen_summary,
-)
-from cobev_app.textsafe import add_html, add_markdown, md, set_html, set_markdown
-
-#: Width of the floating story panel, CSS pixels (the camera frames below it).
-STORY_WIDTH_PX = 900
+from cobev_app.model.results import PAPER_MODE, decision, plan_phrase, unseen_summary
+from cobev_app.model.session import Session
+from cobev_app.model.textsafe import md
 
 
 @dataclass(frozen=True)
@@ -120,60 +110,6 @@ def step_markdown(session, index: int) -> str:
     )
 
 
-class StoryPanel:
-    """The floating panel of one client: "Story" and "Legend" tabs over the canvas."""
-
-    def __init__(self, app) -> None:
-        self.app = app
-        gui = app.client.gui
-        self.gui = gui
-        self.step: int | None = None
-        self.panel = gui.add_panel()
-        with self.panel.add_tab("Story", icon="movie"):
-            self.title = add_markdown(gui, "*loading...*")
-            self.banner = add_html(gui, "")
-            self.tour = gui.add_button_group("Guided tour", STEP_LABELS)
-            self.text = add_markdown(gui, "")
-            self.frames = gui.add_button_group("View", ("Frame ego", "Frame scene", "Next step"))
-        with self.panel.add_tab("Legend", icon="palette"):
-            self.legend = add_html(gui, "")
-        self.panel.float(x=15, y=15, width=STORY_WIDTH_PX)
-        self.tour.on_click(lambda e: app.on_story_step(STEP_LABELS.index(e.target.value)))
-        for i, label in enumerate(STEP_LABELS):  # keys 1-4, as the tour's hint says
-            key = gui.add_command(f"Tour: {label}", hotkey=str(i + 1),
-                                  description=f"guided tour step {i + 1}")
-            key.on_trigger(lambda _e, i=i: app.on_story_step(i))
-        self.frames.on_click(lambda e: self._view(e.target.value))
-
-    def _view(self, value: str) -> None:
-        if value == "Next step":
-            nxt = 0 if self.step is None else (self.step + 1) % len(STEPS)
-            self.app.on_story_step(nxt)
-        else:
-            self.app.on_frame("ego" if value == "Frame ego" else "scene")
-
-    def refresh(self) -> None:
-        """Title, banner, step text and legend for the session's current state."""
-        s = self.app.session
-        if s.entry is None:
-            return
-        set_markdown(self.title, title_markdown(s))
-        set_html(self.banner, banner_html(s))
-        set_markdown(self.text, (
-            step_markdown(s, self.step) if self.step is not None
-            else "*Guided tour: press 1-4 or Next step to walk through the paper's Figure 1.*"
-        ))
-        self.refresh_legend()
-
-    def refresh_legend(self) -> None:
-        s, layers = self.app.session, self.app.layers
-        res = s.result(all_modes=False)
-        ids = s.recording.track_ids
-        supporters = [(str(ids[a]), a in res.links, s.color_slot(a)) for a in res.scenario.comm]
-        visible = dict(layers.visible) if layers is not None else {}
-        set_html(self.legend, legend_html(supporters, visible, s.base_settings.d_max_m))
-
-
 #: How many of the most critical scenarios ``choose_opening`` runs the pipeline on.
 OPENING_CANDIDATES = 24
 _OPENINGS: dict[tuple, object] = {}
@@ -194,8 +130,6 @@ def choose_opening(catalog, settings, limit: int = OPENING_CANDIDATES):
     whose own uncertainty weights avoid the danger); else the most critical entry. None for an
     empty index. Entries without supporters are not loaded once a fallback is known (every load
     runs the forecaster). Memoised per catalog index and settings."""
-    from cobev_app.session import Session
-
     rows = catalog.snapshot()
     if not rows:
         return None

@@ -1,4 +1,5 @@
-"""Turn a session's :class:`~cobev_app.session.FrameView` and pipeline result into layer drawings.
+"""Turn a session's :class:`~cobev_app.model.state.FrameView` and pipeline result into layer
+drawings.
 
 Drawing only: colours, subsampling, raster styling. Each call passes a content key to
 ``Layers.changed`` so unchanged layers are not re-sent (a time scrub re-sends only the boxes,
@@ -15,7 +16,7 @@ from __future__ import annotations
 import numpy as np
 
 from cobev.classes import BevClass
-from cobev_app.style import (
+from cobev_app.render.style import (
     COMM_PALETTE,
     FORECAST_OCCUPIED_RGBA,
     RECORDED_EGO_COLOR,
@@ -23,6 +24,7 @@ from cobev_app.style import (
     SDF_ALPHA,
     SHADOW_ALPHA,
     SHADOW_EGO_RGBA,
+    box_outline_segments,
     class_rgba,
     fade,
     scalar_rgba,
@@ -203,3 +205,35 @@ def result(layers, res, session, t: int) -> None:
             int(res.ranking[0]),
             ego_xy,
         )
+
+
+def compare(layers, view, plans) -> None:
+    """The compare view (layer ``compare``): ``plans`` (``cobev_app.model.results.ShownPlan``,
+    the selected mode's first; None: the view is off) drawn as the second plan's orange ribbon,
+    the ego's box on it at the view's time (planning window), and each plan's mode and outcome
+    at its end (the first plan is the blue chosen one of the candidates layer)."""
+    if not plans:
+        if layers.compare:
+            layers.draw_compare([], np.zeros(2), None, [], np.zeros((0, 2)))
+            layers.changed("compare", None)
+        return
+    first, second = plans
+    res = second.result
+    start_xy = res.forecasts[res.scenario.ego].pose[:2]  # the ego at t = 0, as the candidates
+    key = (first.result, first.mode, second.result, second.mode, view.t)
+    if not layers.changed("compare", key):
+        return
+    box = None
+    if view.t >= 1:
+        pose = second.poses[min(view.t, len(second.poses)) - 1]
+        i = np.flatnonzero(view.agent_index == view.sensors[0])
+        if len(i):
+            k = int(i[0])
+            box = box_outline_segments(pose[None, :2], pose[None, 2], view.length[k:k + 1],
+                                       view.width[k:k + 1])[0]
+    texts = [f"{p.label}: {p.outcome}" for p in plans]
+    at = np.stack([p.poses[-1, :2] for p in plans])
+    if first.decision.candidate == second.decision.candidate:
+        texts = [f"{first.label} and {second.label}: the same plan, {first.outcome}"]
+        at = at[:1]
+    layers.draw_compare([second.poses], start_xy, box, texts, at)

@@ -1,5 +1,5 @@
 """The "Paper" tab: Table 1 from ``cobev evaluate`` output (else computed in the background on
-the loaded data, :mod:`cobev_app.paper`), Figure 4 from the identify index."""
+the loaded data, :mod:`cobev_app.model.paper`), Figure 4 from the identify index."""
 
 from __future__ import annotations
 
@@ -8,8 +8,8 @@ import threading
 
 import numpy as np
 
-from cobev_app.catalog import OUTPUT_MAX_BYTES, Catalog
-from cobev_app.textsafe import untrusted_markdown
+from cobev_app.model.catalog import OUTPUT_MAX_BYTES, Catalog
+from cobev_app.model.textsafe import untrusted_markdown
 
 _NO_TABLE = (
     "**Table 1** appears here once `cobev evaluate --out DIR` has run; start the dashboard "
@@ -19,7 +19,8 @@ _NO_TABLE = (
 
 def table1_markdown(catalog: Catalog, live=None) -> str:
     """``table.md`` written by ``cobev evaluate``, else the table computed in the background
-    (``live``, a :class:`cobev_app.paper.LiveTable1`), else a hint where it would come from."""
+    (``live``, a :class:`cobev_app.model.paper.LiveTable1`), else a hint where it would come
+    from."""
     path = catalog.output_file("table.md")
     if path is not None:  # a file of a results folder: its tables, no markup of its own
         limit = OUTPUT_MAX_BYTES[".md"]
@@ -52,12 +53,12 @@ def figure4_image(catalog: Catalog, large: bool = False) -> np.ndarray | None:
 def _bounded_png(path) -> np.ndarray | None:
     """The RGB image of a results PNG, read once (at most its byte bound) and decoded only when
     the header read from those same bytes is within the pixel bounds
-    (``cobev_app.catalog.png_refusal``); None otherwise (logged)."""
+    (``cobev_app.model.catalog.png_refusal``); None otherwise (logged)."""
     import logging
 
     import cv2
 
-    from cobev_app.catalog import OUTPUT_MAX_BYTES, png_refusal
+    from cobev_app.model.catalog import OUTPUT_MAX_BYTES, png_refusal
 
     limit = OUTPUT_MAX_BYTES[".png"]
     try:

@@ -164,7 +164,7 @@ def glb_bytes(
         offset += len(blob)
     binary = b"".join(blobs)
     doc = {
-        "asset": {"version": "2.0", "generator": "cobev_app.glb"},
+        "asset": {"version": "2.0", "generator": "cobev_app.render.glb"},
         "extensionsUsed": ["KHR_materials_unlit"],
         "scene": 0,
         "scenes": [{"nodes": [0]}],

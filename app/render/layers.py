@@ -1,11 +1,11 @@
 """Scene layers: one batched viser node per layer, drawn from numpy arrays.
 
-Everything here is drawing only (colours and helpers live in :mod:`cobev_app.style`). World
+Everything here is drawing only (colours and helpers live in :mod:`cobev_app.render.style`). World
 coordinates (values near 1000 m) are shifted by an ``origin`` before they reach viser, so
 float32/float16 buffers keep centimetre precision. A :class:`Layers` object owns the nodes of one
 client's scene; ``draw_*`` methods replace a layer's node (same name) and keep its visibility.
 Where the browser fills the most (rays, boxes, candidates, shadow and forecast cells) the nodes
-are unlit GLBs (:mod:`cobev_app.glb`: a software-WebGL frame of the opening scene takes
+are unlit GLBs (:mod:`cobev_app.render.glb`: a software-WebGL frame of the opening scene takes
 0.41-0.56 times what it takes with viser's own node types, ``benchmarks/bench_browser.py``).
 """
 
@@ -17,12 +17,13 @@ import numpy as np
 import viser
 
 from cobev.geometry import box_corners
-from cobev_app.glb import quads_glb, raster_glb, ribbon_quads, segments_glb
-from cobev_app.style import (  # noqa: F401 - re-exported for cobev_app.draw, cobev_app.panels and the tests
+from cobev_app.render.glb import quads_glb, raster_glb, ribbon_quads, segments_glb
+from cobev_app.render.style import (  # noqa: F401 - re-exported for draw, gui.tabs, tests
     BOX_HEIGHT_M,
     CHOSEN_COLOR,
     COLLIDE_COLOR,
     COMM_PALETTE,
+    COMPARE_COLOR,
     DEFAULT_HIDDEN,
     DEFAULT_LANE,
     LANE_STYLE,
@@ -49,7 +50,7 @@ from cobev_app.style import (  # noqa: F401 - re-exported for cobev_app.draw, co
 #: Lane boundaries are simplified to within this (the thinnest line is 5 cm wide): fewer
 #: segments, each one line instance the browser draws every frame.
 MAP_SIMPLIFY_M = 0.02
-#: Raster layers drawn as flat-coloured cell rectangles (``cobev_app.glb``: one unlit,
+#: Raster layers drawn as flat-coloured cell rectangles (``cobev_app.render.glb``: one unlit,
 #: single-sided pass); the others (the SDF's continuous scale) as images.
 CELL_LAYERS = ("shadow", "forecast")
 
@@ -84,6 +85,12 @@ class Layers:
         #: What the candidate ribbons draw: (world segments (M, 2, 2), height above the layer,
         #: (M, 3) colours, nominal thickness in metres at ``LINE_PX_PER_M``) per part.
         self.candidates: list[tuple] | None = None
+        #: What the compare view's ribbons draw (the same parts as ``candidates``).
+        self.compare: list[tuple] | None = None
+        #: The boxes last drawn: world centres, headings, lengths, widths, (K, 3) colours.
+        self.boxes: tuple[np.ndarray, ...] | None = None
+        #: The rays last drawn: (R, 2, 2) world segments, (R, 3) colours.
+        self.rays: tuple[np.ndarray, np.ndarray] | None = None
 
     def layer_of(self, name: str) -> str:
         """The layer a node belongs to: its name's first part unless attached elsewhere."""
@@ -119,7 +126,7 @@ class Layers:
         self._glb(name, data)
 
     def _glb(self, name: str, data: bytes | None, position=(0.0, 0.0, 0.0), wxyz=(1, 0, 0, 0)):
-        """One GLB node (``cobev_app.glb``), its data replaced in place when it exists (the
+        """One GLB node (``cobev_app.render.glb``), its data replaced in place when it exists (the
         browser keeps the node: no flicker, the parse needs no image decode); hidden when
         ``data`` is None."""
         layer = self.layer_of(name)
@@ -237,7 +244,6 @@ class Layers:
         # Flat unlit tops (one GLB node): the view is top-down, and the colours land exactly
         # (a lit box's top is shaded by the environment map, and costs the physically based
         # shader per pixel).
-        #: The boxes last drawn: world centres, headings, lengths, widths, (K, 3) colours.
         self.boxes = (xy, np.asarray(yaw, float).reshape(-1), np.asarray(length, float).reshape(-1),
                       np.asarray(width, float).reshape(-1), np.asarray(colors, np.uint8).reshape(-1, 3))
         own = np.ones(k, bool) if attached is None else ~np.asarray(attached, bool).reshape(-1)
@@ -304,7 +310,7 @@ class Layers:
             if segments
             else np.zeros((0, 3), np.uint8)
         )
-        self.rays = (segs, cols)  #: the rays last drawn: (R, 2, 2) world, (R, 3) colours
+        self.rays = (segs, cols)
         # One-pixel GL lines (a GLB line primitive): a screen-space line's quad and fragment
         # shader cost several times as much per pixel, for the same one-pixel ray.
         data = None
@@ -320,8 +326,8 @@ class Layers:
         size_m: tuple[float, float],
     ) -> None:
         """Agent-centred RGBA rasters placed at their grid poses, one node each: the cell
-        rectangles of a :data:`CELL_LAYERS` raster as flat-coloured quads (``cobev_app.glb``),
-        any other raster as an image.
+        rectangles of a :data:`CELL_LAYERS` raster as flat-coloured quads
+        (``cobev_app.render.glb``), any other raster as an image.
 
         Args:
             layer: "shadow", "forecast" or "sdf".
@@ -443,8 +449,8 @@ class Layers:
         top = np.asarray(topk, dtype=int)
         top_segs = segs[top].reshape(-1, 2, 2) if len(top) else np.zeros((0, 2, 2))
         best = segs[[chosen]].reshape(-1, 2, 2) if chosen is not None else np.zeros((0, 2, 2))
-        # One node of flat ribbons (``cobev_app.glb``: a screen-space line costs several times
-        # as much per segment), depth keeping the order: every candidate < the top-k's dark
+        # One node of flat ribbons (``cobev_app.render.glb``: a screen-space line costs several
+        # times as much per segment), depth keeping the order: every candidate < the top-k's dark
         # outline < the top-k in their colours < the chosen plan < the X's. Widths are the
         # nominal thicknesses in pixels at the camera's current scale (``px_per_m``).
         parts = [
@@ -458,19 +464,65 @@ class Layers:
         self._draw_candidates()
 
     def _draw_candidates(self) -> None:
-        parts = self.candidates
+        self._draw_ribbons("/candidates/all", self.candidates, "candidates")
+
+    def _draw_ribbons(self, name: str, parts: list[tuple] | None, layer: str) -> None:
+        """One GLB node of flat ribbons from ``parts`` ((segments, dz, colours, nominal
+        thickness) each), as wide as the thicknesses in pixels at the camera's scale."""
         if parts is None:
             return
         scale = LINE_PX_PER_M / self.px_per_m  # metres per nominal metre of thickness
         quads, cols = [], []
         for segs, dz, colors, thickness in parts:
             if len(segs):
-                lifted = lift(self.local(segs), Z["candidates"] + dz)
+                lifted = lift(self.local(segs), Z[layer] + dz)
                 quads.append(ribbon_quads(lifted, thickness * scale))
                 cols.append(np.asarray(colors, np.uint8).reshape(-1, 3))
         data = quads_glb(np.concatenate(quads), np.concatenate(cols)) if quads else None
         self._drawn_px_per_m = self.px_per_m
-        self._glb("/candidates/all", data)
+        self._glb(name, data)
+
+    def draw_compare(self, plans: Sequence[np.ndarray], start_xy: np.ndarray,
+                     box: np.ndarray | None, texts: Sequence[str], at: np.ndarray) -> None:
+        """The compare view's second plan (layer ``compare``): its (T, 3) world poses as a wide
+        orange band outlined dark, beneath the chosen plan's blue, from ``start_xy`` (the ego at t = 0); ``box`` the ego's
+        box on it at the current time, (5, 2, 2) outline segments or None; ``texts`` at world
+        points ``at`` (K, 2): each plan's mode and outcome. An empty ``plans`` clears it."""
+        parts: list[tuple] = []
+        for poses in plans:
+            pts = np.concatenate([np.asarray(start_xy, float)[None], np.asarray(poses)[:, :2]])
+            segs = np.stack([pts[:-1], pts[1:]], axis=1)  # Shape: (T, 2, 2)
+            # A band about twice as wide as the blue chosen plan, beneath it: where the two
+            # plans run together (a fused plan that only brakes) the orange still shows.
+            parts += [(segs, 0.0, _tile(TOPK_COLOR, len(segs)), 1.0),
+                      (segs, 0.01, _tile(COMPARE_COLOR, len(segs)), 0.85)]
+        self.compare = parts
+        self._draw_ribbons("/compare/plan", parts if parts else None, "compare")
+        if not parts:
+            self._glb("/compare/plan", None)
+        outline = np.zeros((0, 2, 2)) if box is None else np.asarray(box).reshape(-1, 2, 2)
+        self._segments("/compare/box", outline, _tile(COMPARE_COLOR, len(outline)), 0.2,
+                       BOX_HEIGHT_M)
+        at = np.asarray(at, dtype=np.float64).reshape(-1, 2)
+        for name in [n for n in self.handles if n.startswith("/compare/label_")]:
+            if int(name.rsplit("_", 1)[1]) >= len(texts):
+                self.handles.pop(name).remove()
+        for i, (text, p) in enumerate(zip(texts, at, strict=True)):
+            pos = np.array([*self.local(p), Z["labels"]])
+            name = f"/compare/label_{i}"
+            handle = self.handles.get(name)
+            if handle is None:
+                # The first above its point, the second below: two plans ending close by
+                # (one brakes on the other's line) keep their words apart.
+                self._put(name, self.scene.add_label(
+                    name, text, position=pos, font_screen_scale=0.8,
+                    anchor="bottom-left" if i == 0 else "top-left",
+                    visible=self.visible["compare"]))
+                continue
+            if handle.text != text:
+                handle.text = text
+            if not close(handle.position, pos, 1e-3):
+                handle.position = pos
 
     def needs_rescale(self, px_per_m: float, tolerance: float = 1.3) -> bool:
         """True when ribbons drawn at another scale moved more than ``tolerance`` times
@@ -489,6 +541,7 @@ class Layers:
         if not self.needs_rescale(px_per_m, tolerance):
             return False
         self._draw_candidates()
+        self._draw_ribbons("/compare/plan", self.compare or None, "compare")
         return True
 
     def draw_links(self, segments: np.ndarray, colors) -> None:

@@ -1,14 +1,15 @@
 """The on-canvas legend: every colour the scene uses, built from the same constants the layers
-draw with (:mod:`cobev_app.style`), so the legend cannot drift from the picture."""
+draw with (:mod:`cobev_app.render.style`), so the legend cannot drift from the picture."""
 
 from __future__ import annotations
 
 from html import escape
 
-from cobev_app.style import (
+from cobev_app.render.style import (
     CHOSEN_COLOR,
     COLLIDE_COLOR,
     COMM_PALETTE,
+    COMPARE_COLOR,
     FORECAST_OCCUPIED_RGBA,
     FORECAST_SHADOW_ALPHA,
     LANE_STYLE,
@@ -119,6 +120,11 @@ def legend_html(
         h.append(swatch(TOPK_COLOR, "dark outline: the 10 best", "line"))
         h.append(swatch(CHOSEN_COLOR, "thick blue: the chosen plan", "line"))
         h.append(swatch(COLLIDE_COLOR, "red X at the end: collides (ground truth)", "line"))
+    if visible.get("compare", False):
+        h.append("<b>Compare view</b>")
+        h.append(swatch(CHOSEN_COLOR, "blue: the chosen plan of the mode on screen", "line"))
+        h.append(swatch(COMPARE_COLOR, "orange: the second mode's chosen plan (its box "
+                                       "outlined after t = 0)", "line"))
     if visible.get("map", True):
         h.append("<b>Map</b>")
         for way in ("curbstone", "line_thin", "stop_line", "pedestrian_marking", "virtual"):

@@ -21,11 +21,13 @@ LAYERS = (
     "forecast",
     "sdf",
     "candidates",
+    "compare",
     "links",
 )
 
-#: Layers hidden until the user switches them on (they cover the others).
-DEFAULT_HIDDEN = ("sdf", "forecast")
+#: Layers hidden until the user switches them on (they cover the others; ``compare``: the
+#: compare view, a second mode's chosen plan).
+DEFAULT_HIDDEN = ("sdf", "forecast", "compare")
 
 #: RGB colours of agent roles.
 ROLE_COLORS = {
@@ -45,6 +47,9 @@ COMM_PALETTE = ((40, 110, 230), (150, 60, 200), (215, 170, 0), (30, 170, 180), (
 CHOSEN_COLOR = (0, 90, 255)
 TOPK_COLOR = (25, 25, 25)
 COLLIDE_COLOR = (200, 0, 0)
+#: The compare view's second plan (orange, outlined dark): apart from the blue chosen plan,
+#: the score ramp's red-amber-green and the magenta of the never-seen agents.
+COMPARE_COLOR = (255, 120, 0)
 #: Shadow (occluded, in range) of the ego, and the alpha of a supporter's shadow (its colour).
 SHADOW_EGO_RGBA = (90, 90, 110, 45)
 SHADOW_ALPHA = 22
@@ -92,6 +97,7 @@ Z = {
     "rays": 0.02,
     "agents": 0.0,
     "candidates": 0.4,
+    "compare": 0.49,  # above the top-10 (0.48), below the chosen plan (0.52) and the X's
     "links": 0.6,
     "labels": 1.0,
 }

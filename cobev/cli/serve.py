@@ -46,16 +46,25 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="without --results (or <root>/evaluate/table.md), compute Table 1 in "
                         "the background on the first N critical scenarios of the index and show "
                         "it in the Paper tab (default 20; 0: do not compute)")
+    p.add_argument("--method", action="append", default=[], metavar="MODULE:ATTR[:NAME[:N_COM]]",
+                   help="add a fusion mode from your own code (as `cobev evaluate --method`; "
+                        "docs/methods.md); repeatable")
+    p.add_argument("--no-plugins", action="store_true",
+                   help="do not load the methods of installed 'cobev.methods' entry points")
     p.set_defaults(run=run)
 
 
 def run(args: argparse.Namespace) -> int:
+    from cobev.pipeline.plugins import MethodSpec, load_for_cli
+
+    # Methods from outside become modes before the dashboard's modules read the mode list.
+    load_for_cli([MethodSpec.parse(t) for t in args.method], not args.no_plugins, "serve")
     from cobev.cli.common import resolve_data
     from cobev_app.server import serve
 
     if not 0 <= args.port <= 65535:
         raise ValueError(f"--port must be in 0..65535, got {args.port}")
-    from cobev_app.paper import TABLE_SCENARIOS
+    from cobev_app.model.paper import TABLE_SCENARIOS
 
     n = TABLE_SCENARIOS if args.table_scenarios is None else args.table_scenarios
     if n < 0:
