@@ -55,6 +55,35 @@ def lead_within(rec, sc, reach_m: float = 20.0) -> bool:
     return bool(np.any((x > 1.0) & (x < reach_m) & (np.abs(y) < 2.5)))
 
 
+def crossing_traffic(rec, sc) -> bool:
+    """Some recorded vehicle, at any time of the recording, stands where the crossing family
+    puts its occluder at t = 0: ahead of the ego within the planning window's reach, beside its
+    path, heading across it and away (``twins._occluder_poses``' lane tests). Where none ever
+    does, a crossing occluder there is a vehicle no driver of this place drove."""
+    from cobev.scenarios.twins import CrossingConfig
+
+    x_cfg = CrossingConfig()
+    fr, st = rec.track(sc.ego)
+    pos = np.searchsorted(fr, np.asarray(sc.frames))
+    n_obs = len(sc.obs_frames)
+    ego = st[pos]
+    L, W = float(rec.length[sc.ego]), float(rec.width[sc.ego])
+    p0 = ego[n_obs - 1]
+    e0 = np.array([np.cos(p0[2]), np.sin(p0[2])])
+    n0 = np.array([-e0[1], e0[0]])
+    ks = [k for k in x_cfg.conflict_steps if 1 <= k <= len(sc.frames) - n_obs]
+    x_max = 0.5 * L + max(float(np.linalg.norm(ego[n_obs - 1 + k, :2] - p0[:2])) for k in ks)
+    rel = rec.state[:, :2] - p0[:2]
+    x, y = rel @ e0, rel @ n0
+    phi = np.angle(np.exp(1j * (rec.state[:, 2] - p0[2])))
+    veh = ~rec.is_pedestrian[rec.agent_index] & (rec.agent_index != sc.ego)
+    hit = (veh & (x > 0.5 * L) & (x < x_max) & (np.abs(y) > 0.5 * W + 0.5)
+           & (np.abs(y) < x_cfg.lane_search_m)
+           & (np.abs(np.sin(phi)) >= np.sin(np.deg2rad(x_cfg.min_angle_deg)))
+           & (np.sign(np.sin(phi)) == np.sign(y)))
+    return bool(hit.any())
+
+
 def run_location(job) -> dict:
     """Both families on one location's sample (one worker process)."""
     root_path, scene, n = job
@@ -66,17 +95,19 @@ def run_location(job) -> dict:
     roadmap = root.map(scene)
     recs, items = _eligible(root, scene, n)
     lead = [lead_within(recs[sc.recording], sc) for sc in items]
+    traffic = [crossing_traffic(recs[sc.recording], sc) for sc in items]
     out = {"scene": scene, "windows": len(items), "pool_recordings": len(recs),
-           "with_lead": int(sum(lead))}
+           "with_lead": int(sum(lead)), "with_crossing_traffic": int(sum(traffic))}
     for family in FAMILIES:
-        ok, ok_free, cpu, wall, why, paths = 0, 0, [], [], Counter(), Counter()
-        for sc, led in zip(items, lead, strict=True):
+        ok, ok_free, ok_traffic, cpu, wall, why, paths = 0, 0, 0, [], [], Counter(), Counter()
+        for sc, led, crossed in zip(items, lead, traffic, strict=True):
             rec = recs[sc.recording]
             t0, c0 = time.perf_counter(), time.process_time()
             try:
                 aug = make_twin(rec, roadmap, sc, family, seed=0)
                 ok += 1
                 ok_free += not led
+                ok_traffic += crossed
                 paths[f"{aug.parameters.get('occluder_path', 'beside')} {aug.occluder_type}"] += 1
             except AugmentationError as err:
                 why[err.constraint or "other"] += 1
@@ -84,7 +115,7 @@ def run_location(job) -> dict:
             wall.append(1000 * (time.perf_counter() - t0))
         out[family] = {
             "succeeded": ok, "success_pct": 100.0 * ok / max(1, len(items)),
-            "succeeded_no_lead": ok_free,
+            "succeeded_no_lead": ok_free, "succeeded_with_crossing_traffic": ok_traffic,
             "cpu_median_ms": float(np.median(cpu)) if cpu else 0.0,
             "cpu_mean_ms": float(np.mean(cpu)) if cpu else 0.0,
             "wall_median_ms": float(np.median(wall)) if wall else 0.0,
@@ -103,8 +134,9 @@ def _markdown(res: dict) -> str:
         "window, median / mean (wall median). Command: `python benchmarks/bench_twins.py "
         f"--windows {res['windows_per_location']}`.", "",
         "| location | windows | crossing | crossing ms | parallel | parallel ms | windows with a "
-        "lead <= 20 m | crossing without a lead |",
-        "| --- | --- | --- | --- | --- | --- | --- | --- |",
+        "lead <= 20 m | crossing without a lead | windows where recorded traffic crosses ahead "
+        "| crossing there |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
     for r in res["locations"]:
         cells = []
@@ -117,8 +149,17 @@ def _markdown(res: dict) -> str:
         x = r["crossing"]
         cells += [f"{r['with_lead']}", f"{x['succeeded_no_lead']}/{free} "
                   f"({100.0 * x['succeeded_no_lead'] / max(1, free):.0f}%)"]
+        tr = r["with_crossing_traffic"]
+        cells += [f"{tr}", f"{x['succeeded_with_crossing_traffic']}/{tr} "
+                  f"({100.0 * x['succeeded_with_crossing_traffic'] / max(1, tr):.0f}%)"]
         lines.append(f"| {r['scene']} | {r['windows']} | " + " | ".join(cells) + " |")
-    lines += ["", "Failure reasons (``AugmentationError.constraint``: ``geometry:<test>`` = the "
+    lines += ["", "Recorded traffic crosses ahead: some vehicle of the recording, at any time, "
+              "stands where the crossing family puts its occluder at t = 0 (ahead within the "
+              "planning window's reach, beside the path, heading across it and away). Crossing "
+              "succeeds no more often there than elsewhere, so the lack of such traffic is not "
+              "what stops the family; the occluder's way blocked by a recorded vehicle during "
+              "the observation (``geometry:occluder_clear``, most often the ego's own lead) is.",
+              "", "Failure reasons (``AugmentationError.constraint``: ``geometry:<test>`` = the "
               "geometric test that left no placement, ``check:<name>`` = the re-simulated "
               "check the tried placements failed) and the occluders built:", ""]
     for r in res["locations"]:

@@ -15,9 +15,9 @@ import sys
 from pathlib import Path
 
 KINDS = ("natural", "natural-resolvable", "twin-crossing", "twin-parallel", "all")
-METHODS = (("ego", 0), ("ego+uncertainty", 0), ("ego+caution", 0), ("randTraj", 0),
-           ("ego+all", 3), ("ego+concern", 3), ("ego+concern+uncertainty", 3), ("ego*", 0),
-           ("oracle", 0))
+METHODS = (("ego", 0), ("ego+uncertainty", 0), ("ego+caution", 0), ("ego+brake", 0),
+           ("randTraj", 0), ("ego+all", 3), ("ego+concern", 3), ("ego+concern+uncertainty", 3),
+           ("ego+all+brake", 3), ("ego+concern+brake", 3), ("ego*", 0), ("oracle", 0))
 
 
 def read(run: Path) -> dict:
