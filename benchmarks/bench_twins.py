@@ -158,7 +158,7 @@ def _markdown(res: dict) -> str:
               "planning window's reach, beside the path, heading across it and away). Crossing "
               "succeeds no more often there than elsewhere, so the lack of such traffic is not "
               "what stops the family; the occluder's way blocked by a recorded vehicle during "
-              "the observation (``geometry:occluder_clear``, most often the ego's own lead) is.",
+              "the observation (``geometry:occluder_clear``, often the ego's own lead) is.",
               "", "Failure reasons (``AugmentationError.constraint``: ``geometry:<test>`` = the "
               "geometric test that left no placement, ``check:<name>`` = the re-simulated "
               "check the tried placements failed) and the occluders built:", ""]
