@@ -181,7 +181,9 @@ def test_opening_is_chosen_by_outcome_framed_and_told(demo):
     )
     badges = page.locator("span[data-mode]")
     safe = {b.get_attribute("data-mode"): b.get_attribute("data-safe") for b in badges.all()}
-    assert safe == {"ego": "0", "naive": "1", "selective": "1", "uncertainty": "1", "ego*": "1"}
+    # The braking ego (ego+brake) stops short of the pedestrian it never saw: safe too.
+    assert safe == {"ego": "0", "naive": "1", "selective": "1", "uncertainty": "1", "ego*": "1",
+                    "brake": "1"}
     text = page.inner_text("body")
     assert "TEST\\_Story" not in text and "TEST_Story/000 · frame 30 · ego 1" in text
     assert "never seen by the ego: 1 agent(s) in the window; within 30 m: P1" in text

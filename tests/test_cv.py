@@ -132,9 +132,10 @@ def test_turn_rate_follows_the_arc_worked_by_hand():
 
 
 def test_cv_matches_the_simulator_on_a_car_at_constant_velocity():
+    from conftest import _recording_from_tracks
+
     from cobev.config import SimConfig
     from cobev.sensing import future_observations, observation_sequence
-    from conftest import _recording_from_tracks
 
     frames = np.arange(1, 51)
     still = np.tile([1000.0, 1000.0, 0.0, 0.0, 0.0], (50, 1))

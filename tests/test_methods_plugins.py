@@ -340,6 +340,6 @@ def test_the_example_is_a_dashboard_mode(installed):
     p = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True)
     assert p.returncode == 0, p.stderr
     got = json.loads(p.stdout.splitlines()[-1])
-    assert got["modes"] == ["ego", "naive", "selective", "uncertainty", "ego*", "pessimist"]
+    assert got["modes"] == ["ego", "naive", "selective", "uncertainty", "ego*", "brake", "pessimist"]
     assert got["label"] == "pessimist (cobev-example-method)" and got["key"] == ["pessimist", 3]
     assert "pessimist" in got["outcomes"] and got["links"] == got["n_comm"] > 0

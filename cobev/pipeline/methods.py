@@ -312,6 +312,7 @@ MODE_METHODS = {
     "selective": lambda n: ("ego+concern", max(1, n)),
     "uncertainty": lambda n: ("ego+concern+uncertainty", max(1, n)),
     "ego*": lambda n: ("ego*", 0),
+    "brake": lambda n: ("ego+brake", 0),
 }
 
 

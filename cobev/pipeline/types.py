@@ -20,17 +20,19 @@ from cobev.scenarios.candidates import CandidateConfig
 from cobev.scenarios.collisions import CollisionResult
 from cobev.scenarios.windows import Scenario
 
-#: The dashboard's modes: the fusion registry's plus ground-truth vision (ego*, Table 1), then
+#: The dashboard's modes: the fusion registry's plus ground-truth vision (ego*, Table 1) and the
+#: single-agent control that brakes among near-ties (``ego+brake``, Table 1), then
 #: one per method from outside the package, appended in place when they are loaded
 #: (``cobev.pipeline.plugins.load_methods``; with ``MODE_LABELS`` and
 #: ``cobev.pipeline.methods.MODE_METHODS``), so whoever holds this list sees them.
-MODES: list[str] = ["ego", "naive", "selective", "uncertainty", "ego*"]
+MODES: list[str] = ["ego", "naive", "selective", "uncertainty", "ego*", "brake"]
 MODE_LABELS = {
     "ego": "ego only",
     "naive": "naive (ego + all)",
     "selective": "selective (ego + concern)",
     "uncertainty": "uncertainty-aware",
     "ego*": "ground-truth vision (ego*)",
+    "brake": "ego only, braking among near-ties (ego+brake)",
 }
 TOP_K = (1, 10)
 #: Forecaster names ``PipelineSettings.forecaster`` accepts.
