@@ -97,6 +97,9 @@ def test_manual_augmentation_is_the_same_kind(make_recording):
     only_ped = Augmentation.manual("7", 40, pedestrian_frames=frames, pedestrian_poses=ped)
     assert only_ped.occluder_id is None
     assert apply_augmentation(rec, only_ped).num_agents == 2
+    # A pedestrian alone is judged on the pedestrian: no occluder, so none that hits anyone.
+    lone = check_augmentation(rec, only_ped, _road())
+    assert lone["occluder_clear_all_frames"] and lone["occluder_clear_of_target"]
     with pytest.raises(ValueError, match="consecutive"):
         Augmentation.manual("7", 40, frames[::2], occ[::2])
 

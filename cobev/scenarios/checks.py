@@ -104,6 +104,7 @@ def check_augmentation(
     for who, idx, frames in (("occluder", occ, aug.occluder_frames),
                              ("pedestrian", ped, aug.pedestrian_frames)):
         if idx is None or len(frames) == 0:
+            all_clear[f"{who}_clear_all_frames"] = True  # nothing added: nothing to hit
             continue
         # Every row of the added track's frames at once: its box against every other box.
         f0, f1 = int(frames[0]), int(frames[-1])
