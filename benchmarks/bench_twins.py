@@ -84,6 +84,77 @@ def crossing_traffic(rec, sc) -> bool:
     return bool(hit.any())
 
 
+def recorded_shadow(rec, sc) -> tuple[bool, bool]:
+    """(a recorded vehicle crosses the ego's view ahead, a pedestrian could hide behind the
+    recorded traffic): the first when some vehicle of the recording, present throughout the
+    window, meets the ego's forward sight line (``twins.forward_sight_lines``) at some observed
+    frame heading across the ego by ``min_angle_deg`` or more, and is off the ego's path in
+    the planning window (``twins._track_tests``); the second when, beside such a vehicle, one of
+    the crossing family's pedestrian walks (``twins._pedestrians``, waiting, 1.5 s or 0 s
+    approach) is hidden from the ego at every observed frame by the recorded boxes (every
+    corner's sight line crosses some agent's box, the ego's own excluded). The crossing
+    family could use such a vehicle as its occluder and add only the pedestrian."""
+    from cobev.geometry import box_corners
+    from cobev.scenarios.constructive import segments_hit_box, window_recording
+    from cobev.scenarios.twins import (
+        DT_S,
+        CrossingConfig,
+        _pedestrian_tracks,
+        _pedestrians,
+        _track_tests,
+        forward_sight_lines,
+    )
+
+    x_cfg = CrossingConfig()
+    frames = np.asarray(sc.frames)
+    n_obs, F = len(sc.obs_frames), len(frames)
+    local = window_recording(rec, int(frames[0]), int(frames[-1]))
+    ego = local.index_of(sc.ego_id)
+    ego_states = local.track(ego)[1]
+    size = (float(local.length[ego]), float(local.width[ego]))
+    ids, n_rows = np.unique(local.agent_index, return_counts=True)
+    cand = ids[(n_rows == F) & ~local.is_pedestrian[ids] & (ids != ego)]
+    if not len(cand):
+        return False, False
+    occ = np.stack([local.track(int(a))[1] for a in cand])
+    hl, hw = 0.5 * local.length[cand], 0.5 * local.width[cand]
+    keep, _ = _track_tests(occ, hl, hw, ego_states, size, n_obs, None, x_cfg)
+    src, dst = forward_sight_lines(ego_states, n_obs, size[0])
+    o = occ[keep, :n_obs]
+    meet = segments_hit_box(src[None], dst[None], o[..., :2], o[..., 2], hl[keep, None],
+                            hw[keep, None])
+    across = np.abs(np.sin(o[..., 2] - ego_states[None, :n_obs, 2])) >= np.sin(
+        np.deg2rad(x_cfg.min_angle_deg))
+    crossers = keep[(meet & across).any(axis=1)]
+    if not len(crossers):
+        return False, False
+    t = np.arange(-(n_obs - 1), F - n_obs + 1) * DT_S
+    reach = float(np.hypot(local.length, local.width).max())
+    for pk in _pedestrians(ego_states, n_obs, F - n_obs, size, 1.0, x_cfg).values():
+        for approach in x_cfg.approach_s:
+            n = len(pk["k"])
+            ped = _pedestrian_tracks(pk, np.repeat(occ[crossers[:1]], n, 0), t, n_obs,
+                                     np.full(n, approach), np.zeros(n, bool))
+            ok = np.ones(n, bool)
+            for j in range(n_obs - 1, -1, -1):
+                live = np.flatnonzero(ok)
+                if not len(live):
+                    break
+                rows = local.rows_at(int(frames[j]))
+                ag, st = local.agent_index[rows], local.state[rows]
+                c = box_corners(ped[live, j, :2], ped[live, j, 2], 1.0, 1.0)
+                lo = np.minimum(c.reshape(-1, 2).min(0), ego_states[j, :2]) - reach
+                hi = np.maximum(c.reshape(-1, 2).max(0), ego_states[j, :2]) + reach
+                sel = (ag != ego) & np.all((st[:, :2] >= lo) & (st[:, :2] <= hi), axis=1)
+                b = st[sel]
+                hit = segments_hit_box(ego_states[j, :2], c[:, :, None], b[:, :2], b[:, 2],
+                                       0.5 * local.length[ag[sel]], 0.5 * local.width[ag[sel]])
+                ok[live] = hit.any(axis=2).all(axis=1)
+            if ok.any():
+                return True, True
+    return True, False
+
+
 def run_location(job) -> dict:
     """Both families on one location's sample (one worker process)."""
     root_path, scene, n = job
@@ -96,8 +167,11 @@ def run_location(job) -> dict:
     recs, items = _eligible(root, scene, n)
     lead = [lead_within(recs[sc.recording], sc) for sc in items]
     traffic = [crossing_traffic(recs[sc.recording], sc) for sc in items]
+    shadow = [recorded_shadow(recs[sc.recording], sc) for sc in items]
     out = {"scene": scene, "windows": len(items), "pool_recordings": len(recs),
-           "with_lead": int(sum(lead)), "with_crossing_traffic": int(sum(traffic))}
+           "with_lead": int(sum(lead)), "with_crossing_traffic": int(sum(traffic)),
+           "with_recorded_crosser": int(sum(a for a, _ in shadow)),
+           "with_recorded_shadow": int(sum(b for _, b in shadow))}
     for family in FAMILIES:
         ok, ok_free, ok_traffic, cpu, wall, why, paths = 0, 0, 0, [], [], Counter(), Counter()
         for sc, led, crossed in zip(items, lead, traffic, strict=True):
@@ -135,8 +209,9 @@ def _markdown(res: dict) -> str:
         f"--windows {res['windows_per_location']}`.", "",
         "| location | windows | crossing | crossing ms | parallel | parallel ms | windows with a "
         "lead <= 20 m | crossing without a lead | windows where recorded traffic crosses ahead "
-        "| crossing there |",
-        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+        "| crossing there | windows where a recorded vehicle crosses the view | of those, a "
+        "pedestrian hidden by the recorded traffic |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
     for r in res["locations"]:
         cells = []
@@ -152,6 +227,7 @@ def _markdown(res: dict) -> str:
         tr = r["with_crossing_traffic"]
         cells += [f"{tr}", f"{x['succeeded_with_crossing_traffic']}/{tr} "
                   f"({100.0 * x['succeeded_with_crossing_traffic'] / max(1, tr):.0f}%)"]
+        cells += [f"{r['with_recorded_crosser']}", f"{r['with_recorded_shadow']}"]
         lines.append(f"| {r['scene']} | {r['windows']} | " + " | ".join(cells) + " |")
     lines += ["", "Recorded traffic crosses ahead: some vehicle of the recording, at any time, "
               "stands where the crossing family puts its occluder at t = 0 (ahead within the "
@@ -159,6 +235,15 @@ def _markdown(res: dict) -> str:
               "succeeds no more often there than elsewhere, so the lack of such traffic is not "
               "what stops the family; the occluder's way blocked by a recorded vehicle during "
               "the observation (``geometry:occluder_clear``, often the ego's own lead) is.",
+              "", "A recorded vehicle crosses the view: one present throughout the window meets "
+              "the ego's forward sight line at some observed frame heading across it (>= 30 "
+              "degrees) and is off the ego's path in the planning window, the vehicle the "
+              "crossing family could take from the recording and add only a pedestrian to. A "
+              "pedestrian hidden by the recorded traffic: one of the family's pedestrian walks "
+              "(waiting, 1.5 s or 0 s approach) is behind some recorded box on every sight line "
+              "from the ego at every observed frame (an upper bound: its shadow need not be that "
+              "vehicle's). Where that count is near zero, a recorded occluder cannot rescue the "
+              "windows the added one fails on.",
               "", "Failure reasons (``AugmentationError.constraint``: ``geometry:<test>`` = the "
               "geometric test that left no placement, ``check:<name>`` = the re-simulated "
               "check the tried placements failed) and the occluders built:", ""]
