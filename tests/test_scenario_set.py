@@ -60,15 +60,24 @@ def test_the_set_names_every_scored_scenario(exported):
                                                                           "SYN_Intersection"]
     index = (exported / "criticality.csv").read_text().splitlines()[1:]
     assert len(doc["scenarios"]) == len(index) > 0
+    twinned = set()
     for e, line in zip(doc["scenarios"], index, strict=True):
         scene, rec, f0, ego, aug, comm, *_, occluder = line.split(",")
         assert (e["scene"], e["recording"], str(e["frame0"]), e["ego"]) == (scene, rec, f0, ego)
-        assert ";".join(e["supporters"]) == comm and e["kind"] == f"twin-{occluder}"
+        assert ";".join(e["supporters"]) == comm
+        if e["kind"] == "original":  # a twin's window as recorded, after its twins
+            assert aug == "0" and e["twin"] is None and e["n_collide_unseen"] == 0
+            assert (scene, rec, f0, ego) in twinned
+            continue
+        assert e["kind"] == f"twin-{occluder}" and aug == "1"
         assert e["twin"]["family"] == occluder and e["twin"]["base_seed"] == 0
         assert e["twin"]["scored_as"] == f"{rec}+aug-{occluder}"
+        twinned.add((scene, rec, f0, ego))
         assert sorted(e["data"]) == [f"maps/{scene}.osm_xy",
                                      f"recorded_trackfiles/{scene}/pedestrian_tracks_{rec}.csv",
                                      f"recorded_trackfiles/{scene}/vehicle_tracks_{rec}.csv"]
+    assert {e["kind"] for e in doc["scenarios"]} == {"twin-crossing", "twin-parallel",
+                                                     "original"}
     # The Figure 4 counts of the collection that drew it.
     fig4 = (exported / "figure4.csv").read_text().splitlines()
     merge = next(r for r in fig4 if r.startswith("SYN_Merge,")).split(",")

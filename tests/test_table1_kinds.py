@@ -208,3 +208,40 @@ def test_results_without_kinds_give_one_all_row_set():
     assert [(r.kind, r.method) for r in rows] == [("all", "ego")]
     assert rows[0].top1 == 50.0 and np.isnan(rows[0].progress_m)
     assert aggregate([tied], tie_rule="seeded")[0].top1 == 100.0
+
+
+def test_originals_are_their_own_kind_and_stay_out_of_all():
+    from cobev.evaluation.table1 import in_kind
+
+    assert in_kind("original", "original") and not in_kind("original", "all")
+    assert in_kind("twin-crossing", "all") and not in_kind("original", "natural")
+    # Two twins (ego collides in one) and the originals of their windows, where the ego keeps
+    # going (8 m in 1 s) and the braking control stops short (4 m).
+    recs = [_rec("twin-crossing", 1, {("ego", 0): 1.0, ("ego+brake", 0): 0.0}),
+            _rec("twin-crossing", 2, {("ego", 0): 0.0, ("ego+brake", 0): 0.0})]
+    for frame in (1, 2):
+        r = _rec("original", frame, {("ego", 0): 0.0, ("ego+brake", 0): 0.0}, n_colliding=0)
+        r.methods[("ego", 0)] = r.methods[("ego", 0)]._replace(progress_m=8.0, hard_brake=0.0)
+        r.methods[("ego+brake", 0)] = r.methods[("ego+brake", 0)]._replace(progress_m=4.0,
+                                                                           hard_brake=1.0)
+        recs.append(r)
+    by = {(r.kind, r.method): r for r in aggregate(recs, seed=0)}
+    assert by[("all", "ego")].n_scenarios == 2 and by[("all", "ego")].top1 == 50.0
+    orig = by[("original", "ego+brake")]
+    assert orig.n_scenarios == 2 and orig.top1 == 0.0
+    assert orig.progress_m == 4.0 and orig.progress_rel == 40.0 and orig.hard_brake_pct == 100.0
+    assert by[("original", "ego")].progress_m == 8.0
+
+
+def test_caps_count_critical_scenarios_and_keep_their_originals():
+    from cobev.evaluation.collect import cap_critical, window_key
+
+    assert window_key("S", "000+aug-crossing", 40, "7") == window_key("S", "000", 40.0, 7)
+    # (name, is original, window): twins of windows a and b, a natural window c, originals.
+    items = [("a-cross", False, "a"), ("a-par", False, "a"), ("a0", True, "a"),
+             ("b-cross", False, "b"), ("b0", True, "b"), ("c", False, "c")]
+    got = cap_critical(items, 3, lambda it: (it[1], it[2]))
+    assert [it[0] for it in got] == ["a-cross", "a-par", "a0", "b-cross", "b0"]
+    assert [it[0] for it in cap_critical(items, 2, lambda it: (it[1], it[2]))] == [
+        "a-cross", "a-par", "a0"]
+    assert cap_critical(items, None, lambda it: (it[1], it[2])) == items

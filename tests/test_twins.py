@@ -162,6 +162,13 @@ def test_mining_evaluate_and_the_dashboard_build_the_same_twin(make_recording, m
         max_per_recording=0, augment_per_recording=10)) if cs.scenario.frame0 == 40]
     assert len(found) == 1 and found[0].family == "crossing"
     assert found[0].table_kind == "twin-crossing"
+    # With originals the same window also comes as recorded, once, right after its twin.
+    both = [cs for cs in critical_in_recording(rec, road, CollectConfig(
+        max_per_recording=0, augment_per_recording=10, originals=True))
+        if cs.scenario.frame0 == 40]
+    assert [cs.table_kind for cs in both] == ["twin-crossing", "original"]
+    assert both[1].recording is rec and both[1].n_collide_unseen == 0
+    assert both[1].scenario.recording == "000" and both[0].scenario.recording == "000+aug"
     scored = found[0].recording
     # the dashboard's twin row of that window.
     cat = Catalog([InMemorySource({"ROAD": (road, {"000": rec})})], occluder="crossing")

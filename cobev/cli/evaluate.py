@@ -11,7 +11,8 @@ from cobev.planning import TIE_RULES
 
 #: The collection flags and their defaults: ``--scenarios`` refuses any other value.
 COLLECT_DEFAULTS = {"scene": None, "max_scenarios": None, "max_per_recording": 200,
-                    "augment_per_recording": 60, "occluder": "both", "stride_frames": 10}
+                    "augment_per_recording": 60, "occluder": "both", "stride_frames": 10,
+                    "originals": True}
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
@@ -41,6 +42,9 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                         "supporter) given a constructive augmentation (default 60; 0: identified "
                         "scenarios only)")
     add_occluder_option(p, both=True)
+    p.add_argument("--no-originals", dest="originals", action="store_false",
+                   help="do not also score each twin's window as recorded (Table 1's kind "
+                        "'original': no hidden danger, so progress there is what caution costs)")
     p.add_argument("--stride-frames", type=int, default=COLLECT_DEFAULTS["stride_frames"], help="frames between scenario windows (default 10 = 1 s)")
     p.add_argument("--seed", type=int, default=0,
                    help="seeds scenario sampling, augmentation, random baselines and noise (default 0)")
@@ -145,7 +149,8 @@ def run(args) -> int:
     )
     ccfg = CollectConfig(stride_frames=args.stride_frames, max_per_recording=args.max_per_recording,
                          augment_per_recording=args.augment_per_recording,
-                         max_scenarios=None, seed=args.seed, occluder=args.occluder)
+                         max_scenarios=None, seed=args.seed, occluder=args.occluder,
+                         originals=args.originals)
     # Written into a staging folder and moved into place together (cobev.cli.common.Staged):
     # a failure or Ctrl-C leaves --out as it was; --force replaces what evaluate wrote there.
     try:

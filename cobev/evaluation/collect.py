@@ -7,8 +7,11 @@ project: a seeded sample of the remaining scenarios that are *eligible* (the ego
 ``cobev.scenarios.twins.make_twin`` (family ``CollectConfig.occluder``, base seed = the collect
 seed: the twin ``cobev identify --augment`` and the dashboard build for the same window); each
 success is the same scenario (same ego and supporters) on the augmented recording, kept if it
-identifies as critical, with its family (``CriticalScenario.family``). The selection never looks
-at any method's result.
+identifies as critical, with its family (``CriticalScenario.family``). With
+``CollectConfig.originals`` each window that gave a twin is also evaluated as it was recorded
+(kind ``original``): no hidden danger, so a method's progress there is what its caution costs in
+ordinary traffic, and the same windows with and without the danger tell reacting from braking
+anyway. The selection never looks at any method's result.
 ``critical_in_recording`` also counts what Figure 4 per location needs (``WindowCounts``).
 """
 
@@ -37,6 +40,8 @@ class CollectConfig:
             ``"both"`` (each eligible window gets a twin of each family: ``cobev evaluate``'s
             default, so Table 1 has a twin-crossing and a twin-parallel kind)
             (``cobev.scenarios.twins.FAMILIES``).
+        originals: also yield each window that gave a twin as recorded (kind ``"original"``:
+            not critical, every method's cost of caution; ``cobev evaluate``'s default).
     """
 
     stride_frames: int = 10
@@ -45,6 +50,7 @@ class CollectConfig:
     max_scenarios: int | None = None
     seed: int = 0
     occluder: str = "crossing"
+    originals: bool = False
 
 
 @dataclass
@@ -77,7 +83,8 @@ class CriticalScenario:
     Attributes:
         recording: the recording it is scored on (with the twin's tracks when augmented).
         scenario: the scenario (ego, supporters, frames).
-        kind: ``"identified"`` (a natural critical window) or ``"augmented"`` (a twin).
+        kind: ``"identified"`` (a natural critical window), ``"augmented"`` (a twin) or
+            ``"original"`` (a twin's window as recorded, ``CollectConfig.originals``).
         n_collide_unseen: candidates hitting an agent the ego never saw.
         family: the twin's occluder family (``"crossing"``, ``"parallel"``); "" when identified.
         resolvable: some supporter saw a hidden agent a candidate hits during the observation
@@ -89,7 +96,7 @@ class CriticalScenario:
 
     recording: object
     scenario: object
-    kind: str  # "identified" or "augmented"
+    kind: str  # "identified", "augmented" or "original"
     n_collide_unseen: int
     family: str = ""
     resolvable: bool = False
@@ -98,9 +105,11 @@ class CriticalScenario:
     @property
     def table_kind(self) -> str:
         """The kind Table 1 reports it under: ``natural`` / ``natural-resolvable`` (identified,
-        not / some supporter saw the hidden agent) or ``twin-<family>``."""
+        not / some supporter saw the hidden agent), ``twin-<family>`` or ``original``."""
         if self.kind == "augmented":
             return f"twin-{self.family or 'parallel'}"
+        if self.kind == "original":
+            return "original"
         return "natural-resolvable" if self.resolvable else "natural"
 
 
@@ -142,6 +151,7 @@ def critical_in_recording(recording, roadmap, cfg: CollectConfig, sim: SimConfig
     if cfg.augment_per_recording <= 0:
         return
     for sc in rest[: cfg.augment_per_recording]:
+        twinned = False
         for family in families:  # "both": each eligible window gets one twin of each family
             counts.eligible += 1
             try:
@@ -158,9 +168,35 @@ def critical_in_recording(recording, roadmap, cfg: CollectConfig, sim: SimConfig
             crit = identify(rec2, sc2, sim)
             if crit.n_collide_unseen > 0:
                 counts.twins_critical += 1
+                twinned = True
                 yield CriticalScenario(rec2, sc2, "augmented", crit.n_collide_unseen,
                                        family=family, resolvable=crit.resolvable,
                                        augmentation=aug)
+        if twinned and cfg.originals:  # the same window without the danger, once
+            yield CriticalScenario(recording, sc, "original", 0)
+
+
+def window_key(scene, recording: str, frame0, ego_id) -> tuple:
+    """A window's identity whether scored augmented or as recorded (a twin's recording is
+    scored as ``<name>+aug...``)."""
+    return (str(scene), str(recording).split("+aug", 1)[0], int(frame0), str(ego_id))
+
+
+def cap_critical(items: Sequence, n: int | None, original_of) -> list:
+    """The first ``n`` critical items of ``items`` (in order) and the originals of the kept
+    twins' windows: caps count critical scenarios only, so scoring the originals never changes
+    which critical scenarios a capped run scores. ``original_of(item)`` -> (is an original,
+    its ``window_key``)."""
+    if n is None:
+        return list(items)
+    kept, windows = set(), set()
+    for it in items:
+        is_orig, key = original_of(it)
+        if not is_orig and len(kept) < n:
+            kept.add(id(it))
+            windows.add(key)
+    return [it for it in items if id(it) in kept
+            or (original_of(it)[0] and original_of(it)[1] in windows)]
 
 
 def collect(root, scenes: Sequence[str] | None, cfg: CollectConfig, sim: SimConfig | None = None,

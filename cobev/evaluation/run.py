@@ -24,7 +24,13 @@ from dataclasses import asdict
 from pathlib import Path
 
 from cobev.data.names import file_name
-from cobev.evaluation.collect import CollectConfig, WindowCounts, critical_in_recording
+from cobev.evaluation.collect import (
+    CollectConfig,
+    WindowCounts,
+    cap_critical,
+    critical_in_recording,
+    window_key,
+)
 from cobev.evaluation.metrics import record_of
 from cobev.evaluation.scenario import evaluate_scenario
 from cobev.evaluation.scenario_set import FILE_NAME as SET_FILE
@@ -58,6 +64,16 @@ class Job:
     set_path: str = ""
 
 
+def _original_of_critical(cs) -> tuple[bool, tuple]:
+    sc = cs.scenario
+    return cs.kind == "original", window_key(sc.scene, sc.recording, sc.frame0, sc.ego_id)
+
+
+def _original_of_pair(pair) -> tuple[bool, tuple]:
+    record = pair[0]
+    return record.kind == "original", window_key(*record.key)
+
+
 def run_job(job: Job, settings: PipelineSettings, ccfg: CollectConfig):
     """(ScenarioRecords, WindowCounts, scenario set entries without their ``data``) of one
     recording (``cobev.evaluation.metrics``, ``cobev.evaluation.scenario_set``)."""
@@ -81,8 +97,7 @@ def run_job(job: Job, settings: PipelineSettings, ccfg: CollectConfig):
         crit = list(replay_recording(rec, roadmap, job.replay, settings.sim, job.set_path))
     else:
         crit = list(critical_in_recording(rec, roadmap, ccfg, settings.sim, counts))
-    if job.cap is not None:
-        crit = crit[: job.cap]
+    crit = cap_critical(crit, job.cap, _original_of_critical)
     out, entries = [], []
     keys = list(METHODS)
     for cs in crit:
@@ -248,7 +263,7 @@ def run_evaluation(root, scenes, settings: PipelineSettings, ccfg: CollectConfig
         counts = {s: scenario_set.collection[s] for s in scenes}
     elif max_per_location is not None:
         for scene, res in per_scene.items():
-            per_scene[scene] = res[:max_per_location]
+            per_scene[scene] = cap_critical(res, max_per_location, _original_of_pair)
     for scene in scenes:
         pairs = per_scene.get(scene, [])
         per_scene[scene], set_entries[scene] = [r for r, _ in pairs], [e for _, e in pairs]

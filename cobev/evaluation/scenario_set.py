@@ -374,7 +374,7 @@ def load_scenario_set(path: str | os.PathLike) -> ScenarioSet:
     if not isinstance(items, list):
         r.fail("scenarios", "must be a list")
     entries, seen = [], {}
-    kinds = ("natural", "natural-resolvable", *(f"twin-{f}" for f in FAMILIES))
+    kinds = ("natural", "natural-resolvable", *(f"twin-{f}" for f in FAMILIES), "original")
     for i, item in enumerate(items):
         w = f"scenarios[{i}]"
         e = r.obj(item, w)
@@ -393,7 +393,9 @@ def load_scenario_set(path: str | os.PathLike) -> ScenarioSet:
         kind = r.get(e, "kind", w)
         if kind not in kinds:
             r.fail(f"{w}.kind", f"is {str(kind)[:40]!r}, not one of {', '.join(kinds)}")
-        n_unseen = r.whole(r.get(e, "n_collide_unseen", w), f"{w}.n_collide_unseen", 1, 10**6)
+        # A twin's original window holds no hidden danger; every other kind is critical.
+        lo, hi = (0, 0) if kind == "original" else (1, 10**6)
+        n_unseen = r.whole(r.get(e, "n_collide_unseen", w), f"{w}.n_collide_unseen", lo, hi)
         data = r.obj(r.get(e, "data", w), f"{w}.data")
         if not data:
             r.fail(f"{w}.data", "must name the files the scenario reads")
@@ -500,7 +502,8 @@ def replay_recording(recording, roadmap, entries: Sequence[SetEntry], sim,
             rec = apply_augmentation(recording, aug)
             sc = dataclasses.replace(sc, recording=t.scored_as)
         crit = identify(rec, sc, sim)
-        kind = "augmented" if aug is not None else "identified"
+        kind = ("augmented" if aug is not None
+                else "original" if e.kind == "original" else "identified")
         cs = CriticalScenario(rec, sc, kind, crit.n_collide_unseen,
                               family=e.twin.family if e.twin else "",
                               resolvable=crit.resolvable, augmentation=aug)

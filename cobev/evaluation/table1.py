@@ -4,8 +4,10 @@ braking, what the chosen plan hits, paired bootstrap CIs; CSV, Markdown, PNG.
 Rows are (method, n_com, kind) over the compact per-scenario records
 (``cobev.evaluation.metrics.ScenarioRecord``). Kinds (``KINDS``): ``natural`` (identified
 windows, resolvable or not), ``natural-resolvable`` (the subset some supporter could fix),
-``twin-crossing``, ``twin-parallel`` and ``all``; scenarios where every candidate collides are
-counted per kind (``n_unavoidable``) and left out of every rate. The bootstrap is paired: one
+``twin-crossing``, ``twin-parallel``, ``original`` (the twins' windows as recorded, without the
+hidden danger: what each method's caution costs in progress where there is nothing to fear) and
+``all`` (every critical scenario, originals not included); scenarios where every candidate
+collides are counted per kind (``n_unavoidable``) and left out of every rate. The bootstrap is paired: one
 seeded set of resampled scenarios per kind, shared by all its rows, gives each row's CI and, for
 the headline rows (``HEADLINE``), the CI of the difference in top-1 to ``ego`` and to the best
 single-agent control (``cobev.pipeline.methods.CONTROLS``, lowest top-1 in that kind).
@@ -48,7 +50,7 @@ COLUMNS = ("method", "n_com", "kind", "top1", "top1_rel", "top10", "top10_rel", 
            "best_control", "diff_control", "diff_control_lo", "diff_control_hi")
 
 #: Table 1's kinds of scenario, in the order of the table (DESIGN section 4, "Kinds of scenario").
-KINDS = ("natural", "natural-resolvable", "twin-crossing", "twin-parallel", "all")
+KINDS = ("natural", "natural-resolvable", "twin-crossing", "twin-parallel", "original", "all")
 #: The rows whose differences to ``ego`` and to the best single-agent control get intervals.
 HEADLINE = ("ego+concern+uncertainty", "ego+concern", "ego+all", "ego+all+brake", "ego+concern+brake")
 #: Bootstrap resamples per kind.
@@ -130,9 +132,10 @@ def top_k(result: ScenarioResult, k: int, tie_rule: str = "expected") -> dict[tu
 
 def in_kind(record_kind: str, kind: str) -> bool:
     """Does a scenario of ``record_kind`` count in the rows of ``kind``? ``all`` holds every
-    scenario, ``natural`` the resolvable natural ones too."""
+    critical scenario (not the ``original`` windows, which hold no hidden danger), ``natural``
+    the resolvable natural ones too."""
     if kind == "all":
-        return True
+        return record_kind != "original"
     if kind == "natural":
         return record_kind in ("natural", "natural-resolvable")
     return record_kind == kind
