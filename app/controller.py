@@ -35,6 +35,7 @@ from cobev_app.address import AddressBar
 from cobev_app.camera_control import CameraControl
 from cobev_app.gui.panels import Panels, clock_markdown
 from cobev_app.gui.worker import ResultsWorker
+from cobev_app.model.candidate_info import candidate_info, hit_phrase, pick_candidate
 from cobev_app.model.catalog import Catalog, ScenarioEntry
 from cobev_app.model.edits import no_augmentation_sentence
 from cobev_app.model.export import commonroad_zip, scenario_zip
@@ -44,7 +45,7 @@ from cobev_app.model.results import augmentation_outcome, compared_plans
 from cobev_app.model.session import Session
 from cobev_app.model.state import T_MAX, T_MIN
 from cobev_app.model.story import STEPS, choose_opening
-from cobev_app.model.textsafe import set_markdown
+from cobev_app.model.textsafe import set_markdown, visible
 from cobev_app.render.layers import LAYERS, Layers
 from cobev_app.render.playback import playback
 from cobev_app.view import Canvas, pick_agent
@@ -109,6 +110,7 @@ class ClientApp:
             ``scene``: an edit's first window).
         follow_ego, rays_all, selected: what the user chose to see (the camera follows the ego;
             every sensor's rays; the agent selected by a click).
+        candidate: the candidate picked (Talk -> Candidate, or a click on its line), None.
         compare_with: the compare view's second mode (``cobev_app.model.results.second_mode``;
             the view is the ``compare`` layer).
         auto_follow: the open scenario was opened for the user, who has not acted since.
@@ -144,6 +146,7 @@ class ClientApp:
         self.speed = 1.0
         self.player: threading.Thread | None = None
         self.selected: int | None = None
+        self.candidate: int | None = None
         self.closed = False
         self._drag_pending: dict[int, tuple[float, float, float]] = {}
         self._drag_lock = threading.Lock()
@@ -233,6 +236,7 @@ class ClientApp:
         self.auto_follow = bool(auto)
         self.session.load(entry)
         self.selected = None
+        self.candidate = None  # the new scenario's layers draw no picked line
         self.canvas.forget_plan()  # the last scenario's plan never plays here
         if self.panels is not None:
             self.panels.story.step = None
@@ -345,13 +349,15 @@ class ClientApp:
 
     @guarded
     def on_add_occluder(self) -> None:
-        self.session.add_occluder()
+        p = self.session.add_occluder()
+        self.selected = self.session.recording.index_of(p.track_id)  # "selected" names it
         self.redraw("result")
         self._refresh_panels("edit")
 
     @guarded
     def on_add_pedestrian(self) -> None:
-        self.session.add_pedestrian()
+        p = self.session.add_pedestrian()
+        self.selected = self.session.recording.index_of(p.track_id)  # "selected" names it
         self.redraw("result")
         self._refresh_panels("edit")
 
@@ -443,6 +449,10 @@ class ClientApp:
         nearest within 2 m otherwise; nothing when none is that close)."""
         view = self.session.frame_view()
         self.selected = pick_agent(view, np.array([x, y]))
+        if self.selected is None and self.layers is not None and self.layers.visible["candidates"]:
+            hit = pick_candidate(self.session.result(all_modes=False), np.array([x, y]))
+            if hit is not None:  # no agent there, a candidate's line: pick it
+                self.on_pick_candidate(hit, told=True)
         placed = self.session.state.placed
         n_base = self.session.base.num_agents
         if self.panels is not None and self.selected is not None and self.selected >= n_base:
@@ -454,6 +464,31 @@ class ClientApp:
                 self._refresh_panels("pose")
         self.redraw("frame")
         self._refresh_panels("select")
+
+    @guarded
+    def on_pick_candidate(self, index: int | None, told: bool = False) -> None:
+        """Pick candidate ``index`` (None: none): drawn cyan on the canvas, its rank, scores
+        and collisions in Talk -> Candidate (``told``: also in a notification, for a click on
+        the canvas)."""
+        s = self.session
+        res = s.result(all_modes=False)
+        if index is not None:
+            index = whole_number("candidate", index, 0, len(res.ranking) - 1)
+        self.candidate = index
+        if self.layers is not None:
+            with self.client.atomic():
+                self.layers.draw_picked(None if index is None else res.candidates_world[index],
+                                        res.forecasts[res.scenario.ego].pose[:2])
+            self.client.flush()
+        if self.panels is not None:
+            self.panels.talk.refresh_candidate()
+            self.panels.talk.plots.refresh(s, self.outcomes.snapshot(), index)
+        if told and index is not None:
+            info = candidate_info(s, index)
+            fate = ("safe" if info.safe else "collides with "
+                    + "; ".join(hit_phrase(h, visible) for h in info.hits))
+            self.notify(f"Candidate {index}", f"rank {info.rank} of {info.count}, fused score "
+                        f"{info.fused:.2f}, {fate} (Talk -> Candidate)")
 
     @guarded
     def on_story_step(self, index: int) -> None:

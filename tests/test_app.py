@@ -387,7 +387,7 @@ def test_opening_prefers_a_story_told_by_talking_and_skips_loads_it_cannot_use(m
 
 
 def test_unchecking_a_communicator_moves_the_count_slider(client_app):
-    """The "Number of communicators" slider follows the checkboxes (it stayed at 3)."""
+    """The "Supporters switched on" slider follows the checkboxes (it stayed at 3)."""
     _, app = client_app
     on = list(app.session.state.comm)
     assert app.panels.talk.num_comm.value == len(on) >= 2

@@ -316,7 +316,7 @@ def test_nan_and_far_poses_from_a_client_are_refused_and_undo_still_works(client
 WRONG_VALUES = [
     ("Fusion mode", "evil"), ("Fusion mode", 5), ("Fusion mode", None),
     ("Time t (frames)", "abc"), ("Time t (frames)", None), ("Time t (frames)", 1e308),
-    ("Time t (frames)", float("nan")), ("Number of communicators", "x"),
+    ("Time t (frames)", float("nan")), ("Supporters switched on", "x"),
     ("Seed", None), ("Seed", float("nan")), ("Playback speed", "evil"),
     ("Selection rule", 7), ("Play (P)", "yes"),
 ]

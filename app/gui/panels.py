@@ -52,7 +52,8 @@ class Panels:
             cmd.on_trigger(safe(lambda _e, s=step: app.on_step_time(s)))
         play = gui.add_command("Play / pause", hotkey="P")
         play.on_trigger(safe(lambda _e: self.scenarios.set_play(not app.playing)))
-        guard_gui_updates(app.client, gui, loose=(*self.scenarios.loose, self.edit.placed))
+        guard_gui_updates(app.client, gui, loose=(*self.scenarios.loose, self.edit.placed,
+                                                  self.talk.candidate))
 
     def _follow_table1(self) -> None:
         """Show the background Table 1 as it grows (``PaperTab.follow_table1``); a failure is
@@ -161,7 +162,7 @@ class Panels:
             self.talk.refresh_boxes()
         if what in ("edit", "all"):
             self.edit.refresh_placed()
-        if what in ("edit", "pose", "all"):
+        if what in ("edit", "pose", "all", "result"):  # "result": after a drag, too
             self.edit.refresh_pose()
         if what in ("select", "all", "result"):
             self.edit.refresh_selected()
@@ -173,5 +174,6 @@ class Panels:
             set_markdown(self.results, results_markdown(s))
             self.talk.refresh_mode()
             self.talk.refresh_compare()
+            self.talk.refresh_result()
             self.scenarios.refresh_timeline()
             self.story.refresh()

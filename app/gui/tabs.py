@@ -20,7 +20,16 @@ from viser._messages import GuiSliderMark
 
 from cobev.pipeline import MODE_LABELS, MODES
 from cobev.planning import EXTRACTION_STRATEGIES, SELECTION_RULES
+from cobev_app.gui.plots import Plots
 from cobev_app.gui.widgets import safe, user
+from cobev_app.model.candidate_info import (
+    EXTRACTION_WORDS,
+    SELECTION_WORDS,
+    candidate_info,
+    candidate_markdown,
+    candidate_options,
+    talk_markdown,
+)
 from cobev_app.model.export import commonroad_status
 from cobev_app.model.link import MAX_YAW_DEG
 from cobev_app.model.playlist import (
@@ -334,32 +343,61 @@ def _options(handle, options: list[tuple[str, bool]]) -> None:
         handle.value = value
 
 
+#: The candidate picker's first option: no candidate picked.
+NO_CANDIDATE = "(none)"
+
+
 class TalkTab:
-    """The communicators that may be switched on (a checkbox each, and how many), the fusion
-    mode, the selection rule and the extraction strategy, and the compare view (a second
-    mode's chosen plan beside the selected one's).
+    """The supporters that may be switched on (a checkbox each, and how many), the fusion
+    mode, the selection rule and the extraction strategy (each explained), a candidate's
+    rank, scores and collisions (picked here or by a click on its line), the compare view (a
+    second mode's chosen plan beside the selected one's) and the plots
+    (:class:`cobev_app.gui.plots.Plots`).
+
+    Words: a *supporter* is an agent that could talk; a *link* is a supporter the ego selects
+    and whose scores it receives.
 
     Attributes:
         comm_boxes: agent index -> its checkbox (rebuilt for each scenario).
+        candidate_of: the picker's option labels -> candidate index.
     """
 
     def __init__(self, tab, gui, app) -> None:
         self.app = app
         self.gui = gui
         with tab:
-            self.comm_folder = gui.add_folder("Communicators", expand_by_default=True)
-            self.num_comm = gui.add_slider("Number of communicators", 0, 8, 1, 0)
+            self.comm_folder = gui.add_folder("Supporters (agents that could talk)",
+                                              expand_by_default=True)
+            self.num_comm = gui.add_slider(
+                "Supporters switched on", 0, 8, 1, 0,
+                hint="the first n supporters on, the rest off; the ego links those the "
+                     "selection rule picks",
+            )
             self.mode = gui.add_dropdown(
                 "Fusion mode",
                 [MODE_LABELS[m] for m in MODES],
                 initial_value=MODE_LABELS["uncertainty"],
             )
             self.rule = gui.add_dropdown(
-                "Selection rule", list(SELECTION_RULES), initial_value="more_concerned"
+                "Selection rule", list(SELECTION_RULES), initial_value="more_concerned",
+                hint="; ".join(f"{k}: {SELECTION_WORDS.get(k, 'an outside rule')}"
+                               for k in SELECTION_RULES),
             )
             self.extraction = gui.add_dropdown(
-                "Extraction", list(EXTRACTION_STRATEGIES), initial_value="min"
+                "Extraction", list(EXTRACTION_STRATEGIES), initial_value="min",
+                hint="how an agent reads its costmap under the ego's box (Eq. 6): "
+                     + "; ".join(f"{k}: {EXTRACTION_WORDS.get(k, 'an outside strategy')}"
+                                 for k in EXTRACTION_STRATEGIES),
             )
+            self.words = add_markdown(gui, "")
+            with gui.add_folder("Candidate", expand_by_default=True):
+                self.candidate = gui.add_dropdown(
+                    "Candidate", [NO_CANDIDATE],
+                    hint="rank in the selected mode; a click on a candidate's line on the "
+                         "canvas picks it too (drawn cyan)",
+                )
+                self.candidate_text = add_markdown(
+                    gui, "*Pick a candidate here or click its line on the canvas.*")
             with gui.add_folder("Compare two plans", expand_by_default=True):
                 self.compare = gui.add_checkbox(
                     "Compare with a second mode", False,
@@ -373,7 +411,11 @@ class TalkTab:
                          "on screen)",
                 )
                 self.compare_text = add_markdown(gui, "")
+            with gui.add_folder("Plots", expand_by_default=False):
+                self.plots = Plots(gui)
         self.comm_boxes: dict[int, object] = {}
+        self.candidate_of: dict[str, int] = {}
+        self.candidate.on_update(user(lambda e: self._pick_candidate(e.target.value)))
         self.compare.on_update(user(lambda e: app.on_compare(bool(e.target.value))))
         self.compare_mode.on_update(user(lambda e: app.on_compare(
             bool(self.compare.value), _MODE_BY_LABEL.get(e.target.value, e.target.value))))
@@ -401,7 +443,7 @@ class TalkTab:
         self.sync_num_comm()
 
     def sync_num_comm(self) -> None:
-        """The "Number of communicators" slider shows how many are switched on (a checkbox
+        """The "Supporters switched on" slider shows how many are switched on (a checkbox
         switched one off and the slider stayed where it was)."""
         n = len(self.app.session.state.comm)
         if self.num_comm.value != n:
@@ -416,6 +458,36 @@ class TalkTab:
 
     def refresh_mode(self) -> None:
         self.mode.value = MODE_LABELS[self.app.session.state.mode]
+
+    def _pick_candidate(self, label: str) -> None:
+        if label == NO_CANDIDATE:
+            self.app.on_pick_candidate(None)
+        elif label in self.candidate_of:
+            self.app.on_pick_candidate(self.candidate_of[label])
+
+    def refresh_result(self) -> None:
+        """What follows the pipeline's result: the words under the rule and strategy, the
+        candidate picker (ranked by the selected mode) and its box, and the plots."""
+        s = self.app.session
+        set_markdown(self.words, talk_markdown(s))
+        self.refresh_candidate()
+        self.plots.refresh(s, self.app.outcomes.snapshot(), self.app.candidate)
+
+    def refresh_candidate(self) -> None:
+        """The picker lists the candidates by rank in the selected mode, the picked one its
+        value; the box below gives its rank, scores and collisions."""
+        s, picked = self.app.session, self.app.candidate
+        opts = candidate_options(s.result(all_modes=False))
+        self.candidate_of = {label: i for label, i in opts}
+        labels = [NO_CANDIDATE] + [label for label, _ in opts]
+        value = next((label for label, i in opts if i == picked), NO_CANDIDATE)
+        if list(self.candidate.options) != labels:
+            self.candidate.options = labels
+        if self.candidate.value != value:
+            self.candidate.value = value
+        set_markdown(self.candidate_text, candidate_markdown(candidate_info(s, picked))
+                     if picked is not None else
+                     "*Pick a candidate here or click its line on the canvas.*")
 
     def refresh_compare(self) -> None:
         """The compare view's checkbox and second mode as the client has them."""
@@ -521,14 +593,17 @@ class EditTab:
             self.placed.value = opts[-1]
 
     def refresh_pose(self) -> None:
-        """The pose fields show the named agent's frame0 pose."""
+        """The pose fields show the named agent's frame0 pose (after an Add, a typed pose, an
+        undo and, once the pipeline has caught up, a drag: they kept the old values)."""
         s = self.app.session
         i = self.placed_index()
         if i is not None:
             pose = s.state.placed[i].pose_at(s.scenario0.frame0)
-            self.pose_x.value = round(float(pose[0]), 2)
-            self.pose_y.value = round(float(pose[1]), 2)
-            self.pose_yaw.value = round(float(np.rad2deg(pose[2])), 1)
+            for box, v in ((self.pose_x, round(float(pose[0]), 2)),
+                           (self.pose_y, round(float(pose[1]), 2)),
+                           (self.pose_yaw, round(float(np.rad2deg(pose[2])), 1))):
+                if box.value != v:  # only what changed (a drag's refresh sends the new pose)
+                    box.value = v
 
     def refresh_selected(self) -> None:
         set_markdown(self.selected, selection_markdown(self.app.session, self.app.selected))
@@ -550,9 +625,9 @@ class LayersTab:
                 box.on_update(user(lambda e, n=name: app.on_layer(n, bool(e.target.value))))
                 self.boxes[name] = box
             self.rays_all = gui.add_checkbox(
-                "rays of every communicator",
+                "rays of every supporter",
                 False,
-                hint="default: the ego and the communicators it links to",
+                hint="default: the ego and its links (the supporters whose scores it receives)",
             )
             add_markdown(gui, "The legend is on the canvas (Legend tab of the story panel).")
         self.rays_all.on_update(user(lambda e: app.on_rays_all(bool(e.target.value))))

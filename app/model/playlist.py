@@ -55,10 +55,12 @@ class Outcome:
     Attributes:
         comm: it has supporters (the seeded communicators of its window).
         collides: (mode, its top-ranked plan collides) for every mode of ``MODES``.
+        bytes: (mode, bytes it put on the channel) for every mode (the Talk tab's plot).
     """
 
     comm: bool
     collides: tuple[tuple[str, bool], ...]
+    bytes: tuple[tuple[str, int], ...] = ()
 
     def hits(self, mode: str) -> bool:
         return dict(self.collides)[mode]
@@ -278,8 +280,9 @@ def classify(session: Session, e: ScenarioEntry) -> Outcome | None:
         session.load(e)
     except ValueError:  # a row naming what is not in the data: dropped and notified
         return None
-    return Outcome(bool(session.state.comm),
-                   tuple((m, not decision(session, m).safe) for m in MODES))
+    ds = {m: decision(session, m) for m in MODES}
+    return Outcome(bool(session.state.comm), tuple((m, not d.safe) for m, d in ds.items()),
+                   tuple((m, d.bytes) for m, d in ds.items()))
 
 
 def _num(x: float, unit: str) -> str:

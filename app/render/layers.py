@@ -55,6 +55,11 @@ MAP_SIMPLIFY_M = 0.02
 CELL_LAYERS = ("shadow", "forecast")
 
 
+#: The picked candidate's line (:meth:`Layers.draw_picked`): cyan, apart from the blue chosen
+#: plan, the score ramp, the compare view's orange and the never-seen magenta.
+PICKED_COLOR = (0, 210, 255)
+
+
 def _tile(color, n: int) -> np.ndarray:
     return np.tile(np.array(color, np.uint8), (n, 1))
 
@@ -462,6 +467,17 @@ class Layers:
         ]
         self.candidates = parts
         self._draw_candidates()
+
+    def draw_picked(self, poses_world: np.ndarray | None, start_xy: np.ndarray) -> None:
+        """The candidate picked in the Talk tab (or clicked on the canvas): its (T, 3) world
+        poses as a cyan line over every candidate ribbon, from ``start_xy`` (the ego at
+        t = 0); None clears it. Shown and hidden with the candidates layer."""
+        segs = np.zeros((0, 2, 2))
+        if poses_world is not None:
+            pts = np.concatenate([np.asarray(start_xy, float)[None],
+                                  np.asarray(poses_world)[:, :2]])
+            segs = np.stack([pts[:-1], pts[1:]], axis=1)  # Shape: (T, 2, 2)
+        self._segments("/candidates/picked", segs, _tile(PICKED_COLOR, len(segs)), 0.3, 0.2)
 
     def _draw_candidates(self) -> None:
         self._draw_ribbons("/candidates/all", self.candidates, "candidates")
