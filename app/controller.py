@@ -183,6 +183,8 @@ class ClientApp:
         t0 = time.perf_counter()
         s, canvas, camera = self.session, self.canvas, self.camera
         with s.lock:
+            if self.selected is not None and self.selected >= s.recording.num_agents:
+                self.selected = None  # a removed (or undone) added agent is not selected
             view = s.frame_view()
             if what == "result" and moved and canvas.layers is not None:
                 canvas.draw_scene_first(view, self.rays_all)

@@ -470,8 +470,9 @@ def test_numeric_edits_select_undo_and_redo(demo):
         assert not obb_overlap(pose[:2], pose[2], p.size[0] + 2, p.size[1] + 2,
                                boxes.xy[others], boxes.yaw[others], boxes.length[others],
                                boxes.width[others]).any()
-    wait_until(lambda: "A2 (added occluder)" in [h.text for n, h in app.layers.handles.items()
-                                                  if n.startswith("/labels/")], what="label")
+    # The agent just added is the one selected (it named the agent selected before).
+    wait_until(lambda: "selected: A2" in [h.text for n, h in app.layers.handles.items()
+                                           if n.startswith("/labels/")], what="label")
     x0 = float(s.state.placed[1].pose_at(s.scenario0.frame0)[0])
     field = page.get_by_label("x (m)")
     field.fill(f"{x0 + 3.5:.2f}")

@@ -180,3 +180,166 @@ def test_the_playlist_filters_by_outcome_with_counts(demo):
     page.get_by_role("option", name="all outcomes").click()
     wait_until(lambda: tab.filter.outcome == "all", what="the playlist off")
     assert app.errors == []
+
+
+def test_a_click_on_a_candidate_s_line_tells_its_rank_scores_and_collisions(demo):
+    """Viser 1.1.1 has no hover on scene nodes: a click on a candidate's line (no agent
+    there) picks it, draws it cyan and gives its rank in the selected mode, each agent's
+    score and u, the fused score and whom it hits when; a mode switch re-ranks it."""
+    from cobev_app.model.candidate_info import candidate_info, hit_phrase, pick_candidate
+    from cobev_app.render.style import BOX_HEIGHT_M
+
+    dash, page, app = demo
+    app.on_load(story(dash))
+    app.on_mode("uncertainty")
+    page.get_by_role("tab", name="Talk").click()
+    s = app.session
+    res, view = s.result(all_modes=False), s.frame_view()
+    ends, heading = res.candidates_world[:, -1, :2], res.candidates_world[:, -1, 2]
+    clear = np.linalg.norm(ends[:, None] - view.xy[None], axis=-1).min(axis=1) > 3.0
+    jitter = [np.array([dx, dy]) for dx in (-0.3, 0, 0.3) for dy in (-0.3, 0, 0.3)]
+
+    def beyond(i):  # 0.4 m past its end, along its last heading
+        return ends[i] + 0.4 * np.array([np.cos(heading[i]), np.sin(heading[i])])
+
+    # The lines run 0.3 m apart near their ends: aim past the end of the colliding candidate,
+    # away from every agent, whose line stays the nearest over most of 0.3 m around the aim;
+    # the line picked is the one nearest where the click's ray met the ground (a few pixels).
+    def near(i):
+        return [pick_candidate(res, beyond(i) + d) for d in jitter]
+
+    aim = max(np.flatnonzero(res.colliding & clear), key=lambda i: near(i).count(i))
+    settle(page, app)
+    page.mouse.click(*project(page, (*app.layers.local(beyond(aim)), BOX_HEIGHT_M)))
+    wait_until(lambda: app.candidate is not None, what="the clicked candidate")
+    cand = app.candidate
+    assert cand in near(aim) and res.colliding[cand]
+    page.wait_for_function(node_js("/candidates/picked"), timeout=20_000)
+    info = candidate_info(s, cand)
+    assert info.rank > 1 and info.hits and info.uses_u
+    page.get_by_text(f"Candidate {cand}: rank {info.rank} of 64 in uncertainty-aware").wait_for(
+        timeout=20_000)
+    text = page.inner_text("body")
+    for a in info.agents:
+        assert f"{a.track_id}\t{a.role}\t{a.score:.2f}\t{a.u:.2f}" in text, a
+    assert f"fused score {info.fused:.2f}" in text
+    assert "Collides with " + "; ".join(hit_phrase(h, str) for h in info.hits) in text
+    handle = app.layers.handles["/candidates/picked"]
+    start = res.forecasts[s.scenario0.ego].pose[:2]
+    np.testing.assert_allclose(handle.points[0, 0, :2], app.layers.local(start), atol=1e-3)
+    np.testing.assert_allclose(handle.points[-1, 1, :2], app.layers.local(ends[cand]), atol=1e-3)
+    app.on_mode("naive")
+    app.flush_panels()
+    naive = candidate_info(s, cand)
+    page.get_by_text(f"Candidate {cand}: rank {naive.rank} of 64 in naive (ego + all)").wait_for(
+        timeout=20_000)
+    picker = page.get_by_label("Candidate", exact=True)
+    wait_until(lambda: picker.input_value().startswith(f"#{naive.rank} · candidate {cand} "),
+               what="the picker on the candidate")
+    app.on_pick_candidate(None)
+    assert app.errors == []
+    page.get_by_role("tab", name="Scenario").click()
+
+
+UPLOTS_JS = """() => Object.values(window.__viserTestpoints?.uplots ?? {}).map(t => ({
+    title: t.chart.root.querySelector('.u-title')?.textContent ?? '',
+    data: t.chart.data.map(a => Array.from(a, v => Number.isNaN(v) ? null : v))}))"""
+
+
+#: The value a slider of the side panel shows (its thumb's aria-valuenow), by its label.
+SLIDER_JS = """(label) => {
+    let n = [...document.querySelectorAll('*')].find(
+        e => e.childElementCount === 0 && e.textContent.trim() === label);
+    while (n && !n.querySelector('[role=slider]')) n = n.parentElement;
+    return n?.querySelector('[role=slider]')?.getAttribute('aria-valuenow') ?? null; }"""
+
+
+def plot(page, title: str) -> list:
+    """The data a uPlot chart of the page holds (NaN as None), by its title's start."""
+    charts = [c for c in page.evaluate(UPLOTS_JS) if c["title"].startswith(title)]
+    return charts[0]["data"] if charts else []
+
+
+def test_the_talk_plots_follow_supporters_and_mode_and_the_slider_follows_the_boxes(demo):
+    """Talk -> Plots: the concern of the ego and each supporter against the threshold (the
+    ego's w), the fused scores best first; switching supporter 2 off drops it from the plot,
+    moves the "Supporters switched on" slider to 1 and leaves supporter 3's colour alone; a
+    mode switch re-sorts the scores."""
+    from cobev_app.render import draw
+
+    dash, page, app = demo
+    app.on_load(story(dash))
+    app.on_mode("uncertainty")
+    s = app.session
+    page.get_by_role("tab", name="Talk").click()
+    page.get_by_text("Plots", exact=True).click()
+    ego, (two, three) = s.scenario0.ego, s.state.comm
+    res = s.result(all_modes=False)
+    want = [res.concern[a] for a in (ego, two, three)]
+
+    def concern_is(values) -> bool:
+        d = plot(page, "Concern w per agent")
+        return bool(d) and np.allclose(d[1], values) and np.allclose(d[3], values[0])
+
+    wait_until(lambda: concern_is(want), what="the concern plot")
+    fused = plot(page, "Fused scores")
+    np.testing.assert_allclose(fused[1], res.scores[res.ranking], rtol=1e-6)
+    assert fused[3][0] == pytest.approx(res.scores[res.ranking[0]]) and fused[3][1] is None
+    slot3 = draw.sensor_color(s.color_slot(three))
+
+    def colour_of_three():  # what the boxes node was drawn with (the browser's colours)
+        k = [int(a) for a in s.frame_view().agent_index].index(three)
+        return np.asarray(app.layers.boxes[4][k], int)
+
+    assert colour_of_three().tolist() == list(slot3)
+    page.get_by_label(f"vehicle {s.base.track_ids[two]}").uncheck()
+    wait_until(lambda: s.state.comm == (three,), what="supporter 2 off")
+    wait_until(lambda: page.evaluate(SLIDER_JS, "Supporters switched on") == "1",
+               what="the slider at 1")
+    wait_until(lambda: concern_is([res.concern[ego], res.concern[three]]),
+               what="the plot without supporter 2")
+    assert colour_of_three().tolist() == list(slot3)  # its colour kept
+    app.on_mode("ego")
+    app.flush_panels()
+    alone = s.result(all_modes=False)
+    wait_until(lambda: np.allclose(plot(page, "Fused scores")[1], alone.scores[alone.ranking]),
+               what="the ego's scores")
+    page.get_by_label(f"vehicle {s.base.track_ids[two]}").check()
+    wait_until(lambda: s.state.comm == (two, three), what="supporter 2 back")
+    page.get_by_text("Plots", exact=True).click()
+    assert app.errors == []
+    page.get_by_role("tab", name="Scenario").click()
+
+
+def test_edit_fields_and_selection_follow_add_click_and_drag(demo):
+    """After Add, "selected" names the added pedestrian (it named the agent clicked before);
+    the 1 m pedestrian is selected by a click on it; after a drag the x / y fields show the
+    dragged pose (they kept the old one)."""
+    from cobev_app.render.style import BOX_HEIGHT_M
+
+    dash, page, app = demo
+    app.on_load(story(dash))
+    s = app.session
+    page.get_by_role("tab", name="Edit").click()
+    car = s.recording.index_of("3")
+    app.on_select_at(*s.recording.state_at(car, s.scenario0.frame0)[:2])
+    page.get_by_text("selected 3").wait_for(timeout=10_000)
+    page.get_by_role("button", name="Add pedestrian").click()
+    wait_until(lambda: len(s.state.placed) == 1, what="the added pedestrian")
+    ped = s.state.placed[0]
+    page.get_by_text(f"selected {ped.track_id}").wait_for(timeout=10_000)
+    app.on_select_at(*s.recording.state_at(car, s.scenario0.frame0)[:2])
+    page.get_by_text("selected 3").wait_for(timeout=10_000)
+    settle(page, app)
+    pose = ped.pose_at(s.scenario0.frame0)
+    page.mouse.click(*project(page, (*app.layers.local(pose[:2]), BOX_HEIGHT_M)))
+    page.get_by_text(f"selected {ped.track_id}").wait_for(timeout=10_000)
+    app.on_drag_placed(0, float(pose[0]) + 2.0, float(pose[1]) - 1.0, float(pose[2]))
+    app.flush_panels()
+    x, y = page.get_by_label("x (m)"), page.get_by_label("y (m)")
+    wait_until(lambda: x.input_value() == f"{pose[0] + 2.0:.2f}".rstrip("0").rstrip("."),
+               what="x after the drag")
+    assert float(y.input_value()) == pytest.approx(pose[1] - 1.0, abs=0.01)
+    app.on_remove_placed(0)
+    assert app.errors == []
+    page.get_by_role("tab", name="Scenario").click()
