@@ -148,3 +148,20 @@ def test_plot_data_are_the_result_s_numbers(story):
     assert b["x"].tolist() == [0, 280, 536] and b["n"].tolist() == [0, 1, 2]
     assert np.isnan(b["share"][0]) and b["share"][1:].tolist() == [100.0, 50.0]
     assert b["here"][0] == 100.0 and np.isnan(b["here"][1:]).all() and b["scenarios"] == 3
+
+
+def test_the_panels_say_supporter_and_link_as_defined(story):
+    """One pair of words (issue 23: "communicator / supporter / linked" were used
+    interchangeably): a supporter could talk, a link is a supporter whose scores the ego
+    receives. On the story car 3 is a link, truck 2 a supporter the rule leaves out."""
+    from cobev_app.model.results import results_markdown, selection_markdown, title_markdown
+
+    s = story
+    s.set_mode("uncertainty")
+    two, three = s.state.comm
+    assert selection_markdown(s, three).startswith("**selected 3**: supporter \\(on\\) and link")
+    assert selection_markdown(s, two).startswith("**selected 2**: supporter \\(on\\)\\, not linked")
+    table = results_markdown(s)
+    assert "| 3 | link |" in table and "| 2 | supporter, not linked |" in table
+    assert title_markdown(s).endswith("2 supporter(s) on")
+    assert "communicat" not in " ".join((table, title_markdown(s), talk_markdown(s)))

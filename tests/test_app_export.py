@@ -139,7 +139,7 @@ def test_tour_words_keep_id_case_and_say_why_nobody_talks():
     for a in list(s.state.comm):
         s.set_comm(a, False)
     fused = step_markdown(s, 3)
-    assert "no communicator is switched on" in fused and "is collides" not in fused
+    assert "no supporter is switched on" in fused and "is collides" not in fused
     assert "weighted by its own uncertainty (Eq. 15)" in fused
 
 

@@ -81,7 +81,7 @@ CRAFTED = {
     "time 10**20": (_doc(t=10**20), "time"),
     "unknown mode": (_doc(m=["evil", "more_concerned", "min"]), "unknown mode"),
     "unknown rule": (_doc(m=["naive", "evil", "min"]), "unknown selection"),
-    "ego its own communicator": (_doc(c=["1"]), "own communicator"),
+    "ego its own communicator": (_doc(c=["1"]), "own supporter"),
     "communicator twice": (_doc(c=["3", "3"]), "twice"),
     "duplicate placed id": (_doc(p=[_occluder("A1"), _occluder("A1")]), "A1 named twice"),
     "placed with the ego's id": (_doc(p=[_occluder("1")]), "ego's id"),
@@ -206,7 +206,7 @@ def test_a_valid_link_restores_its_view(dash):
     (_doc(sc=[SCENE, "000", [1022], "1"]), "Link not restored", "frame0"),  # thread died
     (_doc(sc=[SCENE, "000", 1e20, "1"]), "Link not restored", "frame0"),
     (_doc(c=["99"]), "Link not restored", "99 not in the scenario"),  # dropped silently
-    (_doc(c=["1"]), "Link not restored", "own communicator"),
+    (_doc(c=["1"]), "Link not restored", "own supporter"),
     (_doc(m=["evil", "more_concerned", "min"]), "Link not restored", "unknown mode"),
     (_doc(p=[_occluder("3")]), "Link not restored", "3 is already a track"),
     (_doc(p=[_occluder(flat=[int(OX * 100) + 10**8, 0, 0] * 40)]), "Link not restored",

@@ -129,15 +129,15 @@ def check_link(session, link: LinkState) -> EditState:
     ids = [str(v) for v in session.base.track_ids]
     ego_id = str(session.scenario0.ego_id)
     if ego_id in link.comm_ids:
-        raise ValueError(f"link: the ego {ego_id} cannot be its own communicator")
+        raise ValueError(f"link: the ego {ego_id} cannot be its own supporter")
     missing = [c for c in link.comm_ids if c not in ids]
     if missing:
-        raise ValueError(f"link: communicator(s) {', '.join(missing)} not in the scenario")
+        raise ValueError(f"link: supporter(s) {', '.join(missing)} not in the scenario")
     comm = tuple(sorted(ids.index(c) for c in link.comm_ids))
     bad = [a for a in comm if a not in session.comm_choices]
     if bad:
         raise ValueError(f"link: vehicle(s) {', '.join(ids[a] for a in bad)} cannot "
-                         "communicate in this scenario")
+                         "be a supporter in this scenario")
     check_names(link)
     check_placed(session, link.placed)
     return EditState(comm, link.mode, link.selection, link.extraction, link.placed)
@@ -231,9 +231,9 @@ def _link_from_doc(doc: dict) -> LinkState:
               and all(isinstance(x, str) and 0 < len(x) <= MAX_NAME_CHARS for x in v),
               f"at most {MAX_COMM_CHOICES} track ids")
     if len(set(c)) != len(c):
-        raise ValueError("link: a communicator is named twice")
+        raise ValueError("link: a supporter is named twice")
     if ego_id in c:
-        raise ValueError(f"link: the ego {ego_id} cannot be its own communicator")
+        raise ValueError(f"link: the ego {ego_id} cannot be its own supporter")
     rows = field("p", lambda v: isinstance(v, list) and len(v) <= MAX_PLACED,
                  f"at most {MAX_PLACED} placed agents")
     placed = tuple(_placed_from_row(i, row) for i, row in enumerate(rows))

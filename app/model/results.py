@@ -172,7 +172,7 @@ def title_markdown(session) -> str:
     kind = " · augmented twin (an inserted occluder hides a pedestrian)" if e.augmented else ""
     return (
         f"**{md(sc.scene)}/{md(sc.recording)} · frame {sc.frame0} · ego {md(sc.ego_id)}**"
-        f"{kind} · {len(session.state.comm)} communicator(s) on"
+        f"{kind} · {len(session.state.comm)} supporter(s) on"
     )
 
 
@@ -253,7 +253,7 @@ def results_markdown(session) -> str:
         "| --- | --- | --- |",
     ]
     for a, w in res.concern.items():
-        role = "ego" if a == sc.ego else ("linked" if a in res.links else "supporter")
+        role = "ego" if a == sc.ego else ("link" if a in res.links else "supporter, not linked")
         lines.append(f"| {md(ids[a])} | {role} | {w:.1f} |")
     src = {af.source for af in res.forecasts.values()}
     best = int(res.ranking[0])
@@ -272,14 +272,17 @@ def selection_markdown(session, selected: int | None) -> str:
     """Id, role, speed and whether the ego saw the ``selected`` agent (None: nothing)."""
     a = selected
     if a is None:
-        return "*nothing selected (click an agent)*"
+        return ("*nothing selected (click an agent; a click on a candidate's line picks it in "
+                "Talk -> Candidate)*")
     view = session.frame_view()
     where = {int(k): i for i, k in enumerate(view.agent_index)}
     rec = session.recording
     st = rec.state_at(a, view.frame)
     speed = "absent at this frame" if st is None else f"{float(np.hypot(st[3], st[4])):.1f} m/s"
     role = view.roles[where[a]] if a in where else "absent"
-    role = {"comm": "communicator (on)", "idle": "could communicate (off)"}.get(role, role)
+    role = {"comm": "supporter (on)" + (" and link" if a in session.result(all_modes=False).links
+                                        else ", not linked"),
+            "idle": "supporter (could talk), switched off"}.get(role, role)
     unseen = session.result(all_modes=False).unseen
     seen = "no, never seen in the 3 s observed" if unseen[a] else "yes"
     if a == session.scenario0.ego:

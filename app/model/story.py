@@ -77,7 +77,7 @@ def step_markdown(session, index: int) -> str:
         )
         linked = ", ".join(md(ids[a]) for a in res.links) or "nobody"
         return (
-            f"**{step.label}.** Every communicator forecasts its own view, scores the ego's 64 "
+            f"**{step.label}.** Every supporter forecasts its own view, scores the ego's 64 "
             f"plans in it and broadcasts one number, its concern w (Eq. 11): {ws}. "
             f"Rule *{md(session.state.selection)}*: the ego talks to **{linked}**."
         )
@@ -96,7 +96,7 @@ def step_markdown(session, index: int) -> str:
     d, alone = decision(session, PAPER_MODE), decision(session, "ego")
     same = " (the same plan)" if d.candidate == alone.candidate else ""
     if not res.links:
-        why = ("no communicator is switched on" if not res.scenario.comm else
+        why = ("no supporter is switched on" if not res.scenario.comm else
                "no supporter is more concerned than the ego, so it talks to nobody")
         return (
             f"**{step.label}.** Here {why}: {md(MODE_LABELS[PAPER_MODE])} ranks the ego's own "

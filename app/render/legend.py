@@ -26,7 +26,7 @@ from cobev_app.render.style import (
 
 _ROLE_TEXT = (
     ("ego", "ego (the car that plans)"),
-    ("idle", "could communicate, switched off"),
+    ("idle", "supporter (could talk), switched off"),
     ("other", "other vehicle"),
     ("pedestrian", "pedestrian"),
     ("added", "added occluder / pedestrian"),
@@ -85,14 +85,14 @@ def legend_html(
     h.append(swatch(ROLE_COLORS["ego"], _ROLE_TEXT[0][1] + "; after t = 0 it drives the chosen plan"))
     h.append(swatch(RECORDED_EGO_COLOR, "after t = 0: the ego's recorded box (what the driver did)"))
     for i, (tid, linked, *slot) in enumerate(supporters):
-        state = "linked (talks to the ego)" if linked else "communicator, not linked"
+        state = "link (the ego receives its scores)" if linked else "supporter, not linked"
         k = (slot[0] - 1) if slot else i
         h.append(swatch(COMM_PALETTE[k % len(COMM_PALETTE)], f"{tid}: {state}"))
     for role, text in _ROLE_TEXT[1:]:
         h.append(swatch(ROLE_COLORS[role], text))
     h.append(swatch(UNSEEN_COLOR, "ring: never seen by the ego (3 s observed)", "ring"))
     if visible.get("links", True) and any(sup[1] for sup in supporters):
-        h.append(swatch(COMM_PALETTE[0], "line ego - supporter: a communication link", "line"))
+        h.append(swatch(COMM_PALETTE[0], "line ego - supporter: a link", "line"))
     if visible.get("shadow", True) or visible.get("rays", True):
         h.append("<b>Sensing</b>")
         h.append(swatch(SHADOW_EGO_RGBA, "ego's shadow: occluded, in lidar range"))
