@@ -11,7 +11,8 @@ changed. Track ids never go into a plot (uPlot's title and legend are text, but 
 each plot carry the ids, through :func:`cobev_app.model.textsafe.md`).
 
 Where a series has no value at some x it holds NaN; every plot's scales have explicit ranges,
-so a NaN never reaches uPlot's auto-ranging (it draws no point there).
+so a NaN never reaches uPlot's auto-ranging (it draws no point there). uPlot reads x as time
+unless the x scale says ``time: False``.
 """
 
 from __future__ import annotations
@@ -100,7 +101,8 @@ class Plots:
         self.concern = gui.add_uplot(
             empty + (np.zeros(1), np.zeros(1)),
             ({"label": "agent"}, _points("concern w", BLUE, 9), _points("link", GREEN, 12),
-             {"label": "threshold (ego's w)", "stroke": RED, "width": 2, "dash": (6, 4)}),
+             {"label": "threshold (ego's w)", "stroke": RED, "width": 2, "dash": (6, 4),
+              "points": {"show": False}}),
             title="Concern w per agent vs the selection threshold", height=PLOT_HEIGHT_PX,
             axes=({"label": "agent (0 = ego)"}, {"label": "concern w"}))
         self.concern_text = add_markdown(gui, "")
@@ -141,7 +143,7 @@ class Plots:
         c = concern_data(res)
         top = float(np.nanmax(c["w"])) if len(c["w"]) else 1.0
         self._send(self.concern, (c["x"], c["w"], c["linked"], c["threshold"]),
-                   {"x": {"range": (-0.5, len(c["x"]) - 0.5)}, "y": {"range": _range(0.0, top)}})
+                   {"x": {"time": False, "range": (-0.5, len(c["x"]) - 0.5)}, "y": {"range": _range(0.0, top)}})
         names = [f"{k} = {'ego ' if k == 0 else 'supporter '}{md(ids[a])}"
                  + (" (link)" if a in res.links else "") for k, a in enumerate(c["agents"])]
         set_markdown(self.concern_text,
@@ -150,7 +152,7 @@ class Plots:
                      "*more_concerned*; *argmax* links only the highest.")
         f = fused_data(res, picked)
         self._send(self.fused, (f["x"], f["fused"], f["colliding"], f["chosen"], f["picked"]),
-                   {"x": {"range": (0.0, len(f["x"]) + 1.0)},
+                   {"x": {"time": False, "range": (0.0, len(f["x"]) + 1.0)},
                     "y": {"range": _range(float(f["fused"].min()), float(f["fused"].max()))}})
         mode = session.state.mode
         best = int(res.ranking[0])
@@ -162,7 +164,7 @@ class Plots:
         b = bytes_data(outcomes, mode, here)
         hi = float(b["x"].max()) if len(b["x"]) else 1.0
         self._send(self.bytes, (b["x"], b["share"], b["n"], b["here"]),
-                   {"x": {"range": (-0.05 * hi - 1.0, 1.05 * hi + 1.0)},
+                   {"x": {"time": False, "range": (-0.05 * hi - 1.0, 1.05 * hi + 1.0)},
                     "y": {"range": (-5.0, 105.0)},
                     "n": {"range": (0.0, float(max(b["n"].max(initial=0.0), 1.0)) * 1.1)}})
         if b["scenarios"]:
