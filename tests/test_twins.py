@@ -180,3 +180,60 @@ def test_mining_evaluate_and_the_dashboard_build_the_same_twin(make_recording, m
     named = other.twin(ScenarioEntry(0, "ROAD", "000", 40, "7", ("20", "21"), 1, 1, twin=True,
                                      family="crossing"))
     assert named is not None and named.parameters == mined.parameters
+
+
+def test_the_gap_timed_occluder_waits_for_the_lead_to_pass(make_recording):
+    """The ego (x = 8 t, y = 0) follows a lead 16 m ahead (x = 16 + 8 t); a car occluder
+    (4.6 x 1.9) heading south stands at (6, -3.7) at t = 0 (off the path: its north edge at
+    -1.4 < -0.95 - 0.3). Grown by the 0.2 m margin it overlaps the lead whenever its centre is
+    north of -3.45 while |x_lead - 6| <= 2.25 + 0.95 + 0.2, i.e. for t in [-1.675, -0.825]
+    (frames -1.6 .. -0.9 s). Every fixed profile is still crossing then and hits the lead. An
+    arrival at 6 m/s braking at 3 m/s^2 to stop at t_stop is sqrt(1.4 / 1.5) = 0.966 s from
+    its stop when its north edge leaves the sight line (y = 0): it meets the sight line at the
+    first frame (-2.9 s) only if t_stop >= -1.934 and is stopped south of -3.45 through the
+    lead's passage if t_stop < -1.284 (0.316 s from its stop it is 0.15 m short of it). So
+    the first arrival on the 0.1 s grid is t_stop = -1.9 s: it crossed ahead of the lead and
+    waits for it to pass; no stand-and-go profile (accelerating from rest, it is fastest last)
+    fits."""
+    import dataclasses
+
+    import cobev.scenarios.twins as tw
+    from cobev.scenarios.constructive import window_recording
+
+    f = np.arange(1, 81)
+    t = (f - 40) * 0.1
+    ego = np.stack([8 * t, 0 * t, 0 * t, 8 + 0 * t, 0 * t], axis=1)
+    lead = ego + np.array([16.0, 0, 0, 0, 0])
+    rec = make_recording([
+        {"id": "7", "type": "car", "length": 4.5, "width": 1.9, "frames": f, "state": ego},
+        {"id": "8", "type": "car", "length": 4.5, "width": 1.9, "frames": f, "state": lead}],
+        scene="ROAD")
+    frames = np.arange(11, 51)
+    local = window_recording(rec, 11, 50)
+    ego_states = ego[10:50]
+    tt = np.arange(-29, 11) * 0.1
+    xcfg = dataclasses.replace(tw.CrossingConfig(), gap_accels_mps2=(3.0,),
+                               gap_speeds_mps=(12.0,), gap_arrival_speeds_mps=(6.0,),
+                               gap_depart_s=(0.0,), gap_cell_m=0.1, gap_per_pose=1)
+    prof = tw._gap_profile_rows(xcfg, N_OBS)
+    pose = (np.array([[6.0, -3.7]]), np.array([-np.pi / 2]), np.array([-1]))
+    hl, hw = np.array([2.3]), np.array([0.95])
+    pick = tw._gap_timed({}, *pose, hl, hw, prof, tt, local, frames, ego_states, (4.5, 1.9),
+                         N_OBS, None, xcfg)
+    u_in, a_in, t_stop, t_go, a, u = prof[pick[0, 0]]
+    assert (u_in, a_in, t_go, a, u) == (6.0, 3.0, 0.0, 3.0, 12.0)
+    assert t_stop == pytest.approx(-1.9)
+    # The exact tests agree: the chosen track is clear of both cars, crosses the view while
+    # observed and is off the path when planning; every fixed profile hits the lead.
+    for rows, clear in ((prof[pick[0]], True), (tw._fixed_profiles(xcfg), False)):
+        n = len(rows)
+        occ = tw._occluder_tracks({}, np.repeat(pose[0], n, 0), np.repeat(pose[1], n),
+                                  np.repeat(pose[2], n), rows, tt)
+        ok = tw._occluder_clear(local, frames, occ, np.repeat(hl, n), np.repeat(hw, n), 0.2)
+        assert (ok == clear).all()
+    chosen = tw._occluder_tracks({}, *pose, prof[pick[0]], tt)
+    keep, _ = tw._track_tests(chosen, hl, hw, ego_states, (4.5, 1.9), N_OBS, None, xcfg)
+    assert list(keep) == [0]
+    track = chosen[0]
+    assert track[0, 1] == pytest.approx(-3.7 + 1.5 * 1.0 ** 2)  # 1 s before its stop
+    assert np.allclose(track[10:30, :2], [6.0, -3.7]) and np.allclose(track[10:30, 3:], 0.0)

@@ -19,7 +19,17 @@ a named family, reported on its own:
      (a through-driver, a left- or right-turner, a car out of a side lane that has just crossed
      in front of the ego); the occluder drives along the lane graph (``lanes.lane_path``) with
      one of ``occluder_profiles`` (a constant speed, or pulling away from rest to a speed at
-     t = 0). Only where no lane placement passes every test: straight crossings of the
+     t = 0) or with a speed profile timed to a gap in the recorded traffic
+     (:func:`_gap_timed`, ``gap_timing``, tried first): on a grid of (arc position along its
+     path, frame) cells, the cells where its box would touch a recorded agent, leave the
+     drivable area or (planning frames) touch the ego's recorded path still ahead are
+     occupied, and per pose the first ``gap_per_pose`` candidates whose space-time track
+     avoids every occupied cell and meets the ego's forward sight line at an observed frame
+     are kept: "stands until t_go, then pulls away at a to speed u" or "arrives, brakes to
+     stand at its t = 0 pose from t_stop, goes at t_go" (a <= 3 m/s^2, u <= 12 m/s, never
+     reversing; ``parameters["occluder_profile"]``, ``occluder_t_go_s``, ``occluder_t_stop_s``,
+     ``occluder_accel_mps2``, ``occluder_speed_mps`` describe it). Only where no lane
+     placement passes every test: straight crossings of the
      recorded path just ahead of its front bumper (at ``straight_angles_deg`` to it), the
      occluder ``straight_gaps_m`` beside the path at t = 0, kept on the drivable area
      (``parameters["occluder_path"]`` says ``lane`` or ``straight``);
@@ -52,6 +62,7 @@ Eligible windows (Table 1's twins): the ego is present throughout, drives at lea
 
 from __future__ import annotations
 
+import functools
 import itertools
 from dataclasses import dataclass
 
@@ -82,6 +93,11 @@ MIN_EGO_SPEED_MPS = 2.0
 #: The ego's forward sight line reaches this far beyond its recorded path's end.
 VIEW_AHEAD_M = 10.0
 DT_S = 0.1
+#: Columns of a speed profile row (:func:`_profile`).
+PROFILE_COLUMNS = ("arrival_speed_mps", "arrival_decel_mps2", "t_stop_s", "t_go_s",
+                   "accel_mps2", "speed_mps")
+#: A time far before the window: a profile with ``t_go`` = -_NEVER drives at a constant speed.
+_NEVER = 1e3
 
 
 @dataclass(frozen=True)
@@ -106,6 +122,14 @@ class CrossingConfig:
         margin_m: clearance between added boxes and every agent at every frame.
         path_margin_m: the occluder's clearance to the ego's recorded path still ahead, at
             every planning frame.
+        gap_timing: also try, per pose, speed profiles timed to the gaps in the recorded
+            traffic (:func:`_gap_timed`); gap_first: those before the fixed profiles.
+        gap_step_s: the candidates' t_go / t_stop every this many seconds of the observation.
+        gap_accels_mps2, gap_speeds_mps: stand-and-go: pull away at these accelerations to
+            these speeds; an arrival leaves at the largest of each.
+        gap_arrival_speeds_mps: arrive-stop-go: arriving at these speeds, braking at
+            ``gap_accels_mps2``; gap_depart_s: then going at these times >= 0.
+        gap_cell_m: the grid's arc spacing; gap_per_pose: candidates kept per pose.
         chunk: placements built and tested together; max_chunks: at most this many chunks.
         max_checks: re-simulations tried before giving up.
     """
@@ -126,6 +150,15 @@ class CrossingConfig:
     overlap_m: float = 0.3
     margin_m: float = 0.2
     path_margin_m: float = 0.3
+    gap_timing: bool = True
+    gap_first: bool = True
+    gap_step_s: float = 0.1
+    gap_accels_mps2: tuple[float, ...] = (1.0, 2.0, 3.0)
+    gap_speeds_mps: tuple[float, ...] = (3.0, 6.0, 9.0, 12.0)
+    gap_arrival_speeds_mps: tuple[float, ...] = (2.0, 4.0, 6.0)
+    gap_depart_s: tuple[float, ...] = (0.0, 0.3, 0.6)
+    gap_cell_m: float = 0.5
+    gap_per_pose: int = 3
     chunk: int = 96
     max_chunks: int = 4
     max_checks: int = 6
@@ -291,48 +324,111 @@ def _pedestrians(ego_states, n_obs, n_plan, ego_size, ped_size, xcfg):
     return out
 
 
-def _profile(u0, acc, t):
-    """(P, F) arc displacement from the t = 0 pose and (P, F) speed: constant ``u0`` where
-    ``acc`` is 0; else the vehicle waited, then pulled away at ``acc`` to reach ``u0`` at t = 0
-    (and keeps ``u0`` after)."""
-    u0, acc, tt = u0[:, None], acc[:, None], t[None]
-    const = acc <= 0
-    safe = np.where(const, 1.0, acc)
-    t_go = np.where(const, -np.inf, -u0 / safe)  # when it started from rest
-    tm = np.maximum(np.minimum(tt, 0.0), t_go)  # Shape: (P, F) the time it has been moving to
-    ds = np.where(tt > 0, u0 * tt, np.where(const, u0 * tt, u0 * tm + 0.5 * safe * tm ** 2))
-    v = np.where(tt > 0, u0, np.where(const, u0, np.maximum(u0 + safe * np.minimum(tt, 0.0),
-                                                              0.0)))
-    return ds, np.broadcast_to(v, ds.shape)
+def _ramp(tau, a, u):
+    """Distance and speed after ``tau`` >= 0 s of pulling away from rest at ``a`` (> 0) up to
+    speed ``u`` (then cruising at ``u``); 0 where ``u`` is 0."""
+    a_safe = np.where(a > 0, a, 1.0)
+    tc = u / a_safe  # when it reaches u
+    dist = np.where(tau <= tc, 0.5 * a_safe * tau ** 2, u * (tau - 0.5 * tc))
+    return dist, np.minimum(a_safe * tau, u)
 
 
-def _occluder_tracks(net, pose_xy, pose_yaw, lane, u0, acc, t, rng):
-    """(P, F, 5) occluder tracks along a lane (``lanes.lane_path``) or straight, with the speed
-    profile of :func:`_profile` (NaN rows where the lane graph ends)."""
-    from cobev.scenarios.lanes import along, lane_path
+def _profile(prof, t):
+    """(P, F) arc displacement from the t = 0 pose and (P, F) speed of the speed profiles
+    ``prof`` (P, 6), columns :data:`PROFILE_COLUMNS`: the occluder arrives at
+    ``arrival_speed`` and brakes at ``arrival_decel`` to stand from ``t_stop`` (no arrival
+    where that speed is 0), stands until ``t_go``, then pulls away at ``accel`` up to
+    ``speed`` (``t_stop <= t_go``; a constant speed: ``t_go`` = -:data:`_NEVER`). It never
+    reverses; the displacement is 0 at t = 0."""
+    u_in, a_in, t_stop, t_go, a, u = (prof[:, i, None] for i in range(6))
+    tt = t[None]
+    out, v_out = _ramp(np.maximum(tt - t_go, 0.0), a, u)
+    out0, _ = _ramp(np.maximum(-t_go, 0.0), a, u)
+    inn, v_in = _ramp(np.maximum(t_stop - tt, 0.0), a_in, u_in)
+    inn0, _ = _ramp(np.maximum(t_stop, 0.0), a_in, u_in)
+    return (out - out0) - (inn - inn0), v_out + v_in
 
-    P, F = len(u0), len(t)
-    ds, v = _profile(u0, acc, t)
-    occ = np.full((P, F, 5), np.nan)
+
+def _fixed_profiles(xcfg) -> np.ndarray:
+    """(N, 6) ``occluder_profiles`` as :func:`_profile` rows: (speed at t = 0, 0) a constant
+    speed; (speed, acceleration > 0): pulled away from rest to reach the speed at t = 0."""
+    rows = []
+    for u0, acc in xcfg.occluder_profiles:
+        t_go = -u0 / acc if acc > 0 else -_NEVER
+        rows.append((0.0, 0.0, -_NEVER, t_go, acc if acc > 0 else 1.0, u0))
+    return np.asarray(rows, dtype=np.float64).reshape(-1, 6)
+
+
+@functools.lru_cache(maxsize=8)
+def _gap_profile_rows(xcfg, n_obs: int) -> np.ndarray:
+    """(N, 6) the gap-timed candidates (:func:`_profile` rows), in the order tried: the
+    occluder stands (its t = 0 pose minus the distance it drives by t = 0) until ``t_go``, an
+    observed frame, then pulls away; or it arrives, stops at its t = 0 pose at ``t_stop``, an
+    observed frame, and pulls away at ``t_go`` >= 0."""
+    step = max(1, round(xcfg.gap_step_s / DT_S))
+    times = -DT_S * np.arange(1, n_obs, step)[::-1]  # observed frames before t = 0, from -0.1 s
+    rows = []
+    for t_go, a, u in itertools.product(times, xcfg.gap_accels_mps2, xcfg.gap_speeds_mps):
+        rows.append((0.0, 0.0, -_NEVER, t_go, a, u))
+    for u_in, a_in, t_stop, t_go in itertools.product(
+            xcfg.gap_arrival_speeds_mps, xcfg.gap_accels_mps2, times, xcfg.gap_depart_s):
+        rows.append((u_in, a_in, t_stop, t_go, max(xcfg.gap_accels_mps2),
+                     max(xcfg.gap_speeds_mps)))
+    out = np.asarray(rows, dtype=np.float64).reshape(-1, 6)
+    out.flags.writeable = False
+    return out
+
+
+def _lane_paths(net, lane, back, ahead, rng, fallback=None) -> dict:
+    """Lane sample -> (polyline, arc of the sample along it) for each sample in ``lane`` (>= 0),
+    reaching ``back`` m before and ``ahead`` after it (``fallback`` (back, ahead) where the lane
+    graph ends first); samples with neither are left out."""
+    from cobev.scenarios.lanes import lane_path
+
+    paths = {}
+    for q in np.unique(lane[lane >= 0]):
+        path = lane_path(net, int(net.sample_lane[q]), float(net.sample_s[q]), back, ahead, rng)
+        if path is None and fallback is not None and tuple(fallback) != (back, ahead):
+            path = lane_path(net, int(net.sample_lane[q]), float(net.sample_s[q]), *fallback,
+                             rng)
+        if path is not None:
+            paths[int(q)] = path
+    return paths
+
+
+def _place(paths, pose_xy, pose_yaw, lane, ds):
+    """(P, K, 2) centres and (P, K) headings of occluders displaced ``ds`` (P, K) along their
+    lane path (``paths``, :func:`_lane_paths`) or straight from the t = 0 poses; NaN beyond the
+    path's ends."""
+    from cobev.scenarios.lanes import along
+
+    P, K = ds.shape
+    xy, yaw = np.full((P, K, 2), np.nan), np.full((P, K), np.nan)
     straight = lane < 0
     if straight.any():
         d = np.stack([np.cos(pose_yaw[straight]), np.sin(pose_yaw[straight])], axis=1)
-        occ[straight, :, :2] = pose_xy[straight, None] + d[:, None] * ds[straight, :, None]
-        occ[straight, :, 2] = pose_yaw[straight, None]
-        occ[straight, :, 3:] = d[:, None] * v[straight, :, None]
-    lane_rows = np.flatnonzero(~straight)
-    for q in np.unique(lane[lane_rows]):
-        rows = lane_rows[lane[lane_rows] == q]  # every profile of one lane pose: one path
-        back, ahead = -float(ds[rows, 0].min()) + 1.0, float(ds[rows, -1].max()) + 1.0
-        path = lane_path(net, int(net.sample_lane[q]), float(net.sample_s[q]), back, ahead, rng)
-        if path is None:
+        xy[straight] = pose_xy[straight, None] + d[:, None] * ds[straight, :, None]
+        yaw[straight] = pose_yaw[straight, None]
+    for q, (line, s0) in paths.items():
+        rows = np.flatnonzero(lane == q)
+        if not len(rows):
             continue
-        line, s0 = path
-        xy, yaw = along(line, (s0 + ds[rows]).ravel())
-        xy, yaw = xy.reshape(len(rows), F, 2), yaw.reshape(len(rows), F)
-        vel = np.stack([np.cos(yaw), np.sin(yaw)], axis=-1) * v[rows, :, None]
-        occ[rows] = np.concatenate([xy, yaw[..., None], vel], axis=-1)
-    return occ
+        s = s0 + ds[rows]
+        length = float(np.linalg.norm(np.diff(line, axis=0), axis=1).sum())
+        p, h = along(line, s.ravel())
+        inside = ((s >= -1e-9) & (s <= length + 1e-9))[..., None]
+        xy[rows] = np.where(inside, p.reshape(len(rows), K, 2), np.nan)
+        yaw[rows] = np.where(inside[..., 0], h.reshape(len(rows), K), np.nan)
+    return xy, yaw
+
+
+def _occluder_tracks(paths, pose_xy, pose_yaw, lane, prof, t):
+    """(P, F, 5) occluder tracks along a lane path (:func:`_lane_paths`) or straight, with the
+    speed profiles ``prof`` of :func:`_profile` (NaN rows where the lane path ends)."""
+    ds, v = _profile(prof, t)
+    xy, yaw = _place(paths, pose_xy, pose_yaw, lane, ds)
+    vel = np.stack([np.cos(yaw), np.sin(yaw)], axis=-1) * v[..., None]
+    return np.concatenate([xy, yaw[..., None], vel], axis=-1)
 
 
 def _pedestrian_tracks(pk, occ, t, n_obs, approach, follow):
@@ -446,6 +542,120 @@ def _track_tests(occ, hl, hw, ego_states, ego_size, n_obs, area, xcfg):
     return idx, counts
 
 
+def _static_hits(local, frames, xy, yaw, length, width, margin) -> np.ndarray:
+    """(N, F) bool: the box (centre ``xy`` (N, 2), heading (N,), sizes (N,)) held still, grown
+    by ``margin``, overlaps some agent of the window recording ``local`` at window frame j."""
+    F = len(frames)
+    hits = np.zeros((len(xy), F), bool)
+    ok = ~np.isnan(xy).any(axis=1)
+    if not ok.any():
+        return hits
+    rows = slice(local.rows_at(int(frames[0])).start, local.rows_at(int(frames[-1])).stop)
+    r_box = 0.5 * np.hypot(length, width) + margin
+    reach = float(r_box.max()) + 0.5 * float(np.hypot(local.length, local.width).max())
+    lo, hi = xy[ok].min(axis=0) - reach, xy[ok].max(axis=0) + reach
+    row_xy = local.state[rows, :2]
+    keep = np.flatnonzero(np.all((row_xy >= lo) & (row_xy <= hi), axis=1)) + rows.start
+    if not len(keep):
+        return hits
+    j_row = local.frame_ids[keep] - int(frames[0])
+    agent = local.agent_index[keep]
+    r_row = 0.5 * np.hypot(local.length[agent], local.width[agent])
+    bx = np.where(ok[:, None], xy, 1e9)
+    d = np.hypot(bx[:, None, 0] - local.state[keep, 0][None], bx[:, None, 1]
+                 - local.state[keep, 1][None])
+    ni, ri = np.nonzero(d <= r_box[:, None] + r_row[None])
+    if len(ni):
+        a = agent[ri]
+        ov = obb_overlap(xy[ni], yaw[ni], length[ni] + 2 * margin, width[ni] + 2 * margin,
+                         local.state[keep[ri], :2], local.state[keep[ri], 2], local.length[a],
+                         local.width[a])
+        hits[ni[ov], j_row[ri[ov]]] = True
+    return hits
+
+
+def _gap_timed(paths, pose_xy, pose_yaw, lane, hl, hw, prof, t, local, frames, ego_states,
+               ego_size, n_obs, area, xcfg) -> np.ndarray:
+    """(P, K) indices into ``prof`` (-1: none) of the speed profiles, at most
+    ``gap_per_pose`` per occluder pose, first in ``prof``'s order, whose space-time track
+    keeps every test of :func:`_track_tests` and :func:`_occluder_clear` on a grid: the
+    occluder's box at arc positions ``gap_cell_m`` apart along its path (from its t = 0 pose),
+    held at each frame, against the recorded boxes (clear of every agent by ``margin_m``), the
+    ego's recorded boxes still ahead in the planning window (``path_margin_m``), the ego's
+    forward sight line at the observed frames (met at one or more) and the drivable area. A
+    profile keeps a test when its track, rounded to the nearest cell at each frame, keeps it
+    on every cell it occupies: the traffic decides when the occluder goes."""
+    L, W = ego_size
+    F = len(t)
+    P, K = len(pose_xy), xcfg.gap_per_pose
+    ds, _ = _profile(prof, t)  # Shape: (N, F)
+    h = xcfg.gap_cell_m
+    s_lo = np.floor(ds.min() / h) * h
+    cells = s_lo + h * np.arange(int(np.ceil((ds.max() - s_lo) / h)) + 1)
+    G = len(cells)
+    c_idx = np.clip(np.round((ds - s_lo) / h).astype(np.int64), 0, G - 1)  # Shape: (N, F)
+    xy, yaw = _place(paths, pose_xy, pose_yaw, lane, np.broadcast_to(cells, (P, G)))
+    xy, yaw = xy.reshape(-1, 2), yaw.reshape(-1)
+    hl_c, hw_c = np.repeat(hl, G), np.repeat(hw, G)
+    valid = ~np.isnan(yaw)
+    if area is not None:
+        valid[valid] = shapely.contains_xy(area, xy[valid, 0], xy[valid, 1])
+    # Free (s, frame) cells: on the drivable area and clear of every recorded agent.
+    free = valid[:, None] & ~_static_hits(local, frames, xy, yaw, 2 * hl_c, 2 * hw_c,
+                                          xcfg.margin_m)
+    # Off the ego's path: at planning frame a clear of its recorded boxes at frames a.. .
+    m = xcfg.path_margin_m
+    ego = ego_states[n_obs:]
+    reach = np.hypot(hl_c, hw_c) + m + 0.5 * float(np.hypot(L, W))
+    on = np.zeros((len(xy), len(ego)), bool)
+    sel = valid[:, None] & (np.hypot(xy[:, None, 0] - ego[None, :, 0], xy[:, None, 1]
+                                     - ego[None, :, 1]) <= reach[:, None])
+    ci, bi = np.nonzero(sel)
+    if len(ci):
+        on[ci, bi] = obb_overlap(xy[ci], yaw[ci], 2 * hl_c[ci] + 2 * m, 2 * hw_c[ci] + 2 * m,
+                                 ego[bi, :2], ego[bi, 2], L, W)
+    blocked = np.flip(np.logical_or.accumulate(np.flip(on, axis=1), axis=1), axis=1)
+    free[:, n_obs:] &= ~blocked
+    # Meeting the forward sight line at an observed frame.
+    src, dst = forward_sight_lines(ego_states, n_obs, L)
+    seg, rel = dst - src, xy[:, None] - src[None]  # Shape: (n_obs, 2), (C, n_obs, 2)
+    u = np.clip((rel * seg).sum(-1) / np.maximum((seg * seg).sum(-1), 1e-12), 0.0, 1.0)
+    near = np.hypot(*(rel - u[..., None] * seg).transpose(2, 0, 1)) <= np.hypot(hl_c, hw_c)[
+        :, None]
+    near &= valid[:, None]
+    view = np.zeros((len(xy), n_obs), bool)
+    ci, ji = np.nonzero(near)
+    if len(ci):
+        view[ci, ji] = segments_hit_box(src[ji], dst[ji], xy[ci], yaw[ci], hl_c[ci], hw_c[ci])
+    # Each profile against each pose's cells, then the first K that keep every test.
+    free, view = free.reshape(P, G, F), view.reshape(P, G, n_obs)
+    # Profiles that occupy the same cells at every frame are tested once.
+    cu, inv = np.unique(c_idx, axis=0, return_inverse=True)
+    ok = free[:, cu, np.arange(F)].all(axis=2)  # Shape: (P, U)
+    ok &= view[:, cu[:, :n_obs], np.arange(n_obs)].any(axis=2)
+    ok = ok[:, inv.reshape(-1)]  # Shape: (P, N)
+    out = np.full((P, K), -1)
+    for p in np.flatnonzero(ok.any(axis=1)):
+        first = np.flatnonzero(ok[p])[:K]
+        out[p, :len(first)] = first
+    return out
+
+
+def _profile_parameters(row, state_t0) -> dict:
+    """The parameters record of one speed profile (:func:`_profile`)."""
+    u_in, a_in, t_stop, t_go, a, u = (float(x) for x in row)
+    arrives, constant = u_in > 0, t_go <= -0.5 * _NEVER
+    kind = ("constant" if constant else "stop_go" if arrives
+            else "pull_away" if t_go <= -u / a + 1e-9 else "stand_go")
+    return dict(occluder_profile=kind, occluder_speed_mps=u,
+                occluder_accel_mps2=0.0 if constant else a,
+                occluder_t_go_s=None if constant else round(t_go, 3),
+                occluder_arrival_speed_mps=u_in if arrives else None,
+                occluder_arrival_decel_mps2=a_in if arrives else None,
+                occluder_t_stop_s=round(t_stop, 3) if arrives else None,
+                occluder_speed_t0_mps=float(np.hypot(state_t0[3], state_t0[4])))
+
+
 def _occluder_clear(local, frames, occ, hl, hw, margin):
     """(T,) bool: occluder tracks clear of every agent at every frame (the ego included)."""
     out = np.zeros(len(occ), bool)
@@ -515,12 +725,29 @@ def _crossing_passes(recording, roadmap, net, local, sc, frames, n_obs, ego_stat
     # Stage 2: the tracks (pose x speed profile) of the poses that hide some pedestrian at t = 0,
     # and the tests that need no pedestrian.
     poses_t0 = np.unique([q for q, _, _ in pairs])
-    prof = np.asarray(xcfg.occluder_profiles, dtype=np.float64).reshape(-1, 2)
-    tq = np.repeat(poses_t0, len(prof))
-    tu, ta = np.tile(prof[:, 0], len(poses_t0)), np.tile(prof[:, 1], len(poses_t0))
-    occ = _occluder_tracks(net, o_xy[tq], o_yaw[tq], o_lane[tq], tu, ta, t, rng)
+    fixed = _fixed_profiles(xcfg)
+    gap = _gap_profile_rows(xcfg, n_obs) if xcfg.gap_timing else np.zeros((0, 6))
+    ds_f = _profile(fixed, t)[0]
+    ds_all = np.concatenate([ds_f, _profile(gap, t)[0]])
+    paths = _lane_paths(net, o_lane[poses_t0], -float(ds_all[:, 0].min()) + 1.0,
+                        float(ds_all[:, -1].max()) + 1.0, rng,
+                        (-float(ds_f[:, 0].min()) + 1.0, float(ds_f[:, -1].max()) + 1.0))
+    tq = np.repeat(poses_t0, len(fixed))
+    tp = np.tile(fixed, (len(poses_t0), 1))
+    if len(gap):
+        # Per pose, the profiles timed to the gaps in the recorded traffic.
+        pick = _gap_timed(paths, o_xy[poses_t0], o_yaw[poses_t0], o_lane[poses_t0],
+                          0.5 * sizes[o_si[poses_t0], 0], 0.5 * sizes[o_si[poses_t0], 1],
+                          gap, t, local, frames, ego_states, ego_size, n_obs, area, xcfg)
+        pi, ki = np.nonzero(pick >= 0)
+        gq, gp = poses_t0[pi], gap[pick[pi, ki]]
+        if xcfg.gap_first:
+            tq, tp = np.concatenate([gq, tq]), np.concatenate([gp, tp])
+        else:
+            tq, tp = np.concatenate([tq, gq]), np.concatenate([tp, gp])
+    occ = _occluder_tracks(paths, o_xy[tq], o_yaw[tq], o_lane[tq], tp, t)
     good = np.flatnonzero(~np.isnan(occ).any(axis=(1, 2)))
-    occ, tq, tu, ta = occ[good], tq[good], tu[good], ta[good]
+    occ, tq, tp = occ[good], tq[good], tp[good]
     hl, hw = 0.5 * sizes[o_si[tq], 0], 0.5 * sizes[o_si[tq], 1]
     keep, c = _track_tests(occ, hl, hw, ego_states, ego_size, n_obs, area, xcfg)
     counts.update(c)
@@ -530,7 +757,7 @@ def _crossing_passes(recording, roadmap, net, local, sc, frames, n_obs, ego_stat
     counts["occluder_clear"] = len(keep)
     if not len(keep):
         return [], counts
-    occ, tq, tu, ta, hl, hw = occ[keep], tq[keep], tu[keep], ta[keep], hl[keep], hw[keep]
+    occ, tq, tp, hl, hw = occ[keep], tq[keep], tp[keep], hl[keep], hw[keep]
     poses_live = set(np.unique(tq).tolist())
     pairs = [pr for pr in pairs if pr[0] in poses_live]
     # Stage 3: each pair with every track of its pose, gait and approach (longer approaches
@@ -579,7 +806,7 @@ def _crossing_passes(recording, roadmap, net, local, sc, frames, n_obs, ego_stat
                 family="crossing", method="constructive",
                 occluder_path="lane" if o_lane[q] >= 0 else "straight",
                 conflict_step=int(pk["k"][g]), side=float(side[g]),
-                occluder_speed_mps=float(tu[tr[g]]), occluder_accel_mps2=float(ta[tr[g]]),
+                **_profile_parameters(tp[tr[g]], oc[g, n_obs - 1]),
                 pedestrian_speed_mps=float(pk["v"][g]),
                 walk_angle_deg=float(np.rad2deg(pk["beta"][g])),
                 approach_s=float(approach[g]), gait="follow" if follow[g] else "wait",
