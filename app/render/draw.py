@@ -8,7 +8,8 @@ rays and shadow masks; forecasts only when the forecast step changes).
 What is drawn by default (the story of a scene at a glance): the ego and its communicators
 labelled, agents the ego never saw ringed in magenta, the rays and shadow of the ego and of the
 communicators it links to (sparse and faded), and the 64 candidates coloured by fused score with
-the top-10 outlined, the chosen one in blue and colliding ones crossed.
+the top-10 outlined and those of them that collide crossed (the other candidates stay quiet),
+the chosen one in blue (its own layer, ``plan``: hiding the candidates keeps it).
 """
 
 from __future__ import annotations
@@ -40,6 +41,8 @@ RAY_FADE = 0.6
 UPSAMPLE = 2
 #: Unseen agents farther than this from the ego are ringed but not labelled.
 LABEL_UNSEEN_M = 30.0
+#: The candidates outlined (the best of the selected mode) and, where they collide, crossed.
+TOP_K = 10
 
 
 def sensor_color(i: int) -> tuple[int, int, int]:
@@ -201,7 +204,7 @@ def result(layers, res, session, t: int) -> None:
             res.candidates_world,
             res.scores,
             res.colliding,
-            res.ranking[:10],
+            res.ranking[:TOP_K],
             int(res.ranking[0]),
             ego_xy,
         )

@@ -26,6 +26,7 @@ from cobev_app.render.style import (  # noqa: F401 - re-exported for draw, gui.t
     COMPARE_COLOR,
     DEFAULT_HIDDEN,
     DEFAULT_LANE,
+    LABEL_SCALE,
     LANE_STYLE,
     LAYERS,
     LINE_PX_PER_M,
@@ -40,6 +41,7 @@ from cobev_app.render.style import (  # noqa: F401 - re-exported for draw, gui.t
     composite_rgba,
     cross_segments,
     lift,
+    place_labels,
     polyline_segments,
     scalar_rgba,
     score_colors,
@@ -53,6 +55,9 @@ MAP_SIMPLIFY_M = 0.02
 #: Raster layers drawn as flat-coloured cell rectangles (``cobev_app.render.glb``: one unlit,
 #: single-sided pass); the others (the SDF's continuous scale) as images.
 CELL_LAYERS = ("shadow", "forecast")
+#: Ribbons are redrawn (and labels placed again) once the camera's scale moved more than this
+#: many times away from the one they were drawn at (:meth:`Layers.set_px_per_m`).
+RESCALE_TOLERANCE = 1.3
 
 
 def _tile(color, n: int) -> np.ndarray:
@@ -87,6 +92,13 @@ class Layers:
         self.candidates: list[tuple] | None = None
         #: What the compare view's ribbons draw (the same parts as ``candidates``).
         self.compare: list[tuple] | None = None
+        #: What the chosen plan's ribbon draws (layer ``plan``, the same parts as
+        #: ``candidates``): shown when the candidates are hidden.
+        self.plan: list[tuple] | None = None
+        #: The labels of the ``labels`` and ``compare`` layers: layer -> (texts, (K, 2) world
+        #: points they name); and the scale (pixels per metre) they were last placed for.
+        self.label_sets: dict[str, tuple[tuple[str, ...], np.ndarray]] = {}
+        self.label_px_per_m: float | None = None
         #: The boxes last drawn: world centres, headings, lengths, widths, (K, 3) colours.
         self.boxes: tuple[np.ndarray, ...] | None = None
         #: The rays last drawn: (R, 2, 2) world segments, (R, 3) colours.
@@ -272,33 +284,44 @@ class Layers:
         self._segments("/agents/unseen", ring, _tile(UNSEEN_COLOR, len(ring)), 0.3, 0.05)
 
     def draw_labels(self, texts: Sequence[str], xy: np.ndarray) -> None:
-        """Text labels (a handful: the ego, the communicators, unseen and added agents) at
-        world points; existing labels are updated in place, extra ones removed."""
-        xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
-        for name in [n for n in self.handles if n.startswith("/labels/")]:
-            if int(name.rsplit("/", 1)[1]) >= len(texts):
-                self.handles.pop(name).remove()
-        for i, (text, p) in enumerate(zip(texts, xy, strict=True)):
-            pos = np.zeros(3)
-            pos[:2] = self.local(p)
-            pos[2] = Z["labels"]
-            name = f"/labels/{i}"
+        """Text labels (a handful: the ego, the communicators, unseen and added agents) naming
+        world points, placed beside them so that no two labels overlap (:meth:`_sync_labels`)."""
+        self.label_sets["labels"] = (tuple(texts), np.asarray(xy, np.float64).reshape(-1, 2))
+        self._sync_labels()
+
+    def _sync_labels(self) -> None:
+        """Every label of the ``labels`` and ``compare`` layers at the place
+        :func:`cobev_app.render.style.place_labels` gives it, the labels first (in their
+        order), then the compare view's: laid out for the smallest scale the camera may reach
+        before the next re-layout (``RESCALE_TOLERANCE`` below the scale the ribbons were drawn
+        at, :meth:`set_px_per_m`). Existing labels are updated in place, extra ones removed."""
+        items = []  # (node name, layer, text, anchor)
+        for layer, prefix in (("labels", "/labels/"), ("compare", "/compare/label_")):
+            texts, xy = self.label_sets.get(layer, ((), np.zeros((0, 2))))
+            items += [(f"{prefix}{i}", layer, t, p)
+                      for i, (t, p) in enumerate(zip(texts, xy, strict=True))]
+        keep = {name for name, *_ in items}
+        for name in [n for n in self.handles if n.startswith(("/labels/", "/compare/label_"))
+                     and n not in keep]:
+            self.handles.pop(name).remove()
+        if not items:
+            return
+        scale = (self._drawn_px_per_m or self.px_per_m) / RESCALE_TOLERANCE
+        texts = [t for _, _, t, _ in items]
+        at = place_labels(texts, np.array([p for *_, p in items]), scale)
+        self.label_px_per_m = scale
+        for (name, layer, text, _), p in zip(items, at, strict=True):
+            pos = np.array([*self.local(p), Z["labels"]])
             handle = self.handles.get(name)
-            if handle is not None:
-                if handle.text != text:
-                    handle.text = text
-                if not close(handle.position, pos, 1e-3):
-                    handle.position = pos
+            if handle is None:
+                self._put(name, self.scene.add_label(
+                    name, text, position=pos, font_screen_scale=LABEL_SCALE,
+                    anchor="bottom-left", visible=self.visible[layer]))
                 continue
-            handle = self.scene.add_label(
-                name,
-                text,
-                position=pos,
-                font_screen_scale=0.8,
-                anchor="bottom-left",
-                visible=self.visible["labels"],
-            )
-            self._put(name, handle)
+            if handle.text != text:
+                handle.text = text
+            if not close(handle.position, pos, 1e-3):
+                handle.position = pos
 
     def draw_rays(
         self, segments: Sequence[np.ndarray], colors: Sequence[tuple[int, int, int]]
@@ -423,10 +446,11 @@ class Layers:
         start_xy: np.ndarray,
     ) -> None:
         """The ego's trajectory candidates: all coloured by fused score (rank: red = worst,
-        green = best), the top-k drawn on top with a dark outline, the chosen one thick blue,
-        and a red X at the end of every candidate that collides (ground truth). One node,
-        ``/candidates/all``: flat ribbons as wide as the nominal thicknesses in pixels at the
-        camera's scale (:meth:`set_px_per_m`).
+        green = best), the top-k drawn on top with a dark outline and a red X at the end of
+        each of them that collides (ground truth; the other candidates stay quiet, uncrossed),
+        in one node, ``/candidates/all``; the chosen one thick blue in its own node of layer
+        ``plan``, ``/plan/chosen`` (hiding the candidates keeps it). Flat ribbons as wide as
+        the nominal thicknesses in pixels at the camera's scale (:meth:`set_px_per_m`).
 
         Args:
             poses_world: (N, T, 3) world-frame candidate poses at the planning steps.
@@ -444,27 +468,31 @@ class Layers:
         segs = np.stack([pts[:, :-1], pts[:, 1:]], axis=2)  # Shape: (N, T, 2, 2)
         t = segs.shape[1]
         colors = score_colors(scores)
-        hit = np.asarray(colliding, bool)
-        cross = cross_segments(pts[hit, -1], 0.35)
         top = np.asarray(topk, dtype=int)
+        crossed = np.zeros(n, bool)
+        crossed[top] = True
+        crossed &= np.asarray(colliding, bool)
+        cross = cross_segments(pts[crossed, -1], 0.35)
         top_segs = segs[top].reshape(-1, 2, 2) if len(top) else np.zeros((0, 2, 2))
         best = segs[[chosen]].reshape(-1, 2, 2) if chosen is not None else np.zeros((0, 2, 2))
         # One node of flat ribbons (``cobev_app.render.glb``: a screen-space line costs several
         # times as much per segment), depth keeping the order: every candidate < the top-k's dark
-        # outline < the top-k in their colours < the chosen plan < the X's. Widths are the
-        # nominal thicknesses in pixels at the camera's current scale (``px_per_m``).
+        # outline < the top-k in their colours < (the chosen plan, layer "plan") < the X's.
+        # Widths are the nominal thicknesses in pixels at the camera's current scale
+        # (``px_per_m``).
         parts = [
             (segs.reshape(-1, 2, 2), 0.0, np.repeat(colors, t, axis=0), 0.12),
             (top_segs, 0.05, _tile(TOPK_COLOR, len(top_segs)), 0.38),
             (top_segs, 0.08, np.repeat(colors[top], t, axis=0), 0.18),
-            (best, 0.12, _tile(CHOSEN_COLOR, len(best)), 0.38),
             (cross, 0.15, _tile(COLLIDE_COLOR, len(cross)), 0.12),
         ]
         self.candidates = parts
+        self.plan = [(best, 0.0, _tile(CHOSEN_COLOR, len(best)), 0.38)]
         self._draw_candidates()
 
     def _draw_candidates(self) -> None:
         self._draw_ribbons("/candidates/all", self.candidates, "candidates")
+        self._draw_ribbons("/plan/chosen", self.plan, "plan")
 
     def _draw_ribbons(self, name: str, parts: list[tuple] | None, layer: str) -> None:
         """One GLB node of flat ribbons from ``parts`` ((segments, dz, colours, nominal
@@ -485,9 +513,11 @@ class Layers:
     def draw_compare(self, plans: Sequence[np.ndarray], start_xy: np.ndarray,
                      box: np.ndarray | None, texts: Sequence[str], at: np.ndarray) -> None:
         """The compare view's second plan (layer ``compare``): its (T, 3) world poses as a wide
-        orange band outlined dark, beneath the chosen plan's blue, from ``start_xy`` (the ego at t = 0); ``box`` the ego's
-        box on it at the current time, (5, 2, 2) outline segments or None; ``texts`` at world
-        points ``at`` (K, 2): each plan's mode and outcome. An empty ``plans`` clears it."""
+        orange band outlined dark, beneath the chosen plan's blue, from ``start_xy`` (the ego
+        at t = 0); ``box`` the ego's box on it at the current time, (5, 2, 2) outline segments
+        or None; ``texts`` naming world points ``at`` (K, 2), each plan's mode and outcome at
+        its end, placed clear of every other label (:meth:`_sync_labels`). An empty ``plans``
+        clears it."""
         parts: list[tuple] = []
         for poses in plans:
             pts = np.concatenate([np.asarray(start_xy, float)[None], np.asarray(poses)[:, :2]])
@@ -503,28 +533,11 @@ class Layers:
         outline = np.zeros((0, 2, 2)) if box is None else np.asarray(box).reshape(-1, 2, 2)
         self._segments("/compare/box", outline, _tile(COMPARE_COLOR, len(outline)), 0.2,
                        BOX_HEIGHT_M)
-        at = np.asarray(at, dtype=np.float64).reshape(-1, 2)
-        for name in [n for n in self.handles if n.startswith("/compare/label_")]:
-            if int(name.rsplit("_", 1)[1]) >= len(texts):
-                self.handles.pop(name).remove()
-        for i, (text, p) in enumerate(zip(texts, at, strict=True)):
-            pos = np.array([*self.local(p), Z["labels"]])
-            name = f"/compare/label_{i}"
-            handle = self.handles.get(name)
-            if handle is None:
-                # The first above its point, the second below: two plans ending close by
-                # (one brakes on the other's line) keep their words apart.
-                self._put(name, self.scene.add_label(
-                    name, text, position=pos, font_screen_scale=0.8,
-                    anchor="bottom-left" if i == 0 else "top-left",
-                    visible=self.visible["compare"]))
-                continue
-            if handle.text != text:
-                handle.text = text
-            if not close(handle.position, pos, 1e-3):
-                handle.position = pos
+        self.label_sets["compare"] = (tuple(texts),
+                                      np.asarray(at, dtype=np.float64).reshape(-1, 2))
+        self._sync_labels()
 
-    def needs_rescale(self, px_per_m: float, tolerance: float = 1.3) -> bool:
+    def needs_rescale(self, px_per_m: float, tolerance: float = RESCALE_TOLERANCE) -> bool:
         """True when ribbons drawn at another scale moved more than ``tolerance`` times
         away from ``px_per_m``."""
         drawn = self._drawn_px_per_m
@@ -532,9 +545,10 @@ class Layers:
             max(drawn / px_per_m, px_per_m / drawn) > tolerance
         )
 
-    def set_px_per_m(self, px_per_m: float, tolerance: float = 1.3) -> bool:
+    def set_px_per_m(self, px_per_m: float, tolerance: float = RESCALE_TOLERANCE) -> bool:
         """The camera's scale at the ground (pixels per metre): ribbon widths follow it once it
-        moved by more than ``tolerance`` times since they were drawn; True when redrawn."""
+        moved by more than ``tolerance`` times since they were drawn, and the labels are placed
+        again for it; True when redrawn."""
         if not np.isfinite(px_per_m) or px_per_m <= 0:
             return False
         self.px_per_m = float(px_per_m)
@@ -542,6 +556,7 @@ class Layers:
             return False
         self._draw_candidates()
         self._draw_ribbons("/compare/plan", self.compare or None, "compare")
+        self._sync_labels()
         return True
 
     def draw_links(self, segments: np.ndarray, colors) -> None:

@@ -118,8 +118,10 @@ def legend_html(
         h.append("<b>64 candidate plans, by fused score</b>")
         h.append(ramp(SCORE_RAMP, "worst", "best", "rank"))
         h.append(swatch(TOPK_COLOR, "dark outline: the 10 best", "line"))
+        h.append(swatch(COLLIDE_COLOR, "red X at the end: collides (ground truth; the 10 best "
+                                       "only)", "line"))
+    if visible.get("plan", True):
         h.append(swatch(CHOSEN_COLOR, "thick blue: the chosen plan", "line"))
-        h.append(swatch(COLLIDE_COLOR, "red X at the end: collides (ground truth)", "line"))
     if visible.get("compare", False):
         h.append("<b>Compare view</b>")
         h.append(swatch(CHOSEN_COLOR, "blue: the chosen plan of the mode on screen", "line"))

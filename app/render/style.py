@@ -21,12 +21,14 @@ LAYERS = (
     "forecast",
     "sdf",
     "candidates",
+    "plan",
     "compare",
     "links",
 )
 
 #: Layers hidden until the user switches them on (they cover the others; ``compare``: the
-#: compare view, a second mode's chosen plan).
+#: compare view, a second mode's chosen plan). ``plan`` is the chosen plan of the mode on
+#: screen, apart from the other candidates: hiding the candidates keeps it.
 DEFAULT_HIDDEN = ("sdf", "forecast", "compare")
 
 #: RGB colours of agent roles.
@@ -97,6 +99,7 @@ Z = {
     "rays": 0.02,
     "agents": 0.0,
     "candidates": 0.4,
+    "plan": 0.52,  # the chosen plan: above the top-10 (0.48) and the compare view, below the X's
     "compare": 0.49,  # above the top-10 (0.48), below the chosen plan (0.52) and the X's
     "links": 0.6,
     "labels": 1.0,
@@ -381,3 +384,103 @@ CUBE_F = np.array(
     ],
     dtype=np.uint32,
 )
+
+
+# ------------------------------------------------------------------ label layout
+#: viser's labels are drawn at a fixed size on screen: a 12 CSS px em at ``font_screen_scale``
+#: 1 (viser's ``LabelRenderer``), whatever the zoom; the dashboard's at :data:`LABEL_SCALE`.
+LABEL_SCALE = 0.8
+LABEL_EM_PX = 12.0 * LABEL_SCALE
+#: Advance widths in em, at most, of the label font (viser's stack, in Debian's Chromium the
+#: metrics of Arial: measured with ``measureText``, ``tests/test_browser_features.py``):
+#: narrow punctuation and letters, capitals, the widest glyphs; everything else
+#: (lower case, digits) at most ``_EM_DEFAULT``.
+_NARROW = frozenset(" !\"'()*,-./:;[\\]`{|}fijlrtI\u00b7")
+_WIDE = frozenset("@%WMmw\u2715")
+_EM_NARROW, _EM_DEFAULT, _EM_UPPER, _EM_WIDE = 0.34, 0.56, 0.73, 0.95
+#: A line's height (the font's ascent + descent, 1.06 em in Chromium), rounded up, and the
+#: padding viser puts around the text (a fifth of the line) in its background box.
+LABEL_LINE_EM = 1.1
+LABEL_PAD_FRACTION = 0.2
+#: Space kept between two labels, CSS px.
+LABEL_GAP_PX = 3.0
+
+
+def label_size_px(text: str) -> tuple[float, float]:
+    """(width, height) in CSS pixels of a label's background box, at most (a little more
+    than viser draws: :data:`LABEL_EM_PX` and the advance widths above)."""
+    em = 0.0
+    for ch in text:
+        if ch in _NARROW:
+            em += _EM_NARROW
+        elif ch in _WIDE or not ch.isascii():
+            em += _EM_WIDE
+        elif ch.isupper():
+            em += _EM_UPPER
+        else:
+            em += _EM_DEFAULT
+    line = LABEL_LINE_EM * LABEL_EM_PX
+    pad = LABEL_PAD_FRACTION * line
+    return em * LABEL_EM_PX + pad, line + pad
+
+
+def label_offsets(w: float, h: float, rows: int = 6) -> list[tuple[float, float]]:
+    """Where a label's bottom-left corner may go, relative to its anchor point, in pixels
+    (y up), first choice first: above right of the point, below right, above left, below
+    left, then stacked further up and down, right then left."""
+    g = LABEL_GAP_PX
+    out = [(0.0, 0.0), (0.0, -h - g), (-w, 0.0), (-w, -h - g)]
+    for k in range(1, rows + 1):
+        up, down = k * (h + g), -(k + 1) * (h + g)
+        out += [(0.0, up), (0.0, down), (-w, up), (-w, down)]
+    return out
+
+
+def _overlap(a: np.ndarray, b: np.ndarray) -> float:
+    """Overlapping area of two boxes (x0, y0, x1, y1)."""
+    w = min(a[2], b[2]) - max(a[0], b[0])
+    h = min(a[3], b[3]) - max(a[1], b[1])
+    return max(w, 0.0) * max(h, 0.0)
+
+
+def place_labels(texts, anchors: np.ndarray, px_per_m: float) -> np.ndarray:
+    """World points for labels drawn with their bottom-left corner there (viser's
+    ``bottom-left`` anchor) so that no two overlap on a top-down, north-up view of
+    ``px_per_m`` pixels per metre or more (a zoom in only spreads them).
+
+    Each label, in order (the first ones keep the best places), takes the first place of
+    :func:`label_offsets` about its anchor whose box (:func:`label_size_px`, and
+    ``LABEL_GAP_PX`` around it) meets no box placed before; where every place is taken, the
+    one that overlaps least.
+
+    Args:
+        texts: K label texts.
+        anchors: (K, 2) world points each label names (an agent's centre, a plan's end).
+        px_per_m: the view's scale, the smallest it may be before the labels are placed
+            again.
+
+    Returns:
+        (K, 2) world points of the labels' bottom-left corners.
+    """
+    anchors = np.asarray(anchors, dtype=np.float64).reshape(-1, 2)
+    s = float(px_per_m)
+    if not np.isfinite(s) or s <= 0:
+        raise ValueError(f"px_per_m must be positive, got {px_per_m}")
+    taken: list[np.ndarray] = []
+    out = np.empty_like(anchors)
+    g = LABEL_GAP_PX
+    for i, (text, p) in enumerate(zip(texts, anchors, strict=True)):
+        w, h = label_size_px(text)
+        best, best_area = None, np.inf
+        for dx, dy in label_offsets(w, h):
+            x0, y0 = p[0] + dx / s, p[1] + dy / s
+            box = np.array([x0, y0, x0 + w / s, y0 + h / s])
+            grown = box + np.array([-g, -g, g, g]) / s
+            area = sum(_overlap(grown, t) for t in taken)
+            if area < best_area:
+                best, best_area = box, area
+            if area == 0.0:
+                break
+        taken.append(best)
+        out[i] = best[:2]
+    return out
