@@ -71,22 +71,31 @@ class CameraControl:
         self.follow_xy = None
 
     def framing_points(self, what: str = "ego") -> np.ndarray:
-        """World points a preset frames: ``ego`` = the ego now, the ends of its candidates and
-        its communicators (switched on); ``scene`` = the map's bounds."""
+        """World points a preset frames: ``ego`` = the ego now and at t = 0, and its chosen
+        plan (the compare view's plans too while it is on); never the communicators, which may
+        be far away (the framing keeps at least ``cobev_app.render.camera.MIN_SPAN_M`` about
+        them); ``scene`` = the map's bounds."""
         s = self.session
         if what == "scene":
             xmin, ymin, xmax, ymax = s.roadmap.bounds
             return np.array([[xmin, ymin], [xmax, ymax]], dtype=float)
-        sc, frame = s.scenario0, s.scenario0.frame0 + s.t
-        rec = s.recording
+        sc, rec = s.scenario0, s.recording
         pts = []
-        for a in (sc.ego, *s.state.comm):
-            st = rec.state_at(a, int(frame))
-            st = st if st is not None else rec.state_at(a, int(sc.frame0))
+        for frame in (sc.frame0 + s.t, sc.frame0):
+            st = rec.state_at(sc.ego, int(frame))
             if st is not None:
-                pts.append(st[:2])
-        pts += list(s.result(all_modes=False).candidates_world[:, -1, :2])
-        return np.asarray(pts, dtype=float)
+                pts.append(np.asarray(st[:2], dtype=float))
+        plan = self.canvas.plan
+        if plan is None:  # nothing drawn yet: the plan the pipeline chooses
+            res = s.result(all_modes=False)
+            plans = [res.candidates_world[int(res.ranking[0])]]
+        else:
+            plans = [plan[0]]
+        layers = self.canvas.layers
+        if layers is not None and layers.visible["compare"]:
+            plans += list(self.canvas.compared)
+        pts += [p[:, :2] for p in plans]
+        return np.vstack([np.asarray(p, dtype=float).reshape(-1, 2) for p in pts])
 
     def viewport(self) -> Viewport:
         """The browser's canvas as last reported (a 1400 x 900 guess before the first report)."""

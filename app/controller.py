@@ -31,7 +31,7 @@ import viser
 
 from cobev.pipeline import MODES
 from cobev.scenarios.augment import AugmentationError
-from cobev_app.address import AddressBar
+from cobev_app.address import AddressBar, restore_extras, view_extras
 from cobev_app.camera_control import CameraControl
 from cobev_app.gui.panels import Panels, clock_markdown
 from cobev_app.gui.worker import ResultsWorker
@@ -148,7 +148,8 @@ class ClientApp:
         self._drag_pending: dict[int, tuple[float, float, float]] = {}
         self._drag_lock = threading.Lock()
         self.results_worker = ResultsWorker(self.lock, self._refresh_results)
-        self.address = AddressBar(client, self.session, self.notify)
+        self.address = AddressBar(client, self.session, self.notify,
+                                  lambda: view_extras(self))
         self.canvas = Canvas(client, self.session, self.on_select_at, self.on_drag_placed)
         self.camera = CameraControl(client, self.session, self.canvas, self.lock)
         self.panels: Panels | None = None
@@ -234,6 +235,7 @@ class ClientApp:
         self.session.load(entry)
         self.selected = None
         self.canvas.forget_plan()  # the last scenario's plan never plays here
+        self.canvas.editing = None  # no gizmo until an added agent is picked for editing
         if self.panels is not None:
             self.panels.story.step = None
         self.canvas.drop_gizmos()
@@ -317,6 +319,9 @@ class ClientApp:
             self.panels.story.refresh_legend()
             if layer == "compare":
                 self.panels.talk.refresh_compare()
+                self.panels.scenarios.refresh_timeline()
+        if layer == "compare":
+            self.address.sync_url()
 
     @guarded
     def on_compare(self, on: bool, mode: str | None = None) -> None:
@@ -335,6 +340,7 @@ class ClientApp:
             self.panels.story.refresh_legend()
             self.panels.layers.refresh()
             self.panels.talk.refresh_compare()
+        self.address.sync_url()
 
     @guarded
     def on_rays_all(self, on: bool) -> None:
@@ -346,18 +352,23 @@ class ClientApp:
     @guarded
     def on_add_occluder(self) -> None:
         self.session.add_occluder()
+        self.canvas.editing = len(self.session.state.placed) - 1  # its gizmo, the fields
         self.redraw("result")
         self._refresh_panels("edit")
 
     @guarded
     def on_add_pedestrian(self) -> None:
         self.session.add_pedestrian()
+        self.canvas.editing = len(self.session.state.placed) - 1
         self.redraw("result")
         self._refresh_panels("edit")
 
     @guarded
     def on_remove_placed(self, index: int) -> None:
         self.session.remove_placed(index)
+        self.canvas.editing = None
+        if self.selected is not None and self.selected >= self.session.base.num_agents:
+            self.selected = None  # the added agents' indices moved
         self.redraw("result")
         self._refresh_panels("edit")
 
@@ -410,6 +421,8 @@ class ClientApp:
         if not self.session.undo():
             self.notify("Undo", "nothing to undo")
             return
+        if self.selected is not None and self.selected >= self.session.recording.num_agents:
+            self.selected = None  # an added agent that is gone again
         self.redraw("result")
         self._refresh_panels("all")
 
@@ -418,6 +431,8 @@ class ClientApp:
         if not self.session.redo():
             self.notify("Redo", "nothing to redo")
             return
+        if self.selected is not None and self.selected >= self.session.recording.num_agents:
+            self.selected = None  # an added agent that is gone again
         self.redraw("result")
         self._refresh_panels("all")
 
@@ -445,6 +460,9 @@ class ClientApp:
         self.selected = pick_agent(view, np.array([x, y]))
         placed = self.session.state.placed
         n_base = self.session.base.num_agents
+        # An added agent clicked is the one edited (its gizmo); anything else: no gizmo.
+        self.canvas.editing = (self.selected - n_base if self.selected is not None
+                               and self.selected >= n_base else None)
         if self.panels is not None and self.selected is not None and self.selected >= n_base:
             tid = str(self.session.recording.track_ids[self.selected])
             opts = [f"{p.track_id} ({p.kind}, {p.origin})" for p in placed]
@@ -454,6 +472,13 @@ class ClientApp:
                 self._refresh_panels("pose")
         self.redraw("frame")
         self._refresh_panels("select")
+
+    @guarded
+    def on_edit_placed(self, index: int) -> None:
+        """Placed agent ``index`` is the one edited (the Edit tab's "Added agents"): its gizmo
+        is drawn, no other."""
+        self.canvas.editing = whole_number("agent", index, 0, len(self.session.state.placed) - 1)
+        self.redraw("frame")
 
     @guarded
     def on_story_step(self, index: int) -> None:
@@ -549,6 +574,8 @@ class ClientApp:
         except Exception as exc:  # noqa: BLE001 - the page goes on with the plain scenario
             log.warning("link not applied: %r", exc, exc_info=True)
             self.notify("Link not restored", f"link: not applicable ({exc})", color="red")
+        restore_extras(self, self.address.restored)  # the compare view, the list's filters
+        self.address.sync_url()
         return True
 
     def apply_link(self, link: LinkState) -> None:

@@ -1,6 +1,6 @@
 """The scene of one client: :class:`Canvas` draws a session's frame and pipeline result into
-its layers (``cobev_app.render``), keeps one gizmo per placed agent with its box riding on it,
-and turns a click on the canvas into a world point. The client's ``redraw``
+its layers (``cobev_app.render``), keeps a gizmo for the placed agent being edited (none
+otherwise) with its box riding on it, and turns a click on the canvas into a world point. The client's ``redraw``
 (``cobev_app.controller.ClientApp``) calls it inside one ``client.atomic()`` window with the
 camera (``cobev_app.camera_control``)."""
 
@@ -32,8 +32,13 @@ class Canvas:
     Attributes:
         layers: the scene layers of the open scenario (None before the first draw).
         keepers: the program keepers (``cobev_app.render.glb.keeper_glbs``), added once.
-        gizmos: placed agent index -> its transform control.
+        editing: the placed agent being edited (its index in ``state.placed``: the one just
+            added, clicked or chosen in the Edit tab), None: none. Only it has a gizmo; the
+            other placed agents are drawn as every other box, without handles.
+        gizmos: placed agent index -> its transform control (at most the one ``editing``).
         plan: the chosen plan last drawn ((T, 3) world poses, candidate), None before one.
+        compared: the compare view's plans last drawn ((T, 3) world poses each; empty when
+            it is off).
         played_last: the last played view ((view id, candidate), view, played view).
         shown_links: the supporters the last result linked (an edit's first window shows
             their shadows before the pipeline has decided again).
@@ -52,8 +57,10 @@ class Canvas:
         self.on_drag = on_drag
         self.layers: Layers | None = None
         self.keepers: list[viser.GlbHandle] = []
+        self.editing: int | None = None
         self.gizmos: dict[int, viser.TransformControlsHandle] = {}
         self.plan: tuple[np.ndarray, int] | None = None
+        self.compared: tuple[np.ndarray, ...] = ()
         self.played_last: tuple | None = None
         self.shown_links: tuple[int, ...] = ()
         # Every material of the dashboard is unlit: the environment map lights nothing, yet
@@ -69,7 +76,8 @@ class Canvas:
         did not change are not re-sent (``Layers.changed``).
 
         ``reset``: a new scenario (new layers, the map drawn); ``gizmos``: the placed agents
-        may have changed (a time step leaves the gizmos as they are); ``rays_all``: the rays
+        may have changed (a time step leaves the gizmos as they are, unless the agent being
+        edited changed); ``rays_all``: the rays
         and shadow of every sensor, not only of the ego and the supporters it links to;
         ``selected``: the agent labelled as selected; ``plans``: the compare view's two plans
         (``cobev_app.model.results.compared_plans``), None when it is off."""
@@ -84,7 +92,8 @@ class Canvas:
         draw.links(self.layers, view, result, s)
         draw.labels(self.layers, view, result, s, selected)
         draw.compare(self.layers, view, plans)
-        if gizmos:
+        self.compared = tuple(p.poses for p in plans) if plans else ()
+        if gizmos or set(self.gizmos) != self._editable():
             self._sync_gizmos()
         self._sync_gizmo_boxes(view)
         return view
@@ -170,12 +179,16 @@ class Canvas:
         for i in list(self.gizmos):
             self._drop_gizmo(i)
 
+    def _editable(self) -> set[int]:
+        """The placed agents that get a gizmo: the one being edited, when it still exists."""
+        i = self.editing
+        return {i} if i is not None and 0 <= i < len(self.session.state.placed) else set()
+
     def _attached(self, view) -> frozenset[int]:
-        """Agent indices of the placed agents in the view (each gets a gizmo in this redraw,
-        ``_sync_gizmos``, and its box rides on it)."""
+        """Agent indices of the placed agents in the view that have a gizmo (the one being
+        edited, ``_sync_gizmos``): its box rides on it."""
         n0 = self.session.base.num_agents
-        placed = range(n0, n0 + len(self.session.state.placed))
-        return frozenset(placed) & frozenset(view.agent_index.tolist())
+        return frozenset(n0 + i for i in self._editable()) & frozenset(view.agent_index.tolist())
 
     def _sync_gizmo_boxes(self, view) -> None:
         """Each placed agent's box at the view's time as a child of its gizmo, in the
@@ -209,13 +222,15 @@ class Canvas:
         g.remove()
 
     def _sync_gizmos(self) -> None:
-        """One transform control per placed agent, at its frame0 pose."""
+        """A transform control for the placed agent being edited (:attr:`editing`), at its
+        frame0 pose; none for the others."""
         s = self.session
         placed = s.state.placed
-        for i in [i for i in self.gizmos if i >= len(placed)]:
+        want = self._editable()
+        for i in [i for i in self.gizmos if i not in want]:
             self._drop_gizmo(i)
-        for i, p in enumerate(placed):
-            pose = p.pose_at(s.scenario0.frame0)
+        for i in sorted(want):
+            pose = placed[i].pose_at(s.scenario0.frame0)
             pos = np.zeros(3)
             pos[:2] = self.layers.local(pose[:2])
             pos[2] = 2.0

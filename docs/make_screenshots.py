@@ -5,7 +5,8 @@ own GUI in Debian's headless Chromium (SwiftShader WebGL, the flags of
 ``cobev_app.testing.headless``), as ``tests/test_browser.py`` does:
 
 - ``planning_window.png``: a scenario where the ego alone collides and the uncertainty-aware
-  mode is safe (the playlist class "ego collides, uncertainty-aware safe, has communicators"),
+  mode, linked to a supporter, is safe (the playlist class "ego hits, uncertainty safe,
+  talks"),
   at +1.0 s: the ego's box on the fused plan, the compare view (Talk tab, "Compare with a second
   mode") drawing the ego-only plan and its collision;
 - ``compare_view.png``: the same compare view at t = 0, both plans drawn, both outcomes
@@ -80,17 +81,18 @@ def shot(page, out: Path, name: str) -> None:
 
 
 def is_story(session) -> bool:
-    """The ego alone collides, the fused mode is safe, and there are communicators."""
+    """The ego alone collides, the fused mode is safe and links to a supporter (the playlist
+    class "ego hits, uncertainty safe, talks")."""
     from cobev_app.model.results import decision
 
-    return bool(session.state.comm) and not decision(session, "ego").safe and decision(
-        session, FUSED).safe
+    fused = decision(session, FUSED)
+    return fused.links > 0 and fused.safe and not decision(session, "ego").safe
 
 
 def story_entry(dash):
     """The scenario of the first two pictures: :data:`PREFERRED` (a straight road, the two
-    plans apart along it) when it is of the class "ego collides, the fused mode is safe, has
-    communicators", else the row of that class whose two chosen plans end farthest apart."""
+    plans apart along it) when it is of the class "ego hits, the fused mode safe, talks",
+    else the row of that class whose two chosen plans end farthest apart."""
     import numpy as np
 
     from cobev_app.model.results import compared_plans

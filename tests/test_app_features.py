@@ -371,13 +371,39 @@ def test_the_playlist_classifies_every_scenario_and_counts_each_class():
     for e in rows[:6]:
         s.load(e)
         assert got[e].collides == tuple((m, not decision(s, m).safe) for m in MODES)
-        assert got[e].comm == bool(s.state.comm)
+        assert got[e].links == tuple((m, decision(s, m).links) for m in MODES)
     for mode in ("uncertainty", "naive", "ego"):
         counts = ListFilter(mode=mode).counts(rows, got)["outcome"]
         assert sum(counts[k] for k in CLASSES) == counts[ALL] == len(rows)
     assert outcome_class(got[story_entry(cat)], "uncertainty") == "story"
-    assert class_label("story", "ego") == (
-        "ego collides, uncertainty-aware safe, has communicators")
+    assert class_label("story", "ego") == "ego hits, uncertainty safe, talks"
+
+
+def test_has_communicators_means_the_mode_links_to_one():
+    """Issue 23: "has communicators" counts the scenarios where the selected mode actually
+    talks (links > 0), not those with seeded supporters. The story scene at frame 40 has two
+    seeded supporters (2, 3), both plans collide, and the uncertainty-aware mode links to
+    neither (nor does selective); naive links to both: "no links" for the first two, "both
+    collide" for naive. At frame 30 the fused mode links to one and is safe: the story."""
+    from cobev_app.model.playlist import classify
+    from cobev_app.model.session import Session
+
+    cat = Catalog([story_source()])
+    s = Session(cat, TEST_SETTINGS)
+    f40 = next(e for e in cat.entries() if (e.frame0, e.ego_id) == (40, "1"))
+    o = classify(s, f40)
+    assert s.state.comm and f40.comm_ids == ("2", "3")  # seeded supporters, switched on
+    assert dict(o.links)["uncertainty"] == 0 and dict(o.links)["naive"] == 2
+    assert o.hits("ego") and o.hits("uncertainty")
+    assert outcome_class(o, "uncertainty") == "no_comm"
+    assert outcome_class(o, "selective") == "no_comm"
+    assert outcome_class(o, "naive") == "both_collide"
+    story = classify(s, story_entry(cat))
+    assert dict(story.links)["uncertainty"] == 1
+    assert outcome_class(story, "uncertainty") == "story"
+    # Long-form words in the details, the short form in the dropdown.
+    assert class_label("no_comm", "uncertainty") == "uncertainty: no links"
+    assert len(class_label("both_collide", "selective")) <= 34
 
 
 def test_a_long_list_is_paged_not_cut():

@@ -6,7 +6,10 @@
 - the time slider marks the instant the chosen plan first collides, naming whom it hits;
 - the compare view draws the second mode's chosen plan in orange on the canvas beside the
   blue one, each labelled with its outcome;
-- the playlist's outcome classes, each with its count, filter the scenario list.
+- the playlist's outcome classes, each with its count, filter the scenario list;
+- issue 23's screenshot pass: the compare plan's collision on the time slider, labels that
+  never overlap, the chosen plan kept when the candidates are hidden, a gizmo only for the
+  agent being edited, and the compare view and the list's filters in the shared link.
 
 One browser and one dashboard (the story scene and the two-lane road of ``test_browser``)
 serve the module. Skipped when /usr/bin/chromium or playwright is missing.
@@ -31,6 +34,7 @@ from test_browser import (
     wait_until,
 )
 
+from cobev_app.render.camera import Viewport
 from cobev_app.testing.headless import launch_chromium, project
 
 pytestmark = pytest.mark.browser
@@ -161,8 +165,7 @@ def test_the_playlist_filters_by_outcome_with_counts(demo):
     app.on_load(story(dash))
     page.get_by_role("tab", name="Scenario").click()
     page.get_by_label("Playlist", exact=True).click()
-    page.get_by_role("option", name="ego collides, uncertainty-aware safe, has communicators"
-                     ).click()
+    page.get_by_role("option", name="ego hits, uncertainty safe, talks").click()
     wait_until(lambda: app.outcomes.finished, timeout_s=300, what="the outcome classes")
     tab = app.panels.scenarios
     total = len(dash.catalog.entries())
@@ -172,6 +175,11 @@ def test_the_playlist_filters_by_outcome_with_counts(demo):
     wait_until(lambda: picked.input_value() == str(tab.playlist.value), what="the count shown")
     n = int(str(tab.playlist.value).rsplit("(", 1)[1].rstrip(")"))
     assert n >= 1 and len(tab.rows()) == n and story(dash) in tab.rows()
+    # The short label fits its field (issue 23: the long one was cut off) ...
+    assert picked.evaluate("el => el.scrollWidth <= el.clientWidth"), picked.input_value()
+    # ... and the details say the open scenario's place in the filtered list.
+    place = tab.rows().index(story(dash)) + 1
+    page.get_by_text(f"#{place} of {n} matching (rank 1 of {total})").wait_for(timeout=20_000)
     page.get_by_label("Scenario", exact=True).click()
     options = page.get_by_role("option").all_inner_texts()
     assert len(options) == n and all("TEST_Story" in o or "TEST_Road" in o for o in options)
@@ -179,4 +187,193 @@ def test_the_playlist_filters_by_outcome_with_counts(demo):
     page.get_by_label("Playlist", exact=True).click()
     page.get_by_role("option", name="all outcomes").click()
     wait_until(lambda: tab.filter.outcome == "all", what="the playlist off")
+    assert app.errors == []
+
+
+# ------------------------------------------------------------------ issue 23's screenshot pass
+def marks_texts(page) -> list[str]:
+    return page.locator(".mantine-Slider-markLabel").all_inner_texts()
+
+
+def test_the_slider_marks_the_compare_plans_collision_in_orange(demo):
+    """Uncertainty-aware on screen is safe; with the compare view on (the ego alone, orange)
+    the slider marks when that plan hits P1, told apart: "orange ✕ P1"."""
+    dash, page, app = demo
+    app.on_load(story(dash))
+    app.on_mode("uncertainty")
+    page.get_by_role("tab", name="Talk").click()
+    page.get_by_label("Compare with a second mode").check()
+    wait_until(lambda: any("orange \u2715 P1" in t for t in marks_texts(page)),
+               what="the compare plan's mark")
+    assert not any(t.startswith("\u2715") or " \u2715" in t.replace("orange \u2715", "")
+                   for t in marks_texts(page))  # the blue plan is safe: no mark of its own
+    page.get_by_role("tab", name="Scenario").click()  # the words under the slider
+    page.get_by_text("Compare plan (ego only, orange): collides at +1.0 s").wait_for(
+        timeout=20_000)
+    page.get_by_role("tab", name="Talk").click()
+    page.get_by_label("Compare with a second mode").uncheck()
+    wait_until(lambda: not any("\u2715" in t for t in marks_texts(page)), what="mark gone")
+    page.get_by_role("tab", name="Scenario").click()
+    assert app.errors == []
+
+
+#: viser's label font (``LABEL_FONT_STACK`` of its client), measured at the 16 px atlas its
+#: 9.6 px labels are drawn from (``LabelRenderer``: font_screen_scale 0.8 of a 12 px em).
+LABEL_FONT = ('16px -apple-system, BlinkMacSystemFont, "Segoe UI", "Roboto", '
+              '"Helvetica Neue", Arial, sans-serif')
+
+
+def test_no_two_labels_overlap_on_the_canvas(demo):
+    """The compare view on the story scene: every label's box as the browser draws it (the
+    font's own metrics from Chromium's ``measureText``, scaled from viser's 16 px atlas to its
+    9.6 px labels; its bottom-left corner where the browser's camera projects the label's
+    point) overlaps no other; and the layout's box estimate is never smaller than the real
+    one (``style.label_size_px``)."""
+    from cobev_app.render.style import LABEL_EM_PX, Z, label_size_px
+
+    dash, page, app = demo
+    app.on_load(story(dash))
+    app.on_mode("uncertainty")
+    app.on_compare(True)
+    app.on_frame("ego")
+    settle(page, app)
+    layers = app.layers
+    wait_until(lambda: not layers.needs_rescale(layers.px_per_m), what="the scale settled")
+    handles = [h for n, h in layers.handles.items()
+               if n.startswith(("/labels/", "/compare/label_")) and h.visible]
+    texts = [h.text for h in handles]
+    assert len(texts) >= 5 and "ego 1" in texts, texts
+    widths, (ascent, descent) = page.evaluate(
+        """([font, texts]) => { const c = document.createElement('canvas').getContext('2d');
+        c.font = font; const m = c.measureText('Mgj');
+        return [texts.map(t => c.measureText(t).width),
+                [m.fontBoundingBoxAscent, m.fontBoundingBoxDescent]]; }""", [LABEL_FONT, texts])
+    k = LABEL_EM_PX / 16.0
+    line = (ascent + descent) * k
+    pad = 0.2 * line
+    boxes = []
+    for h, w in zip(handles, widths, strict=True):
+        assert h.anchor == "bottom-left"
+        x, y = project(page, (h.position[0], h.position[1], Z["labels"]))
+        est_w, est_h = label_size_px(h.text)
+        assert est_w >= w * k + pad and est_h >= line + pad, (h.text, est_w, w * k + pad)
+        boxes.append((h.text, (x, y - line - pad, x + w * k + pad, y)))  # y down
+    for i, (ta, a) in enumerate(boxes):
+        for tb, b in boxes[i + 1:]:
+            apart = (a[2] <= b[0] + 0.5 or b[2] <= a[0] + 0.5 or a[3] <= b[1] + 0.5
+                     or b[3] <= a[1] + 0.5)
+            assert apart, (ta, a, tb, b)
+    app.on_compare(False)
+    assert app.errors == []
+
+
+def test_hiding_the_candidates_keeps_the_chosen_plan_on_the_canvas(demo):
+    """Layers tab, "candidates" off: the other candidates go, the chosen plan stays blue on
+    the canvas along its centre line."""
+    from PIL import Image
+
+    from cobev_app.render.style import CHOSEN_COLOR, Z
+
+    dash, page, app = demo
+    app.on_load(story(dash))
+    app.on_mode("uncertainty")
+    page.get_by_role("tab", name="Layers").click()
+    page.get_by_label("candidates", exact=True).uncheck()
+    wait_until(lambda: not app.layers.visible["candidates"], what="the candidates off")
+    try:
+        settle(page, app)
+        res = app.session.result(all_modes=False)
+        plan = res.candidates_world[int(res.ranking[0]), :, :2]
+        shot = np.asarray(Image.open(BytesIO(page.screenshot())).convert("RGB")).astype(int)
+        hits = checked = 0
+        for a, b in zip(plan[2:-1], plan[3:], strict=True):  # clear of the ego's label
+            px, py = np.round(project(page, (*app.layers.local((a + b) / 2), Z["plan"]))
+                              ).astype(int)
+            checked += 1
+            hits += int(np.abs(shot[py, px] - CHOSEN_COLOR).max() <= 40)
+        assert checked >= 4 and hits >= 0.75 * checked, (hits, checked)
+    finally:
+        page.get_by_label("candidates", exact=True).check()
+        wait_until(lambda: app.layers.visible["candidates"], what="the candidates back")
+        page.get_by_role("tab", name="Scenario").click()
+    assert app.errors == []
+
+
+def mounted_js(name: str) -> str:
+    """The node is in the browser's scene (an unmounted node's ref stays behind as null)."""
+    return f"() => window.__viserMutable?.nodeRefFromName?.[{name!r}] != null"
+
+
+def test_the_gizmo_is_drawn_only_for_the_agent_being_edited(demo):
+    """Edit -> Add occluder: its gizmo; a click on the empty road: none; a click on the
+    occluder's box: its gizmo again."""
+    from cobev_app.render.style import BOX_HEIGHT_M
+
+    dash, page, app = demo
+    app.on_load(story(dash))
+    assert not page.evaluate(f"({mounted_js('/edit/gizmo_0')})()")
+    page.get_by_role("tab", name="Edit").click()
+    page.get_by_role("button", name="Add occluder").click()
+    page.wait_for_function(mounted_js("/edit/gizmo_0"), timeout=20_000)
+    s = app.session
+    pose = s.state.placed[0].pose_at(s.scenario0.frame0)
+    settle(page, app)
+    empty = app.layers.local(pose[:2] + [-12.0, 0.0])  # behind the ego, nobody within 4 m
+    x, y = project(page, (*empty, BOX_HEIGHT_M))
+    x0, y0, x1, y1 = Viewport(*VIEW).free
+    assert x0 < x < x1 and y0 < y < y1, (x, y)
+    page.mouse.click(x, y)
+    page.wait_for_function(f"() => !({mounted_js('/edit/gizmo_0')})()", timeout=20_000)
+    assert app.canvas.gizmos == {} and app.selected is None
+    back = app.layers.local(pose[:2] + [1.5, 0.0])  # on the box, off its centre
+    page.mouse.click(*project(page, (*back, BOX_HEIGHT_M)))
+    page.wait_for_function(mounted_js("/edit/gizmo_0"), timeout=20_000)
+    app.on_remove_placed(0)
+    page.get_by_role("tab", name="Scenario").click()
+    assert app.errors == []
+
+
+def test_the_shared_link_restores_the_compare_view_and_the_playlist(demo):
+    """The compare view (second mode: selective) and the playlist class go into the address
+    bar beside the view; the address opened in a new page restores both."""
+    from cobev_app.testing.headless import probed_page
+
+    dash, page, app = demo
+    app.on_load(story(dash))
+    page.get_by_role("tab", name="Talk").click()
+    page.get_by_label("Compare with a second mode").check()
+    second = page.get_by_label("Second mode", exact=True)
+    second.click()
+    page.get_by_role("option", name="selective (ego + concern)", exact=True).click()
+    wait_until(lambda: app.compare_with == "selective", what="the second mode")
+    page.get_by_role("tab", name="Scenario").click()
+    page.get_by_label("Playlist", exact=True).click()
+    page.get_by_role("option", name="ego hits, uncertainty safe, talks").click()
+    wait_until(lambda: "pl=story" in page.evaluate("() => location.href")
+               and "cmp=selective" in page.evaluate("() => location.href"), what="the URL")
+    url = page.evaluate("() => location.href")
+    other = probed_page(page.context.browser, *VIEW)
+    try:
+        known = set(dash.apps)
+        other.goto(url)
+        other.wait_for_function(node_js("/compare/plan"), timeout=60_000)
+        app2 = dash.wait_for_new_app(known, timeout_s=60)
+        wait_until(lambda: app2.layers is not None and app2.layers.visible["compare"]
+                   and app2.compare_with == "selective"
+                   and app2.panels.scenarios.filter.outcome == "story", timeout_s=60,
+                   what="the view restored")
+        assert app2.session.entry == story(dash)
+        assert other.get_by_label("Playlist", exact=True).input_value().startswith(
+            "ego hits, uncertainty safe, talks")
+        other.get_by_role("tab", name="Talk").click()
+        assert other.get_by_label("Compare with a second mode").is_checked()
+        assert other.get_by_label("Second mode", exact=True).input_value() == (
+            "selective (ego + concern)")
+        assert app2.errors == []
+    finally:
+        other.close()
+    app.on_compare(False, "ego")
+    page.get_by_label("Playlist", exact=True).click()
+    page.get_by_role("option", name="all outcomes").click()
+    wait_until(lambda: app.panels.scenarios.filter.outcome == "all", what="the playlist off")
     assert app.errors == []

@@ -44,10 +44,11 @@ from cobev_app.model.results import (
     collision_step,
     compare_markdown,
     decision,
+    second_mode,
     selection_markdown,
 )
 from cobev_app.model.state import T_MAX, T_MIN
-from cobev_app.model.textsafe import add_markdown, set_markdown, visible
+from cobev_app.model.textsafe import add_markdown, md, set_markdown, visible
 from cobev_app.render import figures
 from cobev_app.render.layers import DEFAULT_HIDDEN, LAYERS
 
@@ -68,6 +69,20 @@ def clock_markdown(frame0: int, t: int) -> str:
     return f"frame **{frame0 + t}** · t = **{t / 10:+.1f} s** ({phase}; 0 = last observed frame)"
 
 
+def compare_collision_markdown(session, asked: str) -> str:
+    """The compare view's second plan on the timeline, in words: "Compare plan (ego only,
+    orange): **collides at +1.0 s with P1 (never seen)** (orange ✕ on the time slider)" or
+    "... safe through +1.0 s" (ids escaped)."""
+    m = second_mode(session.state.mode, asked)
+    d = decision(session, m)
+    head = f"Compare plan ({md(MODE_LABELS[m])}, orange)"
+    if d.safe:
+        return f"{head}: safe through +1.0 s"
+    names = ", ".join(f"{md(h)} (never seen)" if h in d.hit_unseen else md(h) for h in d.hits)
+    return (f"{head}: **collides at +{d.first_s:.1f} s with {names}** (orange \u2715 on the "
+            "time slider)")
+
+
 class ScenarioTab:
     """The scenario list (scene and kind filters, the demo playlist of outcome classes, the
     criticality-measure filters, each choice with its count; the ranked dropdown, paged; next /
@@ -77,6 +92,8 @@ class ScenarioTab:
     Attributes:
         shown: the rows the dropdown lists, in its order (the open one first when the filters
             or the page exclude it).
+        matching: the rows that pass the filters, in order, while they leave some out (None:
+            every row passes).
         rank: each row of the index -> its place in the ranked index (1 = most critical).
         filter: the playlist and measure filters (``cobev_app.model.playlist.ListFilter``; its
             ``mode`` is the session's, read when the list is made).
@@ -99,8 +116,10 @@ class ScenarioTab:
             )
             self.playlist = gui.add_dropdown(
                 "Playlist", [counted(class_label(ALL, mode), 0)],
-                hint="outcome classes of the scenarios as they open (the ego alone against "
-                     "the mode on screen), computed in the background when first asked for",
+                hint="outcome classes of the scenarios as they open: what the ego alone's "
+                     "plan and the mode on screen's plan hit, where that mode talks (links to "
+                     "a supporter; else 'no links'); computed in the background when first "
+                     "asked for; the open scenario's details say its class in full",
             )
             self.dce = gui.add_dropdown(
                 "Closest encounter", [counted("any", 0)],
@@ -134,14 +153,15 @@ class ScenarioTab:
             self.speed = gui.add_dropdown("Playback speed", SPEEDS, initial_value="1x")
             self.follow = gui.add_checkbox("Follow ego", False)
         self.shown: list = []
+        self.matching: list | None = None
         self.rank: dict = {}
         self.filter = ListFilter(mode=mode)
         self.page_no = 0
         self.listed_mode = mode
         self.following = False
         self.loose = (self.scenario, self.playlist, self.dce, self.ttc, self.page)
-        self.scene.on_update(user(lambda e: self._first_page()))
-        self.kind.on_update(user(lambda e: self._first_page()))
+        self.scene.on_update(user(lambda e: self._picked_scene_or_kind()))
+        self.kind.on_update(user(lambda e: self._picked_scene_or_kind()))
         self.playlist.on_update(user(lambda e: self._pick_outcome(e.target.value)))
         self.dce.on_update(user(lambda e: self._pick_limit("dce", e.target.value)))
         self.ttc.on_update(user(lambda e: self._pick_limit("ttc", e.target.value)))
@@ -179,6 +199,10 @@ class ScenarioTab:
         self.page_no = 0
         self.refresh_list()
 
+    def _picked_scene_or_kind(self) -> None:
+        self._first_page()
+        self.app.address.sync_url()
+
     def _pick_outcome(self, label: str) -> None:
         """A playlist choice (a label sent before its count changed names it too); a class
         starts the outcome classes (``OutcomeIndex``) and follows them."""
@@ -192,6 +216,7 @@ class ScenarioTab:
         if keys[0] != ALL:
             self.follow_outcomes()
         self._first_page()
+        self.app.address.sync_url()
 
     def _pick_limit(self, which: str, label: str) -> None:
         words = uncounted(label)
@@ -202,6 +227,20 @@ class ScenarioTab:
             return
         field = "dce_max_m" if which == "dce" else "ttc_max_s"
         self.filter = replace(self.filter, **{field: found[0]})
+        self._first_page()
+        self.app.address.sync_url()
+
+    def apply_filter(self, flt: ListFilter, scene: str, kind: str) -> None:
+        """The list's filters as a shared link has them (``cobev_app.address``): scene and
+        kind (ignored when this dashboard has no such option), the playlist class and the
+        measure limits."""
+        if scene in self.scene.options and self.scene.value != scene:
+            self.scene.value = scene
+        if kind in self.kind.options and self.kind.value != kind:
+            self.kind.value = kind
+        self.filter = replace(flt, mode=self.app.session.state.mode)
+        if flt.outcome != ALL:
+            self.follow_outcomes()
         self._first_page()
 
     def _pick_page(self, label: str) -> None:
@@ -286,17 +325,23 @@ class ScenarioTab:
             f"{len(matching)} of {len(rows)} scenarios pass the filters{paged}{classes}"
             + ("" if cat.ready else " (index still building)")
         )
+        self.matching = matching if len(matching) != len(rows) else None
         self.refresh_details(outcomes, len(rows))
 
     def refresh_details(self, outcomes=None, total: int | None = None) -> None:
-        """The open scenario's row (``cobev_app.model.playlist.entry_markdown``)."""
+        """The open scenario's row (``cobev_app.model.playlist.entry_markdown``): while a
+        filter leaves out some rows, its place among those that match and how many do."""
         e = self.app.session.entry
         if e is None:
             return
         outcomes = self.app.outcomes.snapshot() if outcomes is None else outcomes
         total = len(self.rank) if total is None else total
+        listed = None
+        if self.matching is not None:
+            place = self.matching.index(e) + 1 if e in self.matching else None
+            listed = (place, len(self.matching))
         set_markdown(self.details, entry_markdown(e, self.rank.get(e), total, outcomes.get(e),
-                                                  self.app.session.state.mode))
+                                                  self.app.session.state.mode, listed))
 
     def refresh_time(self) -> None:
         s = self.app.session
@@ -305,20 +350,29 @@ class ScenarioTab:
 
     def refresh_timeline(self) -> None:
         """The selected mode's chosen plan on the timeline: a mark on the time slider at the
-        instant it first collides (with whom), and the same in words below it; the list's
-        outcome classes follow a new mode."""
-        s = self.app.session
-        d = decision(s, s.state.mode)
+        instant it first collides (with whom: "✕ P1"), and the same in words below it; while
+        the compare view is on, the second plan's too, told apart by its colour ("orange ✕
+        P1"); the list's outcome classes follow a new mode."""
+        s, app = self.app.session, self.app
+        sel = s.state.mode
+        plans = [(decision(s, sel), "")]
+        comparing = app.layers is not None and app.layers.visible["compare"]
+        if comparing:
+            plans.append((decision(s, second_mode(sel, app.compare_with)), "orange "))
         marks = dict(TIME_MARKS)
-        t = collision_step(d)
-        if t is not None:
-            here = marks.get(t)
-            mark = collision_mark(d, visible)
-            marks[t] = f"{here} {mark}" if here else mark
+        for d, colour in plans:
+            t = collision_step(d)
+            if t is not None:
+                here = marks.get(t)
+                mark = colour + collision_mark(d, visible)
+                marks[t] = f"{here} {mark}" if here else mark
         want = tuple(GuiSliderMark(float(v), text) for v, text in sorted(marks.items()))
         if self.time._marks != want:
             self.time._marks = want
-        set_markdown(self.collision, collision_markdown(s))
+        words = collision_markdown(s)
+        if comparing:
+            words += "  \n" + compare_collision_markdown(s, app.compare_with)
+        set_markdown(self.collision, words)
         if s.state.mode != self.listed_mode:
             self.refresh_list()
 
@@ -480,7 +534,7 @@ class EditTab:
                 gui.add_button("Download playback (.viser)", icon="file-download").on_click(
                     lambda e: app.on_export_playback("viser")
                 )
-        self.placed.on_update(user(lambda e: self.refresh_pose()))
+        self.placed.on_update(user(lambda e: self._picked_placed()))
         for box in (self.pose_x, self.pose_y, self.pose_yaw):
             box.on_update(user(lambda e: self._typed_pose()))
 
@@ -489,6 +543,13 @@ class EditTab:
         names = [p.track_id for p in self.app.session.state.placed]
         tid = str(self.placed.value).split(" ")[0]
         return names.index(tid) if tid in names else None
+
+    def _picked_placed(self) -> None:
+        """An added agent chosen in the dropdown: its pose in the fields, its gizmo drawn."""
+        self.refresh_pose()
+        i = self.placed_index()
+        if i is not None:
+            self.app.on_edit_placed(i)
 
     def _typed_pose(self) -> None:
         i = self.placed_index()

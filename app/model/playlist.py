@@ -7,7 +7,10 @@
 - Outcome classes (:data:`CLASSES`): what the scenario does as it opens (its seeded supporters,
   the default rule and strategy), told by the same top-ranked plans as the outcome badges
   (``cobev_app.model.results.decision``): the ego alone against the selected fusion mode
-  (:func:`fused_mode`: the paper's when the ego alone is selected). :class:`OutcomeIndex`
+  (:func:`fused_mode`: the paper's when the ego alone is selected), among the scenarios where
+  that mode actually talks (links to at least one supporter; seeded supporters it links to
+  none of are "no links"). The dropdown names each class in a short fixed form
+  (:func:`class_label`); the details of the open scenario in full (:func:`class_words`). :class:`OutcomeIndex`
   classifies the index in a background thread, most critical first, started the first time a
   client asks for a class (every load runs the forecaster); the list then says how many are
   classified so far.
@@ -53,20 +56,25 @@ class Outcome:
     """A scenario's top-ranked plans as it opens.
 
     Attributes:
-        comm: it has supporters (the seeded communicators of its window).
         collides: (mode, its top-ranked plan collides) for every mode of ``MODES``.
+        links: (mode, how many supporters it links to) for every mode of ``MODES``.
     """
 
-    comm: bool
     collides: tuple[tuple[str, bool], ...]
+    links: tuple[tuple[str, int], ...]
 
     def hits(self, mode: str) -> bool:
         return dict(self.collides)[mode]
 
+    def talks(self, mode: str) -> bool:
+        """``mode`` links to at least one supporter."""
+        return dict(self.links)[mode] > 0
+
 
 def outcome_class(o: Outcome, selected: str) -> str:
-    """The class of :data:`CLASSES` of outcome ``o`` with mode ``selected`` on screen."""
-    if not o.comm:
+    """The class of :data:`CLASSES` of outcome ``o`` with mode ``selected`` on screen: "no
+    links" when the fused mode links to no supporter, else by what the two plans hit."""
+    if not o.talks(fused_mode(selected)):
         return "no_comm"
     ego, fused = o.hits("ego"), o.hits(fused_mode(selected))
     if ego:
@@ -74,16 +82,41 @@ def outcome_class(o: Outcome, selected: str) -> str:
     return "fused_collides" if fused else "both_safe"
 
 
+#: Short names of the modes in the playlist's labels (``MODE_LABELS`` is the full one).
+SHORT_MODE = {"ego": "ego", "naive": "naive", "selective": "selective",
+              "uncertainty": "uncertainty", "ego*": "ego*", "brake": "brake"}
+
+
+def short_mode(mode: str) -> str:
+    return SHORT_MODE.get(mode, mode)
+
+
 def class_label(key: str, selected: str) -> str:
-    """The words of a class (``all``: every scenario)."""
-    fused = MODE_LABELS[fused_mode(selected)]
+    """A class in the dropdown: short and of one form, "ego hits, uncertainty safe, talks"
+    (at most 34 characters, the count after it; ``all``: every scenario); the full words are
+    :func:`class_words`."""
+    fused = short_mode(fused_mode(selected))
     return {
         ALL: "all outcomes",
-        "story": f"ego collides, {fused} safe, has communicators",
-        "both_collide": f"ego collides, {fused} collides too",
-        "fused_collides": f"ego safe, {fused} collides",
-        "both_safe": f"ego safe, {fused} safe",
-        "no_comm": "no communicators",
+        "story": f"ego hits, {fused} safe, talks",
+        "both_collide": f"ego hits, {fused} hits, talks",
+        "fused_collides": f"ego safe, {fused} hits, talks",
+        "both_safe": f"ego safe, {fused} safe, talks",
+        "no_comm": f"{fused}: no links",
+    }[key]
+
+
+def class_words(key: str, selected: str) -> str:
+    """A class in full (the open scenario's details, the playlist's hint)."""
+    fused = MODE_LABELS[fused_mode(selected)]
+    talks = f"{fused} links to at least one supporter"
+    return {
+        ALL: "every scenario",
+        "story": f"the ego alone collides, {fused} is safe ({talks})",
+        "both_collide": f"the ego alone collides, {fused} collides too ({talks})",
+        "fused_collides": f"the ego alone is safe, {fused} collides ({talks})",
+        "both_safe": f"the ego alone is safe, {fused} is safe too ({talks})",
+        "no_comm": f"{fused} links to no supporter (talk plays no part)",
     }[key]
 
 
@@ -278,8 +311,9 @@ def classify(session: Session, e: ScenarioEntry) -> Outcome | None:
         session.load(e)
     except ValueError:  # a row naming what is not in the data: dropped and notified
         return None
-    return Outcome(bool(session.state.comm),
-                   tuple((m, not decision(session, m).safe) for m in MODES))
+    ds = [decision(session, m) for m in MODES]
+    return Outcome(tuple((m, not d.safe) for m, d in zip(MODES, ds, strict=True)),
+                   tuple((m, d.links) for m, d in zip(MODES, ds, strict=True)))
 
 
 def _num(x: float, unit: str) -> str:
@@ -305,10 +339,21 @@ def measures_markdown(e: ScenarioEntry) -> str:
 
 
 def entry_markdown(e: ScenarioEntry, rank: int | None, total: int,
-                   outcome: Outcome | None, mode: str) -> str:
-    """The open scenario's row: its rank, criticality counts, supporters, kind, commonroad-crime
-    measures and outcome class (when classified)."""
-    where = f"#{rank} of {total} · " if rank is not None else ""
+                   outcome: Outcome | None, mode: str,
+                   listed: tuple[int | None, int] | None = None) -> str:
+    """The open scenario's row: its place, criticality counts, supporters, kind,
+    commonroad-crime measures and outcome class in full (when classified).
+
+    ``listed``: while a filter is on, (its place in the filtered list, 1-based, None when
+    the filters leave it out; how many match): "#3 of 29 matching (rank 13 of 240)";
+    None: no filter, "#13 of 240" (its rank in the whole index)."""
+    if listed is not None:
+        place, n = listed
+        rank_words = f"rank {rank} of {total}" if rank is not None else f"{total} in all"
+        where = (f"#{place} of {n} matching ({rank_words}) · " if place is not None
+                 else f"not among the {n} matching ({rank_words}) · ")
+    else:
+        where = f"#{rank} of {total} · " if rank is not None else ""
     kind = "augmented twin" + (f" ({md(e.family)})" if e.family else "") if e.augmented else (
         "original")
     sup = ", ".join(md(c) for c in e.comm_ids) or "none"
@@ -320,5 +365,6 @@ def entry_markdown(e: ScenarioEntry, rank: int | None, total: int,
         measures_markdown(e),
     ]
     if outcome is not None:
-        lines += ["", f"Outcome as opened: {md(class_label(outcome_class(outcome, mode), mode))}."]
+        key = outcome_class(outcome, mode)
+        lines += ["", f"Outcome as opened: {md(class_words(key, mode))}."]
     return "\n".join(lines)
