@@ -77,8 +77,8 @@ def wait(pred, timeout_s: float = 30.0) -> None:
 # ------------------------------------------------------------------ 1. the time slider
 def test_the_slider_marks_the_compare_plans_collision_apart_from_the_selected(app):
     """Uncertainty-aware on screen is safe: no mark. The compare view on (the ego alone,
-    orange) hits P1 at +1.0 s: "orange ✕ P1" beside the "+1 s" tick, and its words below;
-    off again, the mark goes."""
+    orange) hits P1 at +1.0 s: "orange ✕ P1" in place of the "+1 s" tick's words, and its
+    words below; off again, the mark goes."""
     tab = app.panels.scenarios
     assert [m.label for m in tab.time._marks] == ["-3 s", "0", "+1 s"]
     alone = decision(app.session, "ego")
@@ -86,17 +86,33 @@ def test_the_slider_marks_the_compare_plans_collision_apart_from_the_selected(ap
     app.on_compare(True)
     app.flush_panels()
     marks = {m.value: m.label for m in tab.time._marks}
-    assert marks[10.0] == "+1 s orange \u2715 P1"
+    assert marks == {-29.0: "-3 s", 0.0: "0", 10.0: "orange \u2715 P1"}
     assert ("Compare plan (ego only, orange): **collides at +1.0 s with P1 (never seen)**"
             in tab.collision.content)
     assert tab.collision.content.startswith("Chosen plan (uncertainty\\-aware): safe")
     # The ego alone on screen: its own mark "✕ P1", the paper's (orange) plan safe.
     app.on_mode("ego")
     app.flush_panels()
-    assert {m.value: m.label for m in tab.time._marks}[10.0] == "+1 s \u2715 P1"
+    assert {m.value: m.label for m in tab.time._marks}[10.0] == "\u2715 P1"
     assert "Compare plan (uncertainty\\-aware, orange): safe" in tab.collision.content
     app.on_layer("compare", False)  # the Layers tab's box, no redraw: the mark goes too
-    assert [m.label for m in tab.time._marks] == ["-3 s", "0", "+1 s \u2715 P1"]
+    assert [m.label for m in tab.time._marks] == ["-3 s", "0", "\u2715 P1"]
+
+
+def test_slider_marks_never_run_into_each_other():
+    """Worked by hand, ticks at -29, 0 and 10 (``MARK_CLEAR_FRAMES`` = 6): a collision at 8
+    takes the words of the "+1 s" tick 2 frames away; a second at 10 joins the first's
+    words; one at 2 silences "0"; one 6 frames from another keeps its own words."""
+    from cobev_app.gui.tabs import TIME_MARKS, timeline_marks
+
+    ticks = dict(TIME_MARKS)
+    assert timeline_marks(ticks, {}) == [(-29, "-3 s"), (0, "0"), (10, "+1 s")]
+    assert timeline_marks(ticks, {8: "\u2715 P1"}) == [
+        (-29, "-3 s"), (0, "0"), (8, "\u2715 P1"), (10, "")]
+    assert timeline_marks(ticks, {8: "\u2715 P1", 10: "orange \u2715 P1"}) == [
+        (-29, "-3 s"), (0, "0"), (8, "\u2715 P1 · orange \u2715 P1"), (10, "")]
+    assert timeline_marks(ticks, {2: "\u2715 A", 8: "orange \u2715 B"}) == [
+        (-29, "-3 s"), (0, ""), (2, "\u2715 A"), (8, "orange \u2715 B"), (10, "")]
 
 
 # ------------------------------------------------------------------ 2. labels

@@ -210,6 +210,13 @@ def test_the_slider_marks_the_compare_plans_collision_in_orange(demo):
     page.get_by_role("tab", name="Scenario").click()  # the words under the slider
     page.get_by_text("Compare plan (ego only, orange): collides at +1.0 s").wait_for(
         timeout=20_000)
+    boxes = [b for b in (el.bounding_box() for el in
+                         page.locator(".mantine-Slider-markLabel").all()
+                         if el.inner_text().strip()) if b]
+    assert len(boxes) == 3, boxes  # "-3 s", "0", "orange ✕ P1" (in place of "+1 s")
+    boxes.sort(key=lambda b: b["x"])
+    for a, b in zip(boxes[:-1], boxes[1:], strict=True):  # no mark's words run into the next one's
+        assert a["x"] + a["width"] <= b["x"] + 0.5, (a, b)
     page.get_by_role("tab", name="Talk").click()
     page.get_by_label("Compare with a second mode").uncheck()
     wait_until(lambda: not any("\u2715" in t for t in marks_texts(page)), what="mark gone")

@@ -69,6 +69,35 @@ def clock_markdown(frame0: int, t: int) -> str:
     return f"frame **{frame0 + t}** · t = **{t / 10:+.1f} s** ({phase}; 0 = last observed frame)"
 
 
+#: A collision mark's words need about this many frames of the slider on either side (the
+#: side panel's slider is about 5 px a frame): a tick's or another mark's words closer than
+#: that would run into them.
+MARK_CLEAR_FRAMES = 6
+
+
+def timeline_marks(ticks: dict[int, str], hits: dict[int, str]) -> list[tuple[int, str]]:
+    """The time slider's marks, (frame, words) in order: the ``ticks`` ("-3 s", "0", "+1 s")
+    and the collision marks ``hits`` (frame -> "✕ P1", "orange ✕ P1"), none of whose words
+    run into another's: a tick within ``MARK_CLEAR_FRAMES`` of a collision keeps its dot and
+    loses its words (the clock says the time), and a collision that close after another one
+    joins its words to the earlier one's (its own dot stays, bare)."""
+    words: dict[int, str] = dict(ticks)
+    shown: list[int] = []
+    for t in sorted(hits):
+        if shown and t - shown[-1] < MARK_CLEAR_FRAMES:
+            words[shown[-1]] += f" · {hits[t]}"
+            words.setdefault(t, "")
+            if t in ticks:
+                words[t] = ""
+            continue
+        words[t] = hits[t]
+        shown.append(t)
+    for t in ticks:
+        if t not in hits and any(abs(t - h) < MARK_CLEAR_FRAMES for h in shown):
+            words[t] = ""
+    return sorted(words.items())
+
+
 def compare_collision_markdown(session, asked: str) -> str:
     """The compare view's second plan on the timeline, in words: "Compare plan (ego only,
     orange): **collides at +1.0 s with P1 (never seen)** (orange ✕ on the time slider)" or
@@ -359,14 +388,14 @@ class ScenarioTab:
         comparing = app.layers is not None and app.layers.visible["compare"]
         if comparing:
             plans.append((decision(s, second_mode(sel, app.compare_with)), "orange "))
-        marks = dict(TIME_MARKS)
+        hits: dict[int, str] = {}
         for d, colour in plans:
             t = collision_step(d)
             if t is not None:
-                here = marks.get(t)
                 mark = colour + collision_mark(d, visible)
-                marks[t] = f"{here} {mark}" if here else mark
-        want = tuple(GuiSliderMark(float(v), text) for v, text in sorted(marks.items()))
+                hits[t] = f"{hits[t]} {mark}" if t in hits else mark
+        want = tuple(GuiSliderMark(float(v), text)
+                     for v, text in timeline_marks(dict(TIME_MARKS), hits))
         if self.time._marks != want:
             self.time._marks = want
         words = collision_markdown(s)
