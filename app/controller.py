@@ -31,7 +31,7 @@ import viser
 
 from cobev.pipeline import MODES
 from cobev.scenarios.augment import AugmentationError
-from cobev_app.address import AddressBar
+from cobev_app.address import AddressBar, restore_extras, view_extras
 from cobev_app.camera_control import CameraControl
 from cobev_app.gui.panels import Panels, clock_markdown
 from cobev_app.gui.worker import ResultsWorker
@@ -151,7 +151,8 @@ class ClientApp:
         self._drag_pending: dict[int, tuple[float, float, float]] = {}
         self._drag_lock = threading.Lock()
         self.results_worker = ResultsWorker(self.lock, self._refresh_results)
-        self.address = AddressBar(client, self.session, self.notify)
+        self.address = AddressBar(client, self.session, self.notify,
+                                  lambda: view_extras(self))
         self.canvas = Canvas(client, self.session, self.on_select_at, self.on_drag_placed)
         self.camera = CameraControl(client, self.session, self.canvas, self.lock)
         self.panels: Panels | None = None
@@ -240,6 +241,7 @@ class ClientApp:
         self.selected = None
         self.candidate = None  # the new scenario's layers draw no picked line
         self.canvas.forget_plan()  # the last scenario's plan never plays here
+        self.canvas.editing = None  # no gizmo until an added agent is picked for editing
         if self.panels is not None:
             self.panels.story.step = None
         self.canvas.drop_gizmos()
@@ -323,6 +325,9 @@ class ClientApp:
             self.panels.story.refresh_legend()
             if layer == "compare":
                 self.panels.talk.refresh_compare()
+                self.panels.scenarios.refresh_timeline()
+        if layer == "compare":
+            self.address.sync_url()
 
     @guarded
     def on_compare(self, on: bool, mode: str | None = None) -> None:
@@ -341,6 +346,7 @@ class ClientApp:
             self.panels.story.refresh_legend()
             self.panels.layers.refresh()
             self.panels.talk.refresh_compare()
+        self.address.sync_url()
 
     @guarded
     def on_rays_all(self, on: bool) -> None:
@@ -353,6 +359,7 @@ class ClientApp:
     def on_add_occluder(self) -> None:
         p = self.session.add_occluder()
         self.selected = self.session.recording.index_of(p.track_id)  # "selected" names it
+        self.canvas.editing = len(self.session.state.placed) - 1  # its gizmo, the fields
         self.redraw("result")
         self._refresh_panels("edit")
 
@@ -360,12 +367,16 @@ class ClientApp:
     def on_add_pedestrian(self) -> None:
         p = self.session.add_pedestrian()
         self.selected = self.session.recording.index_of(p.track_id)  # "selected" names it
+        self.canvas.editing = len(self.session.state.placed) - 1
         self.redraw("result")
         self._refresh_panels("edit")
 
     @guarded
     def on_remove_placed(self, index: int) -> None:
         self.session.remove_placed(index)
+        self.canvas.editing = None
+        if self.selected is not None and self.selected >= self.session.base.num_agents:
+            self.selected = None  # the added agents' indices moved
         self.redraw("result")
         self._refresh_panels("edit")
 
@@ -418,6 +429,8 @@ class ClientApp:
         if not self.session.undo():
             self.notify("Undo", "nothing to undo")
             return
+        if self.selected is not None and self.selected >= self.session.recording.num_agents:
+            self.selected = None  # an added agent that is gone again
         self.redraw("result")
         self._refresh_panels("all")
 
@@ -426,6 +439,8 @@ class ClientApp:
         if not self.session.redo():
             self.notify("Redo", "nothing to redo")
             return
+        if self.selected is not None and self.selected >= self.session.recording.num_agents:
+            self.selected = None  # an added agent that is gone again
         self.redraw("result")
         self._refresh_panels("all")
 
@@ -457,6 +472,9 @@ class ClientApp:
                 self.on_pick_candidate(hit, told=True)
         placed = self.session.state.placed
         n_base = self.session.base.num_agents
+        # An added agent clicked is the one edited (its gizmo); anything else: no gizmo.
+        self.canvas.editing = (self.selected - n_base if self.selected is not None
+                               and self.selected >= n_base else None)
         if self.panels is not None and self.selected is not None and self.selected >= n_base:
             tid = str(self.session.recording.track_ids[self.selected])
             opts = [f"{p.track_id} ({p.kind}, {p.origin})" for p in placed]
@@ -491,6 +509,13 @@ class ClientApp:
                     + "; ".join(hit_phrase(h, visible) for h in info.hits))
             self.notify(f"Candidate {index}", f"rank {info.rank} of {info.count}, fused score "
                         f"{info.fused:.2f}, {fate} (Talk -> Candidate)")
+
+    @guarded
+    def on_edit_placed(self, index: int) -> None:
+        """Placed agent ``index`` is the one edited (the Edit tab's "Added agents"): its gizmo
+        is drawn, no other."""
+        self.canvas.editing = whole_number("agent", index, 0, len(self.session.state.placed) - 1)
+        self.redraw("frame")
 
     @guarded
     def on_story_step(self, index: int) -> None:
@@ -586,6 +611,8 @@ class ClientApp:
         except Exception as exc:  # noqa: BLE001 - the page goes on with the plain scenario
             log.warning("link not applied: %r", exc, exc_info=True)
             self.notify("Link not restored", f"link: not applicable ({exc})", color="red")
+        restore_extras(self, self.address.restored)  # the compare view, the list's filters
+        self.address.sync_url()
         return True
 
     def apply_link(self, link: LinkState) -> None:

@@ -141,9 +141,9 @@ def test_plot_data_are_the_result_s_numbers(story):
     k = int(np.flatnonzero(res.ranking == 44)[0])
     assert np.flatnonzero(~np.isnan(f["picked"])).tolist() == [k]
     assert np.isnan(f["colliding"]).sum() == int((~res.colliding).sum())
-    o = {"a": Outcome(True, (("uncertainty", False),), (("uncertainty", 536),)),
-         "b": Outcome(True, (("uncertainty", True),), (("uncertainty", 536),)),
-         "c": Outcome(True, (("uncertainty", True),), (("uncertainty", 280),))}
+    o = {"a": Outcome((("uncertainty", False),), (("uncertainty", 1),), (("uncertainty", 536),)),
+         "b": Outcome((("uncertainty", True),), (("uncertainty", 1),), (("uncertainty", 536),)),
+         "c": Outcome((("uncertainty", True),), (("uncertainty", 1),), (("uncertainty", 280),))}
     b = bytes_data(o, "uncertainty", here=(0, True))
     assert b["x"].tolist() == [0, 280, 536] and b["n"].tolist() == [0, 1, 2]
     assert np.isnan(b["share"][0]) and b["share"][1:].tolist() == [100.0, 50.0]
