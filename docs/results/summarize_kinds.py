@@ -6,7 +6,7 @@ the ``table.csv`` of ``cobev evaluate`` runs.
 For every kind, one row per headline method: top-1 % (95% paired CI), the chosen plan's
 progress (m in 1 s) and hard-brake share, and, for the collaborative rows, the difference in
 top-1 to the best single-agent control with its paired interval. Then the trade-off: each
-method's top-1 on the crossing twins beside its progress and hard braking on the same windows as
+method's top-1 on the twins beside its progress and hard braking on the same windows as
 recorded (kind ``original``, no hidden danger). Prints markdown.
 """
 
@@ -55,17 +55,19 @@ def main(runs: list[str]) -> str:
                                                      for t in tables.values()) + " |")
         out.append("")
     if any(k[2] == "original" for t in tables.values() for k in t):
-        out += ["### safety on the crossing twins against the cost on their originals", "",
+        out += ["### safety on the twins against the cost on their originals", "",
                 "| method | N_com | " + " | ".join(
-                    f"{name}: twin-crossing top-1 / original progress, hard brake"
+                    f"{name}: top-1 crossing / parallel; original: progress, hard brake"
                     for name in tables) + " |",
                 "| --- | --- | " + " | ".join("---" for _ in tables) + " |"]
         for m, c in METHODS:
             cells = []
             for t in tables.values():
-                tw, og = t.get((m, c, "twin-crossing")), t.get((m, c, "original"))
-                cells.append("-" if tw is None or og is None else
-                             f"{float(tw['top1']):.1f}% / {float(og['progress_m']):.2f} m "
+                tc, tp, og = (t.get((m, c, k)) for k in ("twin-crossing", "twin-parallel",
+                                                          "original"))
+                cells.append("-" if tc is None or tp is None or og is None else
+                             f"{float(tc['top1']):.1f} / {float(tp['top1']):.1f}%; "
+                             f"{float(og['progress_m']):.2f} m "
                              f"({float(og['progress_rel']):.0f}% of the driver's), "
                              f"{float(og['hard_brake_pct']):.0f}%")
             out.append(f"| {m} | {c} | " + " | ".join(cells) + " |")
