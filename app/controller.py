@@ -15,6 +15,8 @@ A :class:`ClientApp` is composed of components, each made here with what it need
 - ``address`` (``cobev_app.address.AddressBar``): the shareable link in the address bar;
 - ``results_worker`` (``cobev_app.gui.worker.ResultsWorker``): the results panel's refresh
   off the event-to-scene path;
+- ``plan_worker`` (``cobev_app.gui.worker.PlanWorker``): a drag's pipeline run off the
+  client's lock, the newest pose only;
 - ``panels`` (``cobev_app.gui.panels.Panels``, None without a GUI): the widgets.
 """
 
@@ -34,7 +36,7 @@ from cobev.scenarios.augment import AugmentationError
 from cobev_app.address import AddressBar
 from cobev_app.camera_control import CameraControl
 from cobev_app.gui.panels import Panels, clock_markdown
-from cobev_app.gui.worker import ResultsWorker
+from cobev_app.gui.worker import PlanJob, PlanWorker, ResultsWorker
 from cobev_app.model.catalog import Catalog, ScenarioEntry
 from cobev_app.model.edits import no_augmentation_sentence
 from cobev_app.model.export import commonroad_zip, scenario_zip
@@ -61,7 +63,9 @@ def guarded(method=None, *, exclusive: bool = True):
     """Run ``method``; on error notify the client and return None (never raise).
 
     ``exclusive``: hold the app's lock, so one client's actions run one at a time (viser calls
-    callbacks from a thread pool).
+    callbacks from a thread pool); it first waits while the plan worker computes a drag's
+    pipeline run (``PlanWorker.wait_computed``), so an action right after a drag reuses its
+    forecasts instead of computing them a second time beside it.
     """
     if method is None:
         return functools.partial(guarded, exclusive=exclusive)
@@ -75,6 +79,7 @@ def guarded(method=None, *, exclusive: bool = True):
                 return method(self, *args, **kwargs)
             self.results_worker.action_begins()
             try:
+                self.plan_worker.wait_computed()
                 with self.lock:
                     return method(self, *args, **kwargs)
             finally:
@@ -106,7 +111,10 @@ class ClientApp:
         errors: every failed action's message, in order (tests read them).
         ready: a scenario has been loaded.
         timings: seconds of the last redraw of each kind (``all``, ``result``, ``frame``, and
-            ``scene``: an edit's first window).
+            ``scene``: an edit's first window); for a drag (``on_drag_placed``) ``scene`` runs
+            from the pose's arrival to its first window sent, ``plan`` from its arrival to its
+            plan window sent (the pipeline's result drawn), ``pipeline`` the run itself.
+        drawn: the pipeline result the scene last drew (None before one).
         follow_ego, rays_all, selected: what the user chose to see (the camera follows the ego;
             every sensor's rays; the agent selected by a click).
         compare_with: the compare view's second mode (``cobev_app.model.results.second_mode``;
@@ -136,6 +144,7 @@ class ClientApp:
         self.lock = threading.RLock()
         self.ready = False
         self.timings: dict[str, float] = {}
+        self.drawn = None
         self.follow_ego = False
         self.rays_all = False
         self.compare_with = "ego"
@@ -145,9 +154,12 @@ class ClientApp:
         self.player: threading.Thread | None = None
         self.selected: int | None = None
         self.closed = False
-        self._drag_pending: dict[int, tuple[float, float, float]] = {}
+        self._drag_pending: dict[int, tuple[tuple[float, float, float], float]] = {}
         self._drag_lock = threading.Lock()
         self.results_worker = ResultsWorker(self.lock, self._refresh_results)
+        self.plan_worker = PlanWorker(self.lock, self._publish_plan,
+                                      self.results_worker.action_begins,
+                                      self.results_worker.action_ends, self._plan_failed)
         self.address = AddressBar(client, self.session, self.notify)
         self.canvas = Canvas(client, self.session, self.on_select_at, self.on_drag_placed)
         self.camera = CameraControl(client, self.session, self.canvas, self.lock)
@@ -190,6 +202,7 @@ class ClientApp:
             with self.client.atomic():
                 view = canvas.draw(view, result, reset=what == "all", gizmos=what != "frame",
                                    rays_all=self.rays_all, selected=self.selected, plans=plans)
+                self.drawn = result
                 if what == "all":
                     camera.restart_follow()
                     camera.frame("ego")
@@ -222,7 +235,9 @@ class ClientApp:
             self.address.sync_url()
 
     def flush_panels(self, timeout_s: float = 10.0) -> None:
-        """Wait until a pending results-panel refresh has run (tests)."""
+        """Wait until a drag's pending plan window and then a pending results-panel refresh
+        have run (tests, benchmarks)."""
+        self.plan_worker.settle(timeout_s)
         self.results_worker.flush(timeout_s)
 
     # ------------------------------------------------------------------ actions (named callbacks)
@@ -372,20 +387,60 @@ class ClientApp:
 
     @guarded(exclusive=False)
     def on_drag_placed(self, index: int, x: float, y: float, yaw: float) -> None:
-        """A gizmo drag update: coalesced, so only the latest pose of a burst is computed (a
-        pose that is not finite or not near the ego is refused before it is queued)."""
-        self._drag_pending[index] = check_pose(self.session, x, y, yaw, what="drag")
+        """A gizmo drag update (a pose that is not finite or not near the ego is refused before
+        it is queued). Latest wins twice: the poses that arrive while one is applied are
+        coalesced to the newest, and each applied pose sends its first window at once
+        (:meth:`_drag_step`) and hands its pipeline run to the plan worker, which runs the
+        newest one only, off the lock, and sends its plan window (:meth:`_publish_plan`)."""
+        pose = check_pose(self.session, x, y, yaw, what="drag")
+        self._drag_pending[index] = (pose, time.perf_counter())
         while self._drag_pending:
             if not self._drag_lock.acquire(blocking=False):
                 return  # the running drag loop picks up the pending pose
             try:
                 while self._drag_pending:
-                    i, pose = self._drag_pending.popitem()
-                    with self.lock:
-                        self.session.move_placed(i, *pose, gesture=True)
-                        self.redraw("result")
+                    i, (pose, t_edit) = self._drag_pending.popitem()
+                    self._drag_step(i, pose, t_edit)
             finally:
                 self._drag_lock.release()
+
+    def _drag_step(self, index: int, pose: tuple[float, float, float], t_edit: float) -> None:
+        """Apply one drag pose: the move, its first window (``Canvas.draw_scene_first``: boxes,
+        shadows, rays; the plan drawn so far stays), and its pipeline run queued in the plan
+        worker (``Session.result_job``: the very value ``Session.result`` then returns)."""
+        s = self.session
+        self.results_worker.action_begins()
+        try:
+            with self.lock:
+                s.move_placed(index, *pose, gesture=True)
+                if self.canvas.layers is None:  # nothing drawn yet: one whole redraw
+                    self.redraw("result")
+                    return
+                with s.lock:
+                    view = s.frame_view()
+                    self.canvas.draw_scene_first(view, self.rays_all)
+                    self.timings["scene"] = time.perf_counter() - t_edit
+                    job = PlanJob((s.entry, s.state), s.result_job(all_modes=False), t_edit)
+                self.plan_worker.request(job)
+        finally:
+            self.results_worker.action_ends()
+
+    def _publish_plan(self, job: PlanJob, result) -> None:
+        """The plan worker's result (under the lock): drawn as the scene's plan window while
+        the client is still in the state it was computed for (``redraw`` asks the session,
+        which returns the value the job cached); a stale one is dropped (a newer job
+        follows)."""
+        s = self.session
+        if self.closed or job.token[0] is not s.entry or job.token[1] is not s.state:
+            return
+        self.redraw("result", moved=False)
+        self.timings["plan"] = time.perf_counter() - job.t_edit
+        self.timings["pipeline"] = self.plan_worker.compute_s
+
+    def _plan_failed(self, job: PlanJob, exc: Exception) -> None:
+        """A drag's pipeline run or its window failed: the client is told, like any action."""
+        self.errors.append(f"on_drag_placed: {exc}")
+        self.notify("Action failed", f"on_drag_placed: {exc}", color="red")
 
     @guarded
     def on_generate_adversarial(self, seed: int = 0) -> bool:
@@ -574,6 +629,7 @@ class ClientApp:
         self.closed = True
         self.panels = None
         self.results_worker.close()  # its thread exits now, not at its next poll
+        self.plan_worker.close()
         self.address.close()
         self.camera.close()
         self.session.cache.clear()

@@ -206,6 +206,84 @@ def test_gizmo_drag_message_moves_the_occluder(client_app):
     assert after[2] == pytest.approx(yaw, abs=1e-3)
 
 
+def assert_same_result(got, ref) -> None:
+    """Two pipeline results hold the same numbers: plan, scores, links, outcomes, every
+    agent's forecast, costmap and score table (values, NaN where NaN)."""
+    eq = np.testing.assert_array_equal
+    for field in ("ranking", "scores", "colliding", "candidates_world", "unseen"):
+        eq(getattr(got, field), getattr(ref, field), err_msg=field)
+    assert got.links == ref.links and got.bytes == ref.bytes and got.mode == ref.mode
+    assert got.outcomes == ref.outcomes and got.concern == ref.concern
+    assert sorted(got.forecasts) == sorted(ref.forecasts) and sorted(got.tables) == sorted(
+        ref.tables)
+    for a, af in got.forecasts.items():
+        bf = ref.forecasts[a]
+        for name, u, v in (("pose", af.pose, bf.pose), ("P", af.forecast.P, bf.forecast.P),
+                           ("M", af.forecast.M, bf.forecast.M), ("sdf", af.sdf, bf.sdf)):
+            eq(u, v, err_msg=f"agent {a}: {name}")
+    for a, table in got.tables.items():
+        for name in ("C", "f_o", "p_o", "f_s", "p_s"):
+            eq(getattr(table, name), getattr(ref.tables[a], name), err_msg=f"table {a}: {name}")
+
+
+def test_drag_sends_first_windows_at_once_and_its_plan_equals_a_fresh_run(client_app, monkeypatch):
+    """A drag's poses are applied as they come, each one's first window sent without waiting
+    for the pipeline (slowed to 0.5 s a run here, as the CNN is on 2 loaded cores), the runs
+    coalesced to the newest pose; the plan drawn at the end is a fresh pipeline run on the
+    edited scene: a recording built from scratch, no cache, every number equal."""
+    from dataclasses import replace
+
+    from cobev.pipeline import run_scenario
+    from cobev.scenarios.augment import apply_augmentation
+    from cobev_app.camera_control import REFRAME_S
+    from cobev_app.model import session as session_mod
+
+    _, app = client_app
+    t_load = time.monotonic()
+    app.on_mode("ego")
+    app.on_add_occluder()
+    app.flush_panels()
+    s = app.session
+    before = s.result(all_modes=False)
+    # The camera frames the ego once more REFRAME_S after the load (under the lock, asking
+    # for the result): not during the drag.
+    time.sleep(max(0.0, REFRAME_S + 0.2 - (time.monotonic() - t_load)))
+
+    def slow_run(*a, **k):
+        time.sleep(0.5)
+        return run_scenario(*a, **k)
+
+    monkeypatch.setattr(session_mod, "run_scenario", slow_run)
+    # From the spawn spot to the line of sight between the ego and car 3, which it hides
+    # (test_occluder_on_line_of_sight_changes_shadow_and_ranking).
+    start = s.state.placed[0].pose_at(FRAME0)[:3]
+    ego_xy = s.recording.state_at(s.scenario0.ego, FRAME0)[:2]
+    end = np.array([ego_xy[0] + 7.0, ego_xy[1] + 1.8, 0.25])
+    poses = [tuple(start + (end - start) * k / 5) for k in range(1, 6)]
+    t0 = time.monotonic()
+    for pose in poses:
+        app.on_drag_placed(0, *pose)
+        assert s.state.placed[0].pose_at(FRAME0) == pytest.approx(pose)  # applied at once
+    took = time.monotonic() - t0
+    assert took < 1.0, took  # five runs in line would take 2.5 s
+    app.plan_worker.settle()
+    monkeypatch.undo()  # the results panel's runs (every mode) at full speed
+    app.flush_panels()
+    assert app.errors == []
+    worker = app.plan_worker
+    assert worker.ran < len(poses) and worker.ran + worker.dropped == len(poses)
+    sc = s.scenario0
+    rec = s.base
+    for q in s.state.placed:
+        rec = apply_augmentation(rec, q.augmentation(sc.ego_id, sc.frame0))
+    ref = run_scenario(rec, s.roadmap, s.scenario, replace(s.settings, all_modes=False))
+    assert app.drawn is s.result(all_modes=False)
+    assert_same_result(app.drawn, ref)
+    assert app.canvas.plan[1] == int(ref.ranking[0])
+    assert not np.array_equal(before.scores, ref.scores)  # the drag changed the scores
+    assert 0.0 < app.timings["scene"] < app.timings["plan"]
+
+
 def test_two_sessions_are_isolated(dash):
     known = set(dash.apps)
     c1 = HeadlessClient(dash.port)

@@ -4,6 +4,8 @@ batched forecasts equal one-at-a-time ones, and a far occluder leaves an agent's
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 import pytest
 import torch
@@ -147,6 +149,42 @@ def test_stage_cache_bounds_each_stage():
         c.get(("table", i), lambda i=i: i)
     assert len(c._data["forecast"]) == 2 and len(c._data["table"]) == 5
     assert c.get(("forecast", 4), lambda: -1) == 4
+
+
+def test_stage_cache_computes_a_key_once_for_threads_asking_at_once():
+    """Two of a session's threads (the plan worker, a client's action) asking for the same
+    stage at once get one computation and one value; a failed one leaves the key to the next
+    caller; a stage asking for its own key computes it (no wait on itself)."""
+    import threading
+
+    cache = pl.StageCache()
+    calls, gate, out = [], threading.Event(), []
+
+    def compute():
+        calls.append(threading.get_ident())
+        gate.wait(5.0)
+        return object()
+
+    threads = [threading.Thread(target=lambda: out.append(cache.get(("result", 1), compute)))
+               for _ in range(3)]
+    for th in threads:
+        th.start()
+    t0 = time.monotonic()
+    while not calls and time.monotonic() - t0 < 5.0:
+        time.sleep(0.01)
+    time.sleep(0.2)  # the other two are asking by now
+    gate.set()
+    for th in threads:
+        th.join(5.0)
+    assert len(calls) == 1 and len(out) == 3 and all(v is out[0] for v in out)
+
+    def fails():
+        raise ValueError("no")
+
+    with pytest.raises(ValueError):
+        cache.get(("frame", 2), fails)
+    assert cache.get(("frame", 2), lambda: 7) == 7
+    assert cache.get(("seen", 3), lambda: cache.get(("seen", 3), lambda: 4) + 1) == 5
 
 
 def test_quick_index_is_cached_outside_the_root_and_twins_regenerate(tmp_path, monkeypatch):

@@ -18,8 +18,10 @@ placement edits are a component, :class:`cobev_app.model.edits.Placements`.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import threading
 from collections import OrderedDict
+from collections.abc import Callable
 from dataclasses import replace
 
 import numpy as np
@@ -195,12 +197,23 @@ class Session:
         another mode's decision on the same state (the story banner names each mode's plan).
         """
         with self.lock:
-            rec, sc = self.recording, self.scenario
+            return self.result_job(all_modes, mode)()
+
+    def result_job(self, all_modes: bool = True, mode: str | None = None
+                   ) -> Callable[[], ScenarioResult]:
+        """:meth:`result` of the current state as a call that needs no lock: it reads only
+        values fixed now (the recording, scenario and settings of this state) and the
+        thread-safe stage cache, so the dashboard's plan worker runs it off the client's lock
+        while the next edit is drawn. Its value is cached under the key :meth:`result` asks
+        for on this state, so ``result()`` then returns that very object."""
+        with self.lock:
+            rec, sc, roadmap, cache = self.recording, self.scenario, self.roadmap, self.cache
             st = replace(self.settings, all_modes=all_modes)
             if mode is not None:
                 st = replace(st, mode=mode)
             key = ("result", rec, sc.comm, st)
-            return self.cache.get(key, lambda: run_scenario(rec, self.roadmap, sc, st, self.cache))
+        return functools.partial(cache.get, key,
+                                 functools.partial(run_scenario, rec, roadmap, sc, st, cache))
 
     def frame_view(self, t: int | None = None) -> FrameView:
         """Boxes, roles, scans and rasters at time offset ``t`` (default: the current one)."""

@@ -28,6 +28,10 @@ class StageCache:
     Keys are tuples whose first item names the stage (``"forecast"``, ``"table"``, ...); each
     stage keeps at most ``limits[stage]`` entries (``maxsize`` for stages not listed), so the big
     outputs (forecasts) cannot crowd out the small ones nor grow without bound.
+
+    :meth:`get` computes a key once when threads ask for it at the same time (the dashboard's
+    plan worker and a client's own action on the same edit): the later callers wait for the
+    first one's value instead of computing it again.
     """
 
     def __init__(self, maxsize: int = 512, limits: dict[str, int] | None = None) -> None:
@@ -35,6 +39,8 @@ class StageCache:
         self.limits = dict(STAGE_LIMITS if limits is None else limits)
         self._data: dict[object, OrderedDict] = {}
         self._lock = threading.Lock()
+        # key -> (done event, thread computing it) while one thread computes it.
+        self._inflight: dict[Hashable, tuple[threading.Event, int]] = {}
 
     def _lru(self, key: Hashable) -> OrderedDict:
         stage = key[0] if isinstance(key, tuple) and key and isinstance(key[0], str) else None
@@ -59,12 +65,31 @@ class StageCache:
                 lru.popitem(last=False)
 
     def get(self, key: Hashable, compute: Callable[[], object]):
+        """The cached value of ``key``, else ``compute()`` (cached). While another thread
+        computes the same key, wait for its value (when that thread fails, or the value is
+        already evicted, compute here); the thread computing it never waits on itself."""
         missing = object()
-        value = self.peek(key, missing)
-        if value is missing:
+        me = threading.get_ident()
+        while True:
+            value = self.peek(key, missing)
+            if value is not missing:
+                return value
+            with self._lock:
+                running = self._inflight.get(key)
+                if running is None or running[1] == me:
+                    done = threading.Event()
+                    self._inflight.setdefault(key, (done, me))
+                    break
+            running[0].wait()
+        try:
             value = compute()
             self.put(key, value)
-        return value
+            return value
+        finally:
+            with self._lock:
+                if self._inflight.get(key, (None,))[0] is done:
+                    del self._inflight[key]
+            done.set()
 
     def __len__(self) -> int:
         with self._lock:
