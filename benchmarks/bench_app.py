@@ -8,7 +8,10 @@ changed is sent). Browser rendering is not included: ``bench_browser.py`` measur
 
 Measured: occluder drag (every step a new pose near all four agents: their observation frames
 are re-simulated, the 4 agents re-forecast in one batched pass and re-scored from cached
-footprints), communicator toggle, fusion-mode switch (first visit of a state and repeats), time
+footprints) to its first window (the first scene node back: what the simulator decides) and to
+its plan window (the ``/candidates/all`` update: the pipeline's result, computed off the
+client's lock by its plan worker), each move once the last one's plan and results panel are
+done, communicator toggle, fusion-mode switch (first visit of a state and repeats), time
 scrub one frame (first pass and repeat), and 8 concurrent clients dragging at once. Run with the
 oracle forecaster and with the CNN (same architecture as the shipped model; random weights when
 none are shipped, same cost). The 1-minute load average is recorded beside every figure.
@@ -55,8 +58,8 @@ def free_port() -> int:
 def ms(xs) -> dict:
     xs = [1000.0 * x for x in xs]
     return {
-        "median_ms": round(statistics.median(xs), 2),
-        "p90_ms": round(float(np.percentile(xs, 90)), 2),
+        "median_ms": round(statistics.median(xs), 2) if xs else float("nan"),
+        "p90_ms": round(float(np.percentile(xs, 90)), 2) if xs else float("nan"),
         "n": len(xs),
         "load_1min": round(os.getloadavg()[0], 2),
     }
@@ -82,19 +85,39 @@ def scene_update(client, t: float, timeout_s: float = 60.0) -> float:
     return r.time - t
 
 
-def drag_once(client, app, gizmo, k: int) -> float:
+#: The scene node whose update is an edit's plan window (the candidates, recoloured).
+PLAN_NODE = "/candidates/all"
+
+
+def drag_once(client, app, gizmo, k: int, plan: list | None = None) -> float:
+    """Seconds from one gizmo drag update to its first window back; with ``plan``, also
+    wait for the plan window (appended: seconds, or None when the move recoloured no
+    candidate, so none was sent) and for the results panel, so that the next move starts
+    on an idle server."""
     pos = np.asarray(app.canvas.gizmos[0].position, dtype=float) + [0.25 * ((k % 8) - 4), 0.2, 0.0]
     yaw = 0.05 * (k % 5)
     t = client.drag(gizmo.name, pos, (np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)), gizmo.owner)
-    return scene_update(client, t)
+    first = scene_update(client, t)
+    if plan is not None:
+        app.plan_worker.settle()
+        try:
+            plan.append(client.node_received(PLAN_NODE, t, timeout_s=5.0) - t)
+        except TimeoutError:
+            plan.append(None)
+        app.flush_panels()
+    return first
 
 
 def single_client(dash: Dashboard, entry, repeats: int) -> dict:
     client, app, gizmo = connect(dash, entry)
     out = {}
     try:
-        drag_once(client, app, gizmo, 0)  # warm-up
-        out["drag_occluder"] = ms([drag_once(client, app, gizmo, k + 1) for k in range(repeats)])
+        drag_once(client, app, gizmo, 0, [])  # warm-up
+        plans: list = []
+        out["drag_occluder"] = ms([drag_once(client, app, gizmo, k + 1, plans)
+                                   for k in range(repeats)])
+        out["drag_occluder_plan"] = ms([x for x in plans if x is not None])
+        out["drag_occluder_plan"]["moves"] = len(plans)
         agent = app.session.comm_choices[0]
         label = f"vehicle {app.session.base.track_ids[agent]}"
         on = agent in app.session.state.comm
@@ -232,13 +255,16 @@ def markdown(r: dict) -> str:
         f"Data: `{r['data']}`, scenario {r['scenario']} (scene, recording, frame0, ego, "
         f"augmented; ego + 3 communicators); CNN weights: {r['weights']}. "
         "Latency = user event sent by a websocket client until the redrawn scene node "
-        "arrives back (no browser rendering).",
+        "arrives back (no browser rendering); for a drag, the first window (the first scene "
+        "node) and the plan window (the candidates' update: the pipeline's result), each "
+        "move on an idle server; the concurrent clients' figure is their first windows.",
         "",
         "| what | forecaster | median | p90 | n | load (1 min) | bar |",
         "| --- | --- | --- | --- | --- | --- | --- |",
     ]
     rows = [
-        ("drag occluder (nothing cached)", "drag_occluder", "edit"),
+        ("drag occluder (nothing cached): first window", "drag_occluder", "edit"),
+        ("drag occluder (nothing cached): plan window", "drag_occluder_plan", "edit"),
         ("toggle communicator", "toggle_communicator", "edit"),
         ("mode switch (all)", "mode_switch", "edit"),
         ("mode switch, first visit", "mode_switch_first_visit", "edit"),

@@ -19,16 +19,20 @@ a third within the hour, so only figures of the same run are compared.
 
 Measured through the GUI itself, like a user: fusion-mode switch (dropdown, ego only <->
 uncertainty-aware, whose plans differ in the opening scenario), communicator toggle (checkbox),
-one time step (the K hotkey), and a drag of an added occluder's gizmo (mouse down on its x
-arrow, moves of about 1 m). Three figures per move, from the same frames: ``drag move``, the
+one time step (the K hotkey), and a drag of the occluder the benchmark adds (the last placed
+agent; mouse down on its gizmo's x arrow, moves of about 1 m, each of which recolours about 50
+of the 64 candidates in the opening scenario). Three figures per move: ``drag move``, the
 first change outside the gizmo's own disc (the browser moves the gizmo, and the occluder's box
 that rides on it, by itself: this is the box following the mouse), ``drag redraw``, the
 first change outside a disc that also covers the box where it was and where it goes (the
 server's first window: an edit sends what the simulator decides, shadows, rays and outlines,
-before the pipeline runs), and ``drag plan``, the first change there to a saturated colour
-(``PLAN_SATURATION``: the candidates recoloured, the server's second window; a move that does
-not change the candidates' colours has no such frame). Beside
-each: the server-side redraw time of the same action (``ClientApp.timings``) and the 1-minute
+before the pipeline runs), and ``drag plan``, the first frame drawn after the server's plan
+window (the pipeline's result: the candidates recoloured) arrived in the page that differs,
+outside the gizmo's disc, from the canvas as it was when that window arrived (``PLAN_JS``: the
+window is recognised by its ``/candidates/all`` message in viser's message queue; the
+candidates lie under the box's disc here, so the first two figures' masks cannot see them).
+Beside each: the server side of the same action (``ClientApp.timings``: the redraw; for a drag
+the pose's arrival to its first window sent, and to its plan window sent) and the 1-minute
 load average. Every action is measured on the opening scenario, except the toggle when the
 opening has no communicator to switch (an augmented twin without supporters): then the user
 picks, in the Scenario dropdown, the highest-ranked entry that has supporters, the toggles are
@@ -62,11 +66,67 @@ from cobev_app.testing.headless import (  # noqa: E402
 )
 
 BAR_MS = 300.0
-#: A changed pixel counts as the plan's when its colour is at least this saturated (max - min
-#: channel over the page): the candidates' score ramp and the chosen plan's blue are 120-255,
-#: the faded rays at most 86, the shadows under 40.
-PLAN_SATURATION = 110
 VIEWPORT = (1400, 900)
+#: The scene node whose update is the plan window of an edit (the candidates, recoloured).
+PLAN_NODE = "/candidates/all"
+
+#: Arms the plan watcher (``PLAN_JS(name, mask, minPixels)``): the first message about scene
+#: node ``name`` that enters viser's message queue after arming is the plan window; at its
+#: arrival the canvas is read back (the frame before the window is applied), and then every
+#: drawn frame is compared with that snapshot until one differs in at least ``minPixels`` (CSS
+#: pixels at half resolution, as ``__cobevArm``) outside the disc ``mask`` ([x, y, r], CSS
+#: pixels: the gizmo). ``window.__cobevPlan``: ``arrived`` and ``drawn`` (page clock, ms).
+PLAN_JS = r"""([name, mask, minPixels]) => {
+  const m = window.__viserMutable, q = m.messageQueue;
+  const src = window.__cobevCanvas(), gl = src.__cobevGL;
+  const w = gl.drawingBufferWidth, h = gl.drawingBufferHeight;
+  const scale = w / Math.max(1, src.clientWidth);
+  const disc = mask.map((v) => v * scale);
+  const least = Math.max(1, Math.round(minPixels * 4 * scale * scale));
+  const bytes = new Uint8Array(w * h * 4);
+  const grab = () => {
+    const read = gl.getParameter(gl.READ_FRAMEBUFFER_BINDING);
+    const pack = gl.getParameter(gl.PIXEL_PACK_BUFFER_BINDING);
+    if (read !== null) gl.bindFramebuffer(gl.READ_FRAMEBUFFER, null);
+    if (pack !== null) gl.bindBuffer(gl.PIXEL_PACK_BUFFER, null);
+    gl.readPixels(0, 0, w, h, gl.RGBA, gl.UNSIGNED_BYTE, bytes);
+    if (read !== null) gl.bindFramebuffer(gl.READ_FRAMEBUFFER, read);
+    if (pack !== null) gl.bindBuffer(gl.PIXEL_PACK_BUFFER, pack);
+    return new Uint32Array(bytes.buffer);
+  };
+  const st = { name, arrived: null, drawn: null, base: null, draws: 0 };
+  window.__cobevPlan = st;
+  const tick = () => {
+    if (window.__cobevPlan !== st || performance.now() - st.arrived > 10000) return;
+    if (gl.__cobevDraws === st.draws) { requestAnimationFrame(tick); return; }
+    st.draws = gl.__cobevDraws;
+    const cur = grab();
+    let n = 0;
+    for (let i = 0; i < cur.length; i++) {
+      if (cur[i] === st.base[i]) continue;
+      const x = i % w, y = h - 1 - ((i / w) | 0);
+      if ((x - disc[0]) ** 2 + (y - disc[1]) ** 2 >= disc[2] ** 2) n++;
+    }
+    if (n >= least) st.drawn = performance.now();
+    else requestAnimationFrame(tick);
+  };
+  if (!q.__cobevPlanHook) {
+    const push = q.push;
+    q.push = function (...items) {
+      const p = window.__cobevPlan;
+      if (p && p.arrived === null && items.some((it) => it && it.name === p.name)) {
+        p.arrived = performance.now();
+        p.base = grab().slice();
+        p.draws = gl.__cobevDraws;
+        p.start();
+      }
+      return push.apply(this, items);
+    };
+    q.__cobevPlanHook = true;
+  }
+  st.start = () => requestAnimationFrame(tick);
+  return true;
+}"""
 
 
 def free_port() -> int:
@@ -215,11 +275,13 @@ def time_steps(page, app, repeats: int) -> list[dict]:
 
 
 def drags(page, app, repeats: int) -> list[dict]:
-    """Press on the occluder gizmo's x arrow, then move about 1 m at a time."""
+    """Add an occluder, press on its gizmo's x arrow, then move about 1 m at a time."""
     app.on_add_occluder()
+    app.flush_panels()
     time.sleep(1.0)
     wait_still(page)
-    g = app.canvas.gizmos[0]
+    index = len(app.session.state.placed) - 1  # the occluder just added
+    g = app.canvas.gizmos[index]
     pos = np.asarray(g.position, dtype=float)
     yaw = 2 * np.arctan2(g.wxyz[3], g.wxyz[0])
     axis = np.array([np.cos(yaw), np.sin(yaw), 0.0])
@@ -231,7 +293,7 @@ def drags(page, app, repeats: int) -> list[dict]:
     # The occluder's box rides on the gizmo (the browser moves it in the gizmo's own frame):
     # a disc over the box where it was and where it goes leaves only the server's redraw.
     px_per_m = float(np.hypot(*step_px))
-    size = np.asarray(app.session.state.placed[0].size, float)
+    size = np.asarray(app.session.state.placed[index].size, float)
     box_radius = (0.5 * float(np.hypot(size[0], size[1])) + 1.0 + 0.5) * px_per_m
     radius2 = max(radius, box_radius)
     page.mouse.move(ax, ay)
@@ -242,19 +304,29 @@ def drags(page, app, repeats: int) -> list[dict]:
         for k in range(repeats):
             sign = 1.0 if (k // 4) % 2 == 0 else -1.0
             x, y = x + sign * step_px[0], y + sign * step_px[1]
-            before = app.session.state.placed[0].pose_at(app.session.scenario0.frame0).copy()
+            before = app.session.state.placed[index].pose_at(app.session.scenario0.frame0).copy()
             centre = [float(x - (ax - cx)), float(y - (ay - cy))]
             mask = [*centre, radius]  # the gizmo's disc
 
             def move(x=x, y=y):
                 page.mouse.move(x, y, steps=1)
 
+            page.evaluate(PLAN_JS, [PLAN_NODE, mask, 20])
             r = first_changed_pixels(page, move, mask=mask, timeout_s=10.0,
-                                     mask2=[*centre, radius2], sat=PLAN_SATURATION)
-            after = app.session.state.placed[0].pose_at(app.session.scenario0.frame0)
+                                     mask2=[*centre, radius2])
+            try:
+                page.wait_for_function("() => window.__cobevPlan.drawn !== null", timeout=10_000)
+            except Exception:  # noqa: BLE001 - playwright's TimeoutError: recorded as None
+                pass
+            t_in, plan = page.evaluate("() => [window.__cobevInput, window.__cobevPlan]")
+            r["plan_arrived_ms"] = None if plan["arrived"] is None else plan["arrived"] - t_in
+            r["pixels3_ms"] = None if plan["drawn"] is None else plan["drawn"] - t_in
+            app.plan_worker.settle()  # the server's figures below are this move's
+            after = app.session.state.placed[index].pose_at(app.session.scenario0.frame0)
             assert not np.allclose(before, after), "the drag did not move the occluder"
-            r["server_ms"] = 1000 * app.timings.get("result", float("nan"))
             r["server_scene_ms"] = 1000 * app.timings.get("scene", float("nan"))
+            r["server_plan_ms"] = 1000 * app.timings.get("plan", float("nan"))
+            r["server_pipeline_ms"] = 1000 * app.timings.get("pipeline", float("nan"))
             r["scenario"] = scenario_of(app)
             rows.append(r)
             wait_still(page)
@@ -384,16 +456,19 @@ def measure_page(p, dash, variant: str, repeats: int) -> dict:
     return out
 
 
-#: The drag's three figures, from the same moves: (result name, pixel key, server key).
-DRAG_FIGURES = (("drag_move", "pixels_ms", "server_ms"),
+#: The drag's three figures, from the same moves: (result name, pixel key, server key). The
+#: server's part of a move is its first window (what the drag callback does before it is free
+#: for the next pose) and, for the plan, the pose's arrival to its plan window sent.
+DRAG_FIGURES = (("drag_move", "pixels_ms", "server_scene_ms"),
                 ("drag_redraw", "pixels2_ms", "server_scene_ms"),
-                ("drag_plan", "pixels3_ms", "server_ms"))
+                ("drag_plan", "pixels3_ms", "server_plan_ms"))
 
 
 def combine(passes: list[dict]) -> dict:
     """The passes of one variant pooled: frame medians and action summaries."""
     frames = [q["frame"] for q in passes if "frame" in q]
     res: dict = {}
+    drag_server: dict = {}
     for name in passes[0]["results"]:
         parts = [q["results"].get(name, {}) for q in passes]
         errors = [x["error"] for x in parts if "error" in x]
@@ -402,6 +477,10 @@ def combine(passes: list[dict]) -> dict:
             res[name] = {"error": errors[0] if errors else "no rows"}
             continue
         figures = DRAG_FIGURES if name == "drag_move" else ((name, "pixels_ms", "server_ms"),)
+        if name == "drag_move":
+            drag_server = {k: _median(rows, k) for k in DRAG_SERVER}
+            drag_server["n"] = len(rows)
+            drag_server["plans_seen"] = sum(r.get("pixels3_ms") is not None for r in rows)
         for what, key, srv in figures:
             res[what] = {"summary": summary(rows, key, srv), "scenario": rows[0]["scenario"],
                          "errors": errors}
@@ -416,11 +495,22 @@ def combine(passes: list[dict]) -> dict:
             "load_1min": round(statistics.median(f["load_1min"] for f in frames), 2),
         } if frames else {},
         "results": res,
+        "drag_server": drag_server,
         "gl": passes[0].get("gl"),
         "scenario": passes[0].get("scenario"),
         "chromium": passes[0].get("chromium"),
         "errors": [e for q in passes for e in q.get("errors", [])],
     }
+
+
+#: The server's side of a drag move (``ClientApp.timings``) and the plan window's arrival in
+#: the page: medians over the moves.
+DRAG_SERVER = ("server_scene_ms", "server_plan_ms", "server_pipeline_ms", "plan_arrived_ms")
+
+
+def _median(rows: list[dict], key: str) -> float | None:
+    xs = [r[key] for r in rows if r.get(key) is not None and np.isfinite(r[key])]
+    return round(statistics.median(xs), 1) if xs else None
 
 
 def main() -> int:
@@ -488,7 +578,9 @@ def markdown(r: dict) -> str:
         f"Data: `{r['data']}`, opening scenario {r.get('scenario')} (scene, recording, frame0, "
         "ego, augmented), shipped CNN forecaster. Pixels: from the trusted input event to the "
         "first animation frame whose canvas differs; server: the redraw of the same action on "
-        "the server (pipeline + scene messages queued).",
+        "the server (pipeline + scene messages queued); for a drag, from the pose's arrival "
+        "to its first window sent (move, redraw) or to its plan window sent (plan: the "
+        "pipeline runs off the client's lock, the newest pose only).",
         f"Two page variants, {r['passes']} fresh page(s) each, in alternation (served, stock, "
         f"...), {r['repeats']} inputs per action and page: **served**, the dashboard as it "
         "serves itself (its software-WebGL script active: no multisampling, no background "
@@ -535,6 +627,25 @@ def markdown(r: dict) -> str:
             f"| {label} | {s['median_ms']:.0f} ms | {s['p90_ms']:.0f} ms | {s['max_ms']:.0f} ms "
             f"| {ks} | {ratio} | {srv} | {s['n']} | {s['load_1min']:.2f} | "
             f"<= {r['bar_ms']:.0f} ms {ok} | {_where(v, r.get('scenario'))} |"
+        )
+    lines += [
+        "",
+        "| a drag move, medians | first window sent (server) | plan window sent (server) | "
+        "pipeline run (server) | plan window in the page | plan drawn | n |",
+        "| --- | --- | --- | --- | --- | --- | --- |",
+    ]
+    for name, v in (("served", served), ("stock", stock)):
+        d = v.get("drag_server") or {}
+        plan = v["results"].get("drag_plan", {}).get("summary", {})
+
+        def f(x):
+            return "-" if x is None or not np.isfinite(x) else f"{x:.0f} ms"
+
+        lines.append(
+            f"| {name} | {f(d.get('server_scene_ms'))} | {f(d.get('server_plan_ms'))} | "
+            f"{f(d.get('server_pipeline_ms'))} | {f(d.get('plan_arrived_ms'))} | "
+            f"{f(plan.get('median_ms'))} ({d.get('plans_seen', 0)} of {d.get('n', 0)} moves) "
+            f"| {d.get('n', 0)} |"
         )
     return "\n".join(lines) + "\n"
 
