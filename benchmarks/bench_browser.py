@@ -185,7 +185,7 @@ def mode_switches(page, app, repeats: int) -> list[dict]:
         mode = "ego" if k % 2 == 0 else "uncertainty"
         page.get_by_label("Fusion mode").click()
         time.sleep(0.3)
-        option = page.get_by_role("option", name=MODE_LABELS[mode])
+        option = page.get_by_role("option", name=MODE_LABELS[mode], exact=True)
         r = first_changed_pixels(page, option.click)
         assert app.session.state.mode == mode, (app.session.state.mode, mode)
         r["server_ms"] = 1000 * app.timings.get("result", float("nan"))
@@ -449,7 +449,9 @@ def measure_page(p, dash, variant: str, repeats: int) -> dict:
                 print(variant, name, "failed:", out["results"][name]["error"], flush=True)
                 continue
             out["results"][name] = {"rows": rows, "scenario": rows[0]["scenario"]}
-            print(variant, name, summary(rows), flush=True)
+            for what, key, srv in DRAG_FIGURES if name == "drag_move" else ((name, "pixels_ms",
+                                                                               "server_ms"),):
+                print(variant, what, summary(rows, key, srv), flush=True)
         out["errors"] = list(app.errors)
     finally:
         browser.close()
