@@ -21,7 +21,9 @@ Measured through the GUI itself, like a user: fusion-mode switch (dropdown, ego 
 uncertainty-aware, whose plans differ in the opening scenario), communicator toggle (checkbox),
 one time step (the K hotkey), and a drag of the occluder the benchmark adds (the last placed
 agent; mouse down on its gizmo's x arrow, moves of about 1 m, each of which recolours about 50
-of the 64 candidates in the opening scenario). Three figures per move: ``drag move``, the
+of the 64 candidates in the opening scenario and its fusion mode, uncertainty-aware, which the
+mode switches leave as they found it: with the ego alone no such move recolours any). Three
+figures per move: ``drag move``, the
 first change outside the gizmo's own disc (the browser moves the gizmo, and the occluder's box
 that rides on it, by itself: this is the box following the mouse), ``drag redraw``, the
 first change outside a disc that also covers the box where it was and where it goes (the
@@ -180,6 +182,7 @@ def mode_switches(page, app, repeats: int) -> list[dict]:
     from cobev.pipeline import MODE_LABELS
 
     page.get_by_role("tab", name="Talk").click()
+    mode0 = app.session.state.mode
     rows = []
     for k in range(repeats):
         mode = "ego" if k % 2 == 0 else "uncertainty"
@@ -191,6 +194,15 @@ def mode_switches(page, app, repeats: int) -> list[dict]:
         r["server_ms"] = 1000 * app.timings.get("result", float("nan"))
         r["scenario"] = scenario_of(app)
         rows.append(r)
+        wait_still(page)
+    if app.session.state.mode != mode0:  # the next actions start from the opening's mode
+        page.get_by_label("Fusion mode").click()
+        time.sleep(0.3)
+        page.get_by_role("option", name=MODE_LABELS[mode0], exact=True).click()
+        t0 = time.monotonic()
+        while app.session.state.mode != mode0 and time.monotonic() - t0 < 30:
+            time.sleep(0.05)
+        app.flush_panels()
         wait_still(page)
     return rows
 

@@ -209,7 +209,7 @@ class PlanWorker:
                     self.ran += 1
                     self.cond.notify_all()
             try:
-                if error is None:
+                if error is None and not self.closed:
                     with self.lock:
                         if not self.closed:
                             self.publish(job, result)
@@ -242,9 +242,14 @@ class PlanWorker:
                                                            or self.computing or self.holding),
                                timeout=timeout_s)
 
-    def close(self) -> None:
-        """The client left: queued work is dropped, the thread exits after a running job."""
+    def close(self, wait_s: float = 5.0) -> None:
+        """The client left: queued work is dropped and a running compute is waited for (up to
+        ``wait_s``), so that none is left in the forecaster when the server stops (a thread
+        still inside torch when the interpreter exits aborts it); the thread then ends."""
         with self.cond:
             self.closed = True
             self.job = None
             self.cond.notify_all()
+        thread = self.thread
+        if thread is not None and thread is not threading.current_thread():
+            thread.join(wait_s)
