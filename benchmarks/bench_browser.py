@@ -154,7 +154,9 @@ def summary(rows: list[dict], key: str = "pixels_ms", server: str = "server_ms")
         "server_median_ms": round(statistics.median(srv), 1) if srv else None,
         "settled_median_ms": round(statistics.median(r["settled_ms"] for r in rows), 1),
         "n": len(xs),
-        "load_1min": round(os.getloadavg()[0], 2),
+        # the 1-minute load when the inputs were made (median over them)
+        "load_1min": round(statistics.median(r.get("load_1min", os.getloadavg()[0])
+                                             for r in rows), 2),
     }
 
 
@@ -193,6 +195,7 @@ def mode_switches(page, app, repeats: int) -> list[dict]:
         assert app.session.state.mode == mode, (app.session.state.mode, mode)
         r["server_ms"] = 1000 * app.timings.get("result", float("nan"))
         r["scenario"] = scenario_of(app)
+        r["load_1min"] = os.getloadavg()[0]
         rows.append(r)
         wait_still(page)
     if app.session.state.mode != mode0:  # the next actions start from the opening's mode
@@ -266,6 +269,7 @@ def _comm_toggles(page, app, repeats: int) -> list[dict]:
         assert (agent in s.state.comm) is not before
         r["server_ms"] = 1000 * app.timings.get("result", float("nan"))
         r["scenario"] = scenario_of(app)
+        r["load_1min"] = os.getloadavg()[0]
         rows.append(r)
         wait_still(page)
     return rows
@@ -281,6 +285,7 @@ def time_steps(page, app, repeats: int) -> list[dict]:
         assert app.session.t != t0
         r["server_ms"] = 1000 * app.timings.get("frame", float("nan"))
         r["scenario"] = scenario_of(app)
+        r["load_1min"] = os.getloadavg()[0]
         rows.append(r)
         wait_still(page)
     return rows
@@ -340,6 +345,7 @@ def drags(page, app, repeats: int) -> list[dict]:
             r["server_plan_ms"] = 1000 * app.timings.get("plan", float("nan"))
             r["server_pipeline_ms"] = 1000 * app.timings.get("pipeline", float("nan"))
             r["scenario"] = scenario_of(app)
+            r["load_1min"] = os.getloadavg()[0]
             rows.append(r)
             wait_still(page)
     finally:
