@@ -109,11 +109,16 @@ class ResultsWorker:
         while (self.dirty or self.running) and time.monotonic() - t0 < timeout_s:
             time.sleep(0.01)
 
-    def close(self) -> None:
-        """The client left: the thread exits now, not at its next poll."""
+    def close(self, wait_s: float = 5.0) -> None:
+        """The client left: the thread exits now, not at its next poll; a running refresh is
+        waited for (up to ``wait_s``), so none is left inside torch when the server stops (a
+        thread still there when the interpreter exits aborts it)."""
         with self.cond:
             self.closed = True
             self.cond.notify_all()
+        thread = self.thread
+        if thread is not None and thread is not threading.current_thread():
+            thread.join(wait_s)
 
 
 class PlanJob(NamedTuple):
