@@ -89,6 +89,15 @@ def scene_update(client, t: float, timeout_s: float = 60.0) -> float:
 PLAN_NODE = "/candidates/all"
 
 
+def scene_update_or_none(client, t: float, timeout_s: float = 5.0) -> float | None:
+    """:func:`scene_update`, or None when no scene node came back (a mode whose plan, links
+    and labels equal the last mode's sends nothing)."""
+    try:
+        return scene_update(client, t, timeout_s)
+    except TimeoutError:
+        return None
+
+
 def drag_once(client, app, gizmo, k: int, plan: list | None = None) -> float:
     """Seconds from one gizmo drag update to its first window back; with ``plan``, also
     wait for the plan window (appended: seconds, or None when the move recoloured no
@@ -108,6 +117,34 @@ def drag_once(client, app, gizmo, k: int, plan: list | None = None) -> float:
     return first
 
 
+def continuous_drag(client, app, gizmo, seconds: float = 2.0, every_s: float = 0.05) -> dict:
+    """A continuous drag: a pose every ``every_s`` (a mouse at 20 Hz) for ``seconds``, 0.3 m
+    apart. Per pose sent: seconds until the first window of it or of a newer pose arrives
+    (the moved occluder's ``/agents/outline``); after the last one, seconds until its plan
+    window arrives (the pipeline's result of the final pose)."""
+    base = np.asarray(app.canvas.gizmos[0].position, dtype=float)
+    sent = []
+    n = int(seconds / every_s)
+    for k in range(n):
+        pos = base + [0.3 * (k % 10) - 1.5, 0.1, 0.0]
+        sent.append(client.drag(gizmo.name, pos, (1.0, 0.0, 0.0, 0.0), gizmo.owner))
+        time.sleep(max(0.0, sent[-1] + every_s - time.perf_counter()))
+    app.flush_panels()
+    time.sleep(0.5)
+    outline = sorted(r.time for r in list(client.received)
+                     if r.name == "/agents/outline" and r.time >= sent[0])
+    first = []
+    for t in sent:
+        later = [x for x in outline if x >= t]
+        if later:
+            first.append(later[0] - t)
+    plan = [r.time for r in list(client.received) if r.name == PLAN_NODE and r.time >= sent[-1]]
+    out = ms(first)
+    out["poses"] = n
+    out["plan_after_last_ms"] = round(1000 * (plan[0] - sent[-1]), 1) if plan else None
+    return out
+
+
 def single_client(dash: Dashboard, entry, repeats: int) -> dict:
     client, app, gizmo = connect(dash, entry)
     out = {}
@@ -118,6 +155,7 @@ def single_client(dash: Dashboard, entry, repeats: int) -> dict:
                                    for k in range(repeats)])
         out["drag_occluder_plan"] = ms([x for x in plans if x is not None])
         out["drag_occluder_plan"]["moves"] = len(plans)
+        out["drag_continuous"] = continuous_drag(client, app, gizmo)
         agent = app.session.comm_choices[0]
         label = f"vehicle {app.session.base.track_ids[agent]}"
         on = agent in app.session.state.comm
@@ -130,10 +168,13 @@ def single_client(dash: Dashboard, entry, repeats: int) -> dict:
         for rnd in range(max(2, repeats // 5)):
             for m in ("naive", "selective", "uncertainty", "ego", "ego*"):
                 t = client.set_gui("Fusion mode", MODE_LABELS[m])
-                (first if rnd == 0 else again).append(scene_update(client, t))
+                (first if rnd == 0 else again).append(scene_update_or_none(client, t))
+        unchanged = sum(x is None for x in first + again)
+        first, again = [x for x in first if x is not None], [x for x in again if x is not None]
         out["mode_switch_first_visit"] = ms(first)
         out["mode_switch_repeat"] = ms(again)
         out["mode_switch"] = ms(first + again)
+        out["mode_switch"]["unchanged_scene"] = unchanged
         cold, warm = [], []
         for rnd in range(2):
             for tt in range(-29, 11):
@@ -278,6 +319,15 @@ def markdown(r: dict) -> str:
             lines.append(
                 f"| {label} | {name} | {m['median_ms']:.1f} ms | {m['p90_ms']:.1f} ms | "
                 f"{m['n']} | {m['load_1min']:.2f} | <= {BARS_MS[bar]:.0f} ms {ok} |"
+            )
+        d = run.get("drag_continuous")
+        if d:
+            plan = d["plan_after_last_ms"]
+            lines.append(
+                f"| drag, continuous ({d['poses']} poses at 20 Hz): each pose to its (or a newer "
+                f"pose's) first window | {name} | {d['median_ms']:.1f} ms | {d['p90_ms']:.1f} ms "
+                f"| {d['n']} | {d['load_1min']:.2f} | plan window "
+                f"{'-' if plan is None else f'{plan:.0f} ms'} after the last pose |"
             )
         c = run["concurrent"]
         lines.append(
