@@ -485,7 +485,8 @@ def test_the_talk_plots_follow_supporters_and_mode_and_the_slider_follows_the_bo
 
     def concern_is(values) -> bool:
         d = plot(page, "Concern w per agent")
-        return bool(d) and np.allclose(d[1], values) and np.allclose(d[3], values[0])
+        return (bool(d) and len(d[1]) == len(values) and np.allclose(d[1], values)
+                and np.allclose(d[3], values[0]))  # the old plot until the new one arrives
 
     wait_until(lambda: concern_is(want), what="the concern plot")
     fused = plot(page, "Fused scores")

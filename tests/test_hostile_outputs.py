@@ -137,7 +137,7 @@ def test_ctrl_c_on_a_real_process_pool(tmp_path, make_recording):
 
     # The signal must reach a process that is still mining: when a machine is fast enough to
     # finish the root before the first rows are seen, the same test runs on a longer root.
-    for seconds in (30, 90, 240):
+    for seconds in (15, 30, 90, 240):
         root = _long_root(tmp_path / f"root{seconds}", make_recording, seconds)
         out, whole = tmp_path / f"out{seconds}", tmp_path / f"whole{seconds}"
         cmd = [sys.executable, "-m", "cobev.cli.main", "identify", "--data", str(root),
@@ -230,7 +230,7 @@ def test_a_full_disk_leaves_the_old_output(tmp_path, make_recording):
     # identify: the index grows row by row; a failed append leaves complete rows to resume.
     idx_out, whole = tmp_path / "idx", tmp_path / "whole"
     cmd = [sys.executable, "-m", "cobev.cli.main", "identify", "--data", str(root), "--workers",
-           "1", "--no-progress", "--stride", "1"]
+           "1", "--no-progress", "--stride", "1", "--no-crime"]
     proc = subprocess.run(cmd + ["--out", str(idx_out)], capture_output=True, text=True,
                           timeout=300, preexec_fn=_limited(3_000))
     assert proc.returncode == 2 and "Traceback" not in proc.stderr, proc.stderr

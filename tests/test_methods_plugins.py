@@ -296,6 +296,8 @@ def test_the_example_is_a_table1_row_with_the_values_worked_out_here(evaluated):
 
     got = {1: [], 3: []}
     for e in frozen.entries:
+        if e.kind == "original":
+            continue  # a twin's window as recorded: its own kind, not in "all"
         rec = root.load(e.scene, e.recording)
         (cs,) = replay_recording(rec, root.map(e.scene), [e], settings.sim, "set")
         r = run_scenario(cs.recording, None, cs.scenario, settings, methods=[("ego", 0)])
