@@ -53,6 +53,7 @@ from cobev_app.model.results import (
     collision_step,
     compare_markdown,
     decision,
+    plan_collision_words,
     second_mode,
     selection_markdown,
 )
@@ -112,13 +113,8 @@ def compare_collision_markdown(session, asked: str) -> str:
     orange): **collides at +1.0 s with P1 (never seen)** (orange ✕ on the time slider)" or
     "... safe through +1.0 s" (ids escaped)."""
     m = second_mode(session.state.mode, asked)
-    d = decision(session, m)
-    head = f"Compare plan ({md(MODE_LABELS[m])}, orange)"
-    if d.safe:
-        return f"{head}: safe through +1.0 s"
-    names = ", ".join(f"{md(h)} (never seen)" if h in d.hit_unseen else md(h) for h in d.hits)
-    return (f"{head}: **collides at +{d.first_s:.1f} s with {names}** (orange \u2715 on the "
-            "time slider)")
+    return plan_collision_words(decision(session, m), f"Compare plan ({md(MODE_LABELS[m])}, "
+                                "orange)", "safe through +1.0 s", "orange \u2715")
 
 
 class ScenarioTab:

@@ -153,17 +153,23 @@ def collision_mark(d: Decision, esc=str) -> str:
     return "\u2715 " + ", ".join(esc(h) for h in d.hits)
 
 
+def plan_collision_words(d, head: str, safe: str, mark: str) -> str:
+    """A decision's plan on the timeline, in words: "<head>: **collides at +0.6 s with PA1
+    (never seen)** (<mark> on the time slider)" or "<head>: <safe>" (ids escaped)."""
+    if d.safe:
+        return f"{head}: {safe}"
+    names = ", ".join(f"{md(h)} (never seen)" if h in d.hit_unseen else md(h) for h in d.hits)
+    return f"{head}: **collides at +{d.first_s:.1f} s with {names}** ({mark} on the time slider)"
+
+
 def collision_markdown(session) -> str:
     """The selected mode's chosen plan on the timeline, in words: "Chosen plan
     (uncertainty-aware): **collides at +0.6 s with PA1 (never seen)**" or "... safe through
     +1.0 s" (ids escaped)."""
     d = decision(session, session.state.mode)
-    head = f"Chosen plan ({md(MODE_LABELS[d.mode])})"
-    if d.safe:
-        return f"{head}: safe through +1.0 s (no overlap in the planning window)"
-    names = ", ".join(f"{md(h)} (never seen)" if h in d.hit_unseen else md(h) for h in d.hits)
-    return (f"{head}: **collides at +{d.first_s:.1f} s with {names}** (\u2715 on the time "
-            "slider)")
+    return plan_collision_words(d, f"Chosen plan ({md(MODE_LABELS[d.mode])})",
+                                "safe through +1.0 s (no overlap in the planning window)",
+                                "\u2715")
 
 
 def title_markdown(session) -> str:
