@@ -109,7 +109,7 @@ def test_ctrl_c_keeps_every_finished_row(tmp_path, make_recording, monkeypatch, 
 
 def _long_root(path, make_recording, seconds: int = 30):
     """A v1.0 root 'ROAD': five cars driving east on the two-lane road for ``seconds`` (30 s: over
-    a thousand windows, a dozen tasks), so that a real `cobev identify --augment` is still
+    a thousand windows, a dozen tasks), so that a real `cobev identify` is still
     mining when interrupted."""
     from test_augment import _road
 
@@ -137,11 +137,13 @@ def test_ctrl_c_on_a_real_process_pool(tmp_path, make_recording):
 
     # The signal must reach a process that is still mining: when a machine is fast enough to
     # finish the root before the first rows are seen, the same test runs on a longer root.
-    for seconds in (15, 30, 90, 240):
+    # No --augment: the pool and its interruption are the same without twins, and a resume
+    # with twins is checked in process (tests/test_mining.py); with them this test cost 40-80 s.
+    for seconds in (30, 90, 240, 600):
         root = _long_root(tmp_path / f"root{seconds}", make_recording, seconds)
         out, whole = tmp_path / f"out{seconds}", tmp_path / f"whole{seconds}"
         cmd = [sys.executable, "-m", "cobev.cli.main", "identify", "--data", str(root),
-               "--augment", "--workers", "2", "--no-progress", "--stride", "1", "--no-crime"]
+               "--workers", "2", "--no-progress", "--stride", "1", "--no-crime"]
         # SIGINT as a terminal delivers it: the child starts with the default handler even
         # when an earlier test (e.g. one that started Ray) left this process ignoring SIGINT,
         # which a child would inherit (Python then installs no KeyboardInterrupt at all).
