@@ -17,7 +17,9 @@ oracle forecaster and with the CNN (same architecture as the shipped model; rand
 none are shipped, same cost). The 1-minute load average is recorded beside every figure.
 
 Usage: ``python benchmarks/bench_app.py [--data ROOT] [--repeats N]``; writes
-``benchmarks/results/app.json`` and ``cobev_app.md``.
+``benchmarks/results/app.json`` and ``app.md``. ``--only drag`` measures a drag's first and
+plan windows alone (``--forecaster cnn`` or ``oracle`` for one of the two) and prints them,
+writing nothing: a quick before/after check of the drag path.
 """
 
 from __future__ import annotations
@@ -98,12 +100,18 @@ def scene_update_or_none(client, t: float, timeout_s: float = 5.0) -> float | No
         return None
 
 
+def gizmo_position(app) -> np.ndarray:
+    """Where the dragged gizmo is: the placed agent being edited (the occluder just added;
+    an augmented twin's own occluder and pedestrian come before it and have none)."""
+    return np.asarray(app.canvas.gizmos[app.canvas.editing].position, dtype=float)
+
+
 def drag_once(client, app, gizmo, k: int, plan: list | None = None) -> float:
     """Seconds from one gizmo drag update to its first window back; with ``plan``, also
     wait for the plan window (appended: seconds, or None when the move recoloured no
     candidate, so none was sent) and for the results panel, so that the next move starts
     on an idle server."""
-    pos = np.asarray(app.canvas.gizmos[0].position, dtype=float) + [0.25 * ((k % 8) - 4), 0.2, 0.0]
+    pos = gizmo_position(app) + [0.25 * ((k % 8) - 4), 0.2, 0.0]
     yaw = 0.05 * (k % 5)
     t = client.drag(gizmo.name, pos, (np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)), gizmo.owner)
     first = scene_update(client, t)
@@ -122,7 +130,7 @@ def continuous_drag(client, app, gizmo, seconds: float = 2.0, every_s: float = 0
     apart. Per pose sent: seconds until the first window of it or of a newer pose arrives
     (the moved occluder's ``/agents/outline``); after the last one, seconds until its plan
     window arrives (the pipeline's result of the final pose)."""
-    base = np.asarray(app.canvas.gizmos[0].position, dtype=float)
+    base = gizmo_position(app)
     sent = []
     n = int(seconds / every_s)
     for k in range(n):
@@ -145,16 +153,33 @@ def continuous_drag(client, app, gizmo, seconds: float = 2.0, every_s: float = 0
     return out
 
 
-def single_client(dash: Dashboard, entry, repeats: int) -> dict:
+def drag_rows(client, app, gizmo, repeats: int) -> dict:
+    """A drag's first and plan windows, ``repeats`` moves after a warm-up one; with the
+    server's own figures of the plan window (``timings``: plan = edit arrived to plan sent,
+    pipeline = the plan worker's compute, result = drawing and sending the plan window),
+    medians in ms."""
+    drag_once(client, app, gizmo, 0, [])  # warm-up
+    plans: list = []
+    server: dict[str, list] = {"plan": [], "pipeline": [], "result": []}
+    first = []
+    for k in range(repeats):
+        first.append(drag_once(client, app, gizmo, k + 1, plans))
+        for name, xs in server.items():
+            xs.append(app.timings.get(name, float("nan")))
+    out = {"drag_occluder": ms(first), "drag_occluder_plan": ms([x for x in plans if x is not None])}
+    out["drag_occluder_plan"]["moves"] = len(plans)
+    out["drag_occluder_plan"]["server_ms"] = {
+        name: round(1000 * statistics.median(xs), 1) for name, xs in server.items()}
+    return out
+
+
+def single_client(dash: Dashboard, entry, repeats: int, only: str = "all") -> dict:
     client, app, gizmo = connect(dash, entry)
     out = {}
     try:
-        drag_once(client, app, gizmo, 0, [])  # warm-up
-        plans: list = []
-        out["drag_occluder"] = ms([drag_once(client, app, gizmo, k + 1, plans)
-                                   for k in range(repeats)])
-        out["drag_occluder_plan"] = ms([x for x in plans if x is not None])
-        out["drag_occluder_plan"]["moves"] = len(plans)
+        out.update(drag_rows(client, app, gizmo, repeats))
+        if only == "drag":
+            return out
         out["drag_continuous"] = continuous_drag(client, app, gizmo)
         agent = app.session.comm_choices[0]
         label = f"vehicle {app.session.base.track_ids[agent]}"
@@ -242,6 +267,9 @@ def main() -> int:
     parser.add_argument("--data", default=None, help="data root (default: the synthetic root)")
     parser.add_argument("--repeats", type=int, default=20)
     parser.add_argument("--clients", type=int, default=8)
+    parser.add_argument("--only", choices=("all", "drag"), default="all",
+                        help="drag: a drag's first and plan windows only, printed, nothing written")
+    parser.add_argument("--forecaster", choices=("both", "oracle", "cnn"), default="both")
     args = parser.parse_args()
     if args.data is None:
         from cobev.data import default_data_root
@@ -270,15 +298,21 @@ def main() -> int:
             ("oracle", PipelineSettings(forecaster="oracle")),
             ("cnn", PipelineSettings(forecaster="cnn", weights=cnn_weights(Path(tmp)))),
         ):
+            if args.forecaster not in ("both", name):
+                continue
             dash = Dashboard(catalog, port=free_port(), settings=settings)
             try:
-                run = single_client(dash, entry, args.repeats)
-                run["concurrent"] = concurrent(dash, entry, args.clients, max(3, args.repeats // 4))
+                run = single_client(dash, entry, args.repeats, args.only)
+                if args.only == "all":
+                    run["concurrent"] = concurrent(dash, entry, args.clients,
+                                                   max(3, args.repeats // 4))
             finally:
                 dash.stop()
             results["runs"][name] = run
             print(name, json.dumps(run, indent=1))
     results["load_avg_after"] = os.getloadavg()
+    if args.only != "all" or args.forecaster != "both":
+        return 0  # a partial run: printed, the committed results left as they are
     out = HERE / "results"
     out.mkdir(exist_ok=True)
     (out / "app.json").write_text(json.dumps(results, indent=1))
