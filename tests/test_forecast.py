@@ -209,3 +209,38 @@ def test_fast_forward_equals_the_plain_network(prior):
             steps = one_hot_inputs(pr).view(2 * 3, 4, 32, 32)
             want = want + net.prior_skip(steps).view(2, 3, 4, 32, 32)
     torch.testing.assert_close(got, want, atol=1e-4, rtol=1e-4)  # float32 rounding only
+
+
+def test_inference_forward_equals_the_autograd_path():
+    """Inference adds the skip rows in place (``ForecastNet.forward``); with autograd on, the
+    gathered rows are added out of place: the same numbers, bit for bit."""
+    torch.manual_seed(1)
+    cfg = ForecastConfig(input_frames=(-4, -2, 0), horizon=3, grid=(32, 32), channels=(8, 16, 16),
+                         prior="ctrv")
+    net = ForecastNet(cfg).eval()
+    rng = np.random.default_rng(1)
+    x = torch.from_numpy(rng.integers(0, 4, (2, 3, 32, 32), dtype=np.uint8))
+    pr = torch.from_numpy(rng.integers(0, 4, (2, 3, 32, 32), dtype=np.uint8))
+    with torch.inference_mode():
+        fast = net(x, pr)
+    slow = net(x, pr)
+    assert slow.requires_grad
+    assert torch.equal(fast, slow.detach())
+
+
+def test_one_hot_and_argmax_match_their_definitions_exactly():
+    """``one_hot_inputs`` is the float of ``classes == c`` per frame-major plane; the class
+    argmax is the lowest class of the largest logit (ties included: integer logits)."""
+    from cobev.forecast.model import _argmax_classes, one_hot_inputs
+
+    rng = np.random.default_rng(2)
+    cls = torch.from_numpy(rng.integers(0, 4, (2, 3, 5, 7), dtype=np.uint8))
+    got = one_hot_inputs(cls)
+    assert got.dtype == torch.float32 and got.shape == (2, 12, 5, 7)
+    for f in range(3):
+        for c in range(4):
+            assert torch.equal(got[:, 4 * f + c], (cls[:, f] == c).float())
+    logits = torch.from_numpy(rng.integers(0, 3, (2, 3, 4, 5, 7)).astype(np.float32))
+    want = np.argmax(logits.numpy(), axis=2)  # numpy: the first of equal maxima
+    assert np.array_equal(_argmax_classes(logits).numpy(), want)
+    assert (want > 0).any() and (logits.numpy() == logits.numpy().max(2, keepdims=True)).sum(2).max() > 1
