@@ -319,15 +319,19 @@ def score_table(
         m_vals: (N, T, K) argmax classes under the footprint samples; p_occ, p_sh: the same
             positions' OCCUPIED and SHADOW confidences; inside: (N, T, K) which samples count.
     """
-    m_occ = extract_avg((m_vals == BevClass.OCCUPIED).astype(np.float64), inside)
-    m_sh = extract_avg((m_vals == BevClass.SHADOW).astype(np.float64), inside)
+    # The class averages are counts over the footprint: a float64 sum of 0/1 terms is an
+    # exact integer in any order, so counting the cells gives the very ``extract_avg`` values
+    # without the float copies of the masks; the cell count is shared by the four averages.
+    n_in = inside.sum(axis=-1)
+    m_occ = np.count_nonzero((m_vals == BevClass.OCCUPIED) & inside, axis=-1) / n_in
+    m_sh = np.count_nonzero((m_vals == BevClass.SHADOW) & inside, axis=-1) / n_in
     f32 = np.float32
     return ScoreTable(
         C=C.astype(f32),
         f_o=footprint_occupied_max(m_occ).astype(f32),
-        p_o=footprint_occupied_confidence(extract_avg(p_occ, inside)).astype(f32),
+        p_o=footprint_occupied_confidence((p_occ * inside).sum(axis=-1) / n_in).astype(f32),
         f_s=footprint_shadow_sum(m_sh).astype(f32),
-        p_s=footprint_shadow_confidence(extract_avg(p_sh, inside)).astype(f32),
+        p_s=footprint_shadow_confidence((p_sh * inside).sum(axis=-1) / n_in).astype(f32),
     )
 
 
