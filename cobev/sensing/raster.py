@@ -96,6 +96,7 @@ def rasterise_boxes(
     width: np.ndarray,
     grid_pose: np.ndarray,
     value: int = BevClass.OCCUPIED,
+    grid_from_world: np.ndarray | None = None,
 ) -> None:
     """Set ``value`` (OCCUPIED), in place, on in-range cells whose centre lies inside a box.
 
@@ -106,12 +107,15 @@ def rasterise_boxes(
         classes: (H, W) uint8 raster with OUT_OF_RANGE already set (those cells stay).
         grid: the grid; box_pose: (K, 3) world poses; length, width: (K,) metres.
         grid_pose: (3,) world pose the grid is centred on.
+        grid_from_world: ``agent_from_world(grid_pose)`` when the caller has it already.
     """
     if len(box_pose) == 0:
         return
     rows, cols = grid.size
     res = grid.resolution_m
-    local = transform_poses(agent_from_world(grid_pose), box_pose)  # Shape: (K, 3) grid frame
+    if grid_from_world is None:
+        grid_from_world = agent_from_world(grid_pose)
+    local = transform_poses(grid_from_world, box_pose)  # Shape: (K, 3) grid frame
     c, s = np.cos(local[:, 2]), np.sin(local[:, 2])
     hl, hw = 0.5 * length, 0.5 * width
     ex = np.abs(c) * hl + np.abs(s) * hw  # half extents of the bounding rectangle, grid axes
@@ -121,10 +125,12 @@ def rasterise_boxes(
     col_hi = (local[:, 0] + ex) / res + 0.5 * cols
     row_lo = 0.5 * rows - (local[:, 1] + ey) / res
     row_hi = 0.5 * rows - (local[:, 1] - ey) / res
-    c0 = np.clip(np.ceil(col_lo - 0.5), 0, cols).astype(np.int64)  # Shape: (K,)
-    c1 = np.clip(np.floor(col_hi - 0.5) + 1, 0, cols).astype(np.int64)
-    r0 = np.clip(np.ceil(row_lo - 0.5), 0, rows).astype(np.int64)
-    r1 = np.clip(np.floor(row_hi - 0.5) + 1, 0, rows).astype(np.int64)
+    # Clipped to the grid by minimum/maximum: np.clip's values at several times less overhead
+    # on these few-element arrays.
+    c0 = np.minimum(np.maximum(np.ceil(col_lo - 0.5), 0), cols).astype(np.int64)  # Shape: (K,)
+    c1 = np.minimum(np.maximum(np.floor(col_hi - 0.5) + 1, 0), cols).astype(np.int64)
+    r0 = np.minimum(np.maximum(np.ceil(row_lo - 0.5), 0), rows).astype(np.int64)
+    r1 = np.minimum(np.maximum(np.floor(row_hi - 0.5) + 1, 0), rows).astype(np.int64)
     nr, nc = np.maximum(r1 - r0, 0), np.maximum(c1 - c0, 0)
     # Level 1: one entry per (box, row).
     br = np.repeat(np.arange(len(nr)), nr)  # Shape: (KR,)
@@ -150,6 +156,19 @@ def _in_range_agents(pairs: Pairs, range_m: float) -> np.ndarray:
     ex = np.maximum(np.abs(pairs.px) - pairs.hl, 0.0)
     ey = np.maximum(np.abs(pairs.py) - pairs.hw, 0.0)
     return np.unique(pairs.agent[ex * ex + ey * ey <= range_m * range_m])
+
+
+def _member(agents: np.ndarray, chosen: np.ndarray) -> np.ndarray:
+    """``np.isin(agents, chosen)`` for small non-negative agent indices, by a lookup table
+    (np.isin's sort costs more than the whole lookup on a frame's few boxes)."""
+    chosen = np.asarray(chosen, dtype=np.int64)
+    if not len(agents) or not len(chosen):
+        return np.zeros(len(agents), dtype=bool)
+    if int(agents.min()) < 0:
+        return np.isin(agents, chosen)
+    hit = np.zeros(max(int(agents.max()), int(chosen.max())) + 1, dtype=bool)
+    hit[chosen[chosen >= 0]] = True
+    return hit[agents]
 
 
 def observe_boxes(
@@ -202,18 +221,18 @@ def observe_boxes(
         shadow = geom.range_m > depth[geom.bin]  # Shape: (H, W)
         classes = np.where(shadow, np.uint8(BevClass.SHADOW), geom.base)
     if draw_all and not ground_truth:
-        drawn = np.isin(boxes.agent_index, _in_range_agents(pairs, lidar.range_m))
+        drawn = _member(boxes.agent_index, _in_range_agents(pairs, lidar.range_m))
     else:
-        drawn = np.isin(boxes.agent_index, visible)
-    blank = np.isin(boxes.agent_index, np.asarray(body, dtype=np.int64)) if len(body) else None
+        drawn = _member(boxes.agent_index, visible)
+    blank = _member(boxes.agent_index, np.asarray(body, dtype=np.int64)) if len(body) else None
     if blank is not None:
         drawn &= ~blank
-    rasterise_boxes(
-        classes, grid, boxes.poses()[drawn], boxes.length[drawn], boxes.width[drawn], grid_pose
-    )
+    poses = boxes.poses()
+    rasterise_boxes(classes, grid, poses[drawn], boxes.length[drawn], boxes.width[drawn],
+                    grid_pose, grid_from_world=grid_from_world)
     if blank is not None and blank.any():
-        rasterise_boxes(classes, grid, boxes.poses()[blank], boxes.length[blank],
-                        boxes.width[blank], grid_pose, value=BevClass.EMPTY)
+        rasterise_boxes(classes, grid, poses[blank], boxes.length[blank], boxes.width[blank],
+                        grid_pose, value=BevClass.EMPTY, grid_from_world=grid_from_world)
     obs = BevObservation(
         classes, sensor_pose, grid_pose, grid.cell_from_agent() @ grid_from_world, visible
     )
