@@ -244,3 +244,21 @@ def test_one_hot_and_argmax_match_their_definitions_exactly():
     want = np.argmax(logits.numpy(), axis=2)  # numpy: the first of equal maxima
     assert np.array_equal(_argmax_classes(logits).numpy(), want)
     assert (want > 0).any() and (logits.numpy() == logits.numpy().max(2, keepdims=True)).sum(2).max() > 1
+
+
+def test_importing_cobev_sets_a_passive_openmp_wait_policy_unless_set():
+    """``import cobev`` asks torch's OpenMP for sleeping waits before torch loads, and leaves a
+    policy the environment set alone (cobev/__init__.py)."""
+    import os
+    import subprocess
+    import sys
+
+    code = "import os, cobev, torch; print(os.environ['OMP_WAIT_POLICY'])"
+    env = {k: v for k, v in os.environ.items() if k != "OMP_WAIT_POLICY"}
+    got = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
+                         check=True).stdout.strip()
+    assert got == "PASSIVE"
+    env["OMP_WAIT_POLICY"] = "ACTIVE"
+    got = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
+                         check=True).stdout.strip()
+    assert got == "ACTIVE"
