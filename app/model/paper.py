@@ -13,26 +13,23 @@ for longer than one scenario's load; a failure becomes the table's error line, n
 
 from __future__ import annotations
 
-import contextlib
 import dataclasses
-import logging
-import os
-import threading
 
 from cobev.evaluation.scenario import evaluate_scenario
 from cobev.evaluation.table1 import PAPER, Row, aggregate
 from cobev.pipeline import PipelineSettings, StageCache
+from cobev_app.model.background import BackgroundJob
 from cobev_app.model.session import Session
 from cobev_app.model.textsafe import md
-
-log = logging.getLogger("cobev.app")
 
 #: Critical scenarios of the index that ``cobev serve`` computes Table 1 on (``--table-scenarios``).
 TABLE_SCENARIOS = 20
 
 
-class LiveTable1:
-    """Table 1 on the first ``n`` critical scenarios of a catalog's index, in a background thread.
+class LiveTable1(BackgroundJob):
+    """Table 1 on the first ``n`` critical scenarios of a catalog's index, in a background thread
+    (:class:`cobev_app.model.background.BackgroundJob`: ``started``, ``finished``, ``error``,
+    ``version``, :meth:`wait_change`).
 
     Args:
         catalog: the dashboard's catalog (its index is built by the dashboard).
@@ -45,13 +42,14 @@ class LiveTable1:
             complete).
         forecaster: the forecaster that produced the forecasts (``"cnn"``, ``"cv"``,
             ``"truth"``; several joined by ``+``), "" until the first scenario is scored.
-        error: why the computation stopped, "" while it runs or when it finished.
-        finished: the thread is done (rows complete, or an error).
-        version: bumped on every change (:meth:`wait_change`).
     """
+
+    thread_name = "cobev-table1"
+    what = "background Table 1"
 
     def __init__(self, catalog, settings: PipelineSettings | None = None,
                  n: int = TABLE_SCENARIOS) -> None:
+        super().__init__()
         self.catalog = catalog
         self.settings = settings or PipelineSettings()
         self.n = max(0, int(n))
@@ -59,43 +57,8 @@ class LiveTable1:
         self.done = 0
         self.total: int | None = None
         self.forecaster = ""
-        self.error = ""
-        self.finished = False
-        self.version = 0
-        self._cond = threading.Condition()
-        self.thread = threading.Thread(target=self._run, name="cobev-table1", daemon=True)
 
-    def start(self) -> LiveTable1:
-        self.thread.start()
-        return self
-
-    def wait_change(self, version: int, timeout_s: float = 1.0) -> int:
-        """Block until the table changed past ``version`` (or is finished); the new version."""
-        with self._cond:
-            self._cond.wait_for(lambda: self.version != version or self.finished, timeout_s)
-            return self.version
-
-    @contextlib.contextmanager
-    def _change(self):
-        """Change the table's fields inside the block; the waiters see one new version."""
-        with self._cond:
-            yield
-            self.version += 1
-            self._cond.notify_all()
-
-    def _run(self) -> None:
-        lower_priority()
-        try:
-            self._compute()
-        except Exception as exc:  # noqa: BLE001 - a background failure is shown, never raised
-            log.warning("background Table 1 failed: %s", exc)
-            with self._change():
-                self.error = str(exc)
-        finally:
-            with self._change():
-                self.finished = True
-
-    def _compute(self) -> None:
+    def _work(self) -> None:
         entries = self.catalog.entries()  # waits for the dashboard's index build
         critical = [e for e in entries if e.n_collide_unseen > 0][: self.n]
         with self._change():
@@ -159,12 +122,3 @@ class LiveTable1:
                   "paper's Table 1 on INTERACTION. `cobev evaluate --out DIR` computes the full "
                   "table; `cobev serve --results DIR` shows it here."]
         return "\n\n".join(head) + "\n" + "\n".join(lines)
-
-
-def lower_priority() -> None:
-    """Give the calling thread the lowest CPU priority (Linux: threads have their own nice
-    value); a no-op where that is not possible."""
-    try:
-        os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), 19)
-    except (AttributeError, OSError):
-        pass

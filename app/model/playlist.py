@@ -21,20 +21,15 @@
 
 from __future__ import annotations
 
-import contextlib
-import logging
 import math
-import threading
 from dataclasses import dataclass, replace
 
 from cobev.pipeline import MODE_LABELS, MODES, PipelineSettings
+from cobev_app.model.background import BackgroundJob
 from cobev_app.model.catalog import ScenarioEntry
-from cobev_app.model.paper import lower_priority
 from cobev_app.model.results import PAPER_MODE, decision
 from cobev_app.model.session import Session
 from cobev_app.model.textsafe import md
-
-log = logging.getLogger("cobev.app")
 
 #: "Closest encounter <= X m" choices (0: the recorded boxes touch or overlap).
 DCE_LIMITS_M = (0.0, 0.5, 1.0, 2.0, 5.0)
@@ -217,9 +212,11 @@ def page_index(label: str) -> int:
     return max(0, int(head) - 1) if head.isdigit() else 0
 
 
-class OutcomeIndex:
+class OutcomeIndex(BackgroundJob):
     """Every row of a catalog's index classified by outcome (:class:`Outcome`), in a background
-    thread at the lowest CPU priority, started by the first :meth:`start`.
+    thread at the lowest CPU priority, started by the first :meth:`start`
+    (:class:`cobev_app.model.background.BackgroundJob`: ``started``, ``finished``, ``error``,
+    ``version``, :meth:`wait_change`, :meth:`wait_finished`).
 
     Args:
         catalog: the dashboard's catalog.
@@ -228,66 +225,23 @@ class OutcomeIndex:
     Attributes:
         outcomes: entry -> its :class:`Outcome` so far.
         skipped: rows that did not open (dropped from the catalog, which said why).
-        started, finished: the thread was started; it classified the whole index (or stopped:
-            ``error``).
-        error: why it stopped, "" while it runs or when it finished.
-        version: bumped on every change (:meth:`wait_change`).
     """
 
+    thread_name = "cobev-outcomes"
+    what = "outcome classes"
+
     def __init__(self, catalog, settings: PipelineSettings | None = None) -> None:
+        super().__init__()
         self.catalog = catalog
         self.settings = settings or PipelineSettings()
         self.outcomes: dict[ScenarioEntry, Outcome] = {}
         self.skipped: set[ScenarioEntry] = set()
-        self.started = False
-        self.finished = False
-        self.error = ""
-        self.version = 0
-        self._cond = threading.Condition()
-        self.thread = threading.Thread(target=self._run, name="cobev-outcomes", daemon=True)
-
-    def start(self) -> OutcomeIndex:
-        with self._cond:
-            if self.started:
-                return self
-            self.started = True
-        self.thread.start()
-        return self
 
     def snapshot(self) -> dict[ScenarioEntry, Outcome]:
         with self._cond:
             return dict(self.outcomes)
 
-    def wait_change(self, version: int, timeout_s: float = 1.0) -> int:
-        """Block until the classes changed past ``version`` (or are finished); the new version."""
-        with self._cond:
-            self._cond.wait_for(lambda: self.version != version or self.finished, timeout_s)
-            return self.version
-
-    def wait_finished(self, timeout_s: float = 60.0) -> bool:
-        with self._cond:
-            return self._cond.wait_for(lambda: self.finished, timeout_s)
-
-    @contextlib.contextmanager
-    def _change(self):
-        with self._cond:
-            yield
-            self.version += 1
-            self._cond.notify_all()
-
-    def _run(self) -> None:
-        lower_priority()
-        try:
-            self._classify_all()
-        except Exception as exc:  # noqa: BLE001 - a background failure is shown, never raised
-            log.warning("outcome classes failed: %s", exc, exc_info=True)
-            with self._change():
-                self.error = f"{type(exc).__name__}: {exc}"
-        finally:
-            with self._change():
-                self.finished = True
-
-    def _classify_all(self) -> None:
+    def _work(self) -> None:
         session = Session(self.catalog, self.settings)
         version = -1
         while True:
