@@ -285,6 +285,7 @@ def main() -> int:
     entry = entries[0]
     results = {
         "machine": machine(),
+        "omp_wait_policy": os.environ.get("OMP_WAIT_POLICY", ""),  # import cobev sets PASSIVE
         "load_avg_before": os.getloadavg(),
         "data": args.data,
         "scenario": list(entry.__dict__.values())[1:5] + [entry.augmented],
@@ -324,7 +325,8 @@ def markdown(r: dict) -> str:
     lines = [
         "# app: dashboard event-to-scene latency",
         "",
-        f"Machine: {r['machine']}; load average before/after: "
+        f"Machine: {r['machine']}; OMP_WAIT_POLICY={r.get('omp_wait_policy') or 'unset'}; "
+        "load average before/after: "
         f"{', '.join(f'{x:.2f}' for x in r['load_avg_before'])} / "
         f"{', '.join(f'{x:.2f}' for x in r['load_avg_after'])}.",
         f"Data: `{r['data']}`, scenario {r['scenario']} (scene, recording, frame0, ego, "
