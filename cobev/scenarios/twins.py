@@ -242,7 +242,7 @@ def _hidden(sensors, occ, ped, frames, ped_size, hl, hw) -> np.ndarray:
         out = np.zeros(len(occ), bool)
         live = np.flatnonzero(first)
         if len(live):
-            rest = np.setdiff1d(frames, frames[::-5])
+            rest = np.delete(frames, np.arange(len(frames) - 1, -1, -5))  # sorted frames
             out[live] = _hidden(sensors, occ[live], ped[live], rest, ped_size, hl[live],
                                 hw[live])
         return out
@@ -542,36 +542,109 @@ def _track_tests(occ, hl, hw, ego_states, ego_size, n_obs, area, xcfg):
     return idx, counts
 
 
+def _near_rows(local, frames, xy, r_box):
+    """Candidate (box, row) pairs for a static-box test against the window recording ``local``:
+    (box index (M,), row (M,), the rows' agents (M,), their window frames (M,)), every pair
+    whose centres are within ``r_box`` (N,) + the row's bounding radius and more (a superset:
+    the caller keeps its own exact distance test). The rows are grouped by agent and every
+    ``_GROUP_FRAMES`` frames and a box meets a group only inside the group's bounding
+    rectangle grown by the two radii, so a box is paired with the few rows near it instead of
+    every row of the window (the cost of the clearance grids). Boxes with a NaN centre meet
+    nothing."""
+    rows = slice(local.rows_at(int(frames[0])).start, local.rows_at(int(frames[-1])).stop)
+    empty = (np.zeros(0, np.int64),) * 4
+    ok = ~np.isnan(xy).any(axis=1)
+    if not ok.any():
+        return empty
+    reach = float(r_box[ok].max()) + 0.5 * float(np.hypot(local.length, local.width).max())
+    lo, hi = xy[ok].min(axis=0) - reach, xy[ok].max(axis=0) + reach
+    row_xy = local.state[rows, :2]
+    keep = np.flatnonzero(np.all((row_xy >= lo) & (row_xy <= hi), axis=1)) + rows.start
+    if not len(keep):
+        return empty
+    j_row = local.frame_ids[keep] - int(frames[0])
+    agent = local.agent_index[keep]
+    r_row = 0.5 * np.hypot(local.length[agent], local.width[agent])
+    # Groups: (agent, frame block); rows sorted by group, each group's rectangle.
+    gkey = agent * (len(frames) // _GROUP_FRAMES + 1) + j_row // _GROUP_FRAMES
+    order = np.argsort(gkey, kind="stable")
+    keep, j_row, agent, r_row, gkey = (a[order] for a in (keep, j_row, agent, r_row, gkey))
+    starts = np.flatnonzero(np.r_[True, gkey[1:] != gkey[:-1]])
+    counts = np.diff(np.r_[starts, len(gkey)])
+    gxy = local.state[keep, :2]
+    g_lo = np.minimum.reduceat(gxy, starts, axis=0)
+    g_hi = np.maximum.reduceat(gxy, starts, axis=0)
+    g_r = np.maximum.reduceat(r_row, starts)
+    bi = np.flatnonzero(ok)
+    grow = (r_box[bi, None] + g_r[None] + 1e-6)[..., None]  # Shape: (B, Gr, 1)
+    bxy = xy[bi, None, :]
+    meet = np.all((bxy >= g_lo[None] - grow) & (bxy <= g_hi[None] + grow), axis=2)
+    ni, gi = np.nonzero(meet)
+    if not len(ni):
+        return empty
+    n_rows = counts[gi]
+    box = np.repeat(bi[ni], n_rows)
+    first = np.repeat(starts[gi], n_rows)
+    offset = np.arange(len(box)) - np.repeat(np.cumsum(n_rows) - n_rows, n_rows)
+    r = first + offset  # positions into the sorted rows
+    return box, keep[r], agent[r], j_row[r]
+
+
+#: Rows of one agent over this many window frames form one group of :func:`_near_rows`.
+_GROUP_FRAMES = 5
+
+
 def _static_hits(local, frames, xy, yaw, length, width, margin) -> np.ndarray:
     """(N, F) bool: the box (centre ``xy`` (N, 2), heading (N,), sizes (N,)) held still, grown
     by ``margin``, overlaps some agent of the window recording ``local`` at window frame j."""
     F = len(frames)
     hits = np.zeros((len(xy), F), bool)
-    ok = ~np.isnan(xy).any(axis=1)
-    if not ok.any():
-        return hits
-    rows = slice(local.rows_at(int(frames[0])).start, local.rows_at(int(frames[-1])).stop)
     r_box = 0.5 * np.hypot(length, width) + margin
-    reach = float(r_box.max()) + 0.5 * float(np.hypot(local.length, local.width).max())
-    lo, hi = xy[ok].min(axis=0) - reach, xy[ok].max(axis=0) + reach
-    row_xy = local.state[rows, :2]
-    keep = np.flatnonzero(np.all((row_xy >= lo) & (row_xy <= hi), axis=1)) + rows.start
-    if not len(keep):
+    ni, row, a, j_row = _near_rows(local, frames, xy, r_box)
+    if not len(ni):
         return hits
-    j_row = local.frame_ids[keep] - int(frames[0])
-    agent = local.agent_index[keep]
-    r_row = 0.5 * np.hypot(local.length[agent], local.width[agent])
-    bx = np.where(ok[:, None], xy, 1e9)
-    d = np.hypot(bx[:, None, 0] - local.state[keep, 0][None], bx[:, None, 1]
-                 - local.state[keep, 1][None])
-    ni, ri = np.nonzero(d <= r_box[:, None] + r_row[None])
+    r_row = 0.5 * np.hypot(local.length[a], local.width[a])
+    d = np.hypot(xy[ni, 0] - local.state[row, 0], xy[ni, 1] - local.state[row, 1])
+    near = d <= r_box[ni] + r_row
+    ni, row, a, j_row = ni[near], row[near], a[near], j_row[near]
     if len(ni):
-        a = agent[ri]
         ov = obb_overlap(xy[ni], yaw[ni], length[ni] + 2 * margin, width[ni] + 2 * margin,
-                         local.state[keep[ri], :2], local.state[keep[ri], 2], local.length[a],
+                         local.state[row, :2], local.state[row, 2], local.length[a],
                          local.width[a])
-        hits[ni[ov], j_row[ri[ov]]] = True
+        hits[ni[ov], j_row[ov]] = True
     return hits
+
+
+def _keys(prof, t):
+    """Hashable keys of a profile table (N, 6) and times (F,) for the caches below."""
+    return (np.ascontiguousarray(prof, np.float64).tobytes(), len(prof),
+            np.ascontiguousarray(t, np.float64).tobytes())
+
+
+@functools.lru_cache(maxsize=16)
+def _profile_ds(prof_key: bytes, n_prof: int, t_key: bytes) -> np.ndarray:
+    """(N, F) read-only arc displacements of :func:`_profile`, computed once per (profiles,
+    times): the gap-timed table is the same for every window."""
+    prof = np.frombuffer(prof_key).reshape(n_prof, 6)
+    ds = _profile(prof, np.frombuffer(t_key))[0]
+    ds.flags.writeable = False
+    return ds
+
+
+@functools.lru_cache(maxsize=16)
+def _grid_table(prof_key: bytes, n_prof: int, t_key: bytes, h: float):
+    """The profiles' cells on the arc grid of :func:`_gap_timed`, computed once per (profiles,
+    times, cell size): (arc positions of the cells (G,), cell of each profile at each frame
+    (N, F), the distinct cell sequences (U, F), the sequence of each profile (N,))."""
+    ds = _profile_ds(prof_key, n_prof, t_key)  # Shape: (N, F)
+    s_lo = np.floor(ds.min() / h) * h
+    cells = s_lo + h * np.arange(int(np.ceil((ds.max() - s_lo) / h)) + 1)
+    G = len(cells)
+    c_idx = np.clip(np.round((ds - s_lo) / h).astype(np.int64), 0, G - 1)  # Shape: (N, F)
+    cu, inv = np.unique(c_idx, axis=0, return_inverse=True)
+    for a in (cells, c_idx, cu, inv):
+        a.flags.writeable = False
+    return cells, c_idx, cu, inv.reshape(-1)
 
 
 def _gap_timed(paths, pose_xy, pose_yaw, lane, hl, hw, prof, t, local, frames, ego_states,
@@ -584,16 +657,13 @@ def _gap_timed(paths, pose_xy, pose_yaw, lane, hl, hw, prof, t, local, frames, e
     ego's recorded boxes still ahead in the planning window (``path_margin_m``), the ego's
     forward sight line at the observed frames (met at one or more) and the drivable area. A
     profile keeps a test when its track, rounded to the nearest cell at each frame, keeps it
-    on every cell it occupies: the traffic decides when the occluder goes."""
+    on every cell it occupies: the traffic decides when the occluder goes. The sight-line
+    test is made only on the cells that profiles clear of everything else occupy."""
     L, W = ego_size
     F = len(t)
     P, K = len(pose_xy), xcfg.gap_per_pose
-    ds, _ = _profile(prof, t)  # Shape: (N, F)
-    h = xcfg.gap_cell_m
-    s_lo = np.floor(ds.min() / h) * h
-    cells = s_lo + h * np.arange(int(np.ceil((ds.max() - s_lo) / h)) + 1)
+    cells, c_idx, cu, inv = _grid_table(*_keys(prof, t), float(xcfg.gap_cell_m))
     G = len(cells)
-    c_idx = np.clip(np.round((ds - s_lo) / h).astype(np.int64), 0, G - 1)  # Shape: (N, F)
     xy, yaw = _place(paths, pose_xy, pose_yaw, lane, np.broadcast_to(cells, (P, G)))
     xy, yaw = xy.reshape(-1, 2), yaw.reshape(-1)
     hl_c, hw_c = np.repeat(hl, G), np.repeat(hw, G)
@@ -601,39 +671,53 @@ def _gap_timed(paths, pose_xy, pose_yaw, lane, hl, hw, prof, t, local, frames, e
     if area is not None:
         valid[valid] = shapely.contains_xy(area, xy[valid, 0], xy[valid, 1])
     # Free (s, frame) cells: on the drivable area and clear of every recorded agent.
-    free = valid[:, None] & ~_static_hits(local, frames, xy, yaw, 2 * hl_c, 2 * hw_c,
+    xy_v = np.where(valid[:, None], xy, np.nan)
+    free = valid[:, None] & ~_static_hits(local, frames, xy_v, yaw, 2 * hl_c, 2 * hw_c,
                                           xcfg.margin_m)
     # Off the ego's path: at planning frame a clear of its recorded boxes at frames a.. .
     m = xcfg.path_margin_m
     ego = ego_states[n_obs:]
     reach = np.hypot(hl_c, hw_c) + m + 0.5 * float(np.hypot(L, W))
     on = np.zeros((len(xy), len(ego)), bool)
-    sel = valid[:, None] & (np.hypot(xy[:, None, 0] - ego[None, :, 0], xy[:, None, 1]
-                                     - ego[None, :, 1]) <= reach[:, None])
+    vi = np.flatnonzero(valid)
+    # Cells outside the ego's planning boxes' bounding rectangle grown by the reach meet none.
+    e_lo, e_hi = ego[:, :2].min(axis=0), ego[:, :2].max(axis=0)
+    vi = vi[np.all((xy[vi] >= e_lo - reach[vi, None] - 1e-6)
+                   & (xy[vi] <= e_hi + reach[vi, None] + 1e-6), axis=1)]
+    sel = np.hypot(xy[vi, None, 0] - ego[None, :, 0], xy[vi, None, 1]
+                   - ego[None, :, 1]) <= reach[vi, None]
     ci, bi = np.nonzero(sel)
+    ci = vi[ci]
     if len(ci):
         on[ci, bi] = obb_overlap(xy[ci], yaw[ci], 2 * hl_c[ci] + 2 * m, 2 * hw_c[ci] + 2 * m,
                                  ego[bi, :2], ego[bi, 2], L, W)
     blocked = np.flip(np.logical_or.accumulate(np.flip(on, axis=1), axis=1), axis=1)
     free[:, n_obs:] &= ~blocked
-    # Meeting the forward sight line at an observed frame.
-    src, dst = forward_sight_lines(ego_states, n_obs, L)
-    seg, rel = dst - src, xy[:, None] - src[None]  # Shape: (n_obs, 2), (C, n_obs, 2)
-    u = np.clip((rel * seg).sum(-1) / np.maximum((seg * seg).sum(-1), 1e-12), 0.0, 1.0)
-    near = np.hypot(*(rel - u[..., None] * seg).transpose(2, 0, 1)) <= np.hypot(hl_c, hw_c)[
-        :, None]
-    near &= valid[:, None]
-    view = np.zeros((len(xy), n_obs), bool)
-    ci, ji = np.nonzero(near)
-    if len(ci):
-        view[ci, ji] = segments_hit_box(src[ji], dst[ji], xy[ci], yaw[ci], hl_c[ci], hw_c[ci])
-    # Each profile against each pose's cells, then the first K that keep every test.
-    free, view = free.reshape(P, G, F), view.reshape(P, G, n_obs)
-    # Profiles that occupy the same cells at every frame are tested once.
-    cu, inv = np.unique(c_idx, axis=0, return_inverse=True)
+    # Each profile against each pose's cells: clear of everything at every frame.
+    free = free.reshape(P, G, F)
     ok = free[:, cu, np.arange(F)].all(axis=2)  # Shape: (P, U)
-    ok &= view[:, cu[:, :n_obs], np.arange(n_obs)].any(axis=2)
-    ok = ok[:, inv.reshape(-1)]  # Shape: (P, N)
+    # Meeting the forward sight line at an observed frame, tested on the (cell, frame) pairs
+    # that the profiles clear so far occupy.
+    pi, ui = np.nonzero(ok)
+    if len(pi):
+        src, dst = forward_sight_lines(ego_states, n_obs, L)
+        cell = pi[:, None] * G + cu[ui, :n_obs]  # Shape: (pairs, n_obs)
+        need = np.zeros((P * G, n_obs), bool)
+        need[cell, np.arange(n_obs)] = True
+        ci, ji = np.nonzero(need)
+        back = np.zeros((P * G, n_obs), np.int64)
+        back[ci, ji] = np.arange(len(ci))
+        seg, rel = dst[ji] - src[ji], xy[ci] - src[ji]
+        u = np.clip((rel * seg).sum(-1) / np.maximum((seg * seg).sum(-1), 1e-12), 0.0, 1.0)
+        near = np.hypot(*(rel - u[..., None] * seg).T) <= np.hypot(hl_c[ci], hw_c[ci])
+        near &= valid[ci]
+        view = np.zeros(len(ci), bool)
+        nz = np.flatnonzero(near)
+        if len(nz):
+            view[nz] = segments_hit_box(src[ji[nz]], dst[ji[nz]], xy[ci[nz]], yaw[ci[nz]],
+                                        hl_c[ci[nz]], hw_c[ci[nz]])
+        ok[pi, ui] = view[back[cell, np.arange(n_obs)]].any(axis=1)
+    ok = ok[:, inv]  # Shape: (P, N)
     out = np.full((P, K), -1)
     for p in np.flatnonzero(ok.any(axis=1)):
         first = np.flatnonzero(ok[p])[:K]
@@ -727,8 +811,8 @@ def _crossing_passes(recording, roadmap, net, local, sc, frames, n_obs, ego_stat
     poses_t0 = np.unique([q for q, _, _ in pairs])
     fixed = _fixed_profiles(xcfg)
     gap = _gap_profile_rows(xcfg, n_obs) if xcfg.gap_timing else np.zeros((0, 6))
-    ds_f = _profile(fixed, t)[0]
-    ds_all = np.concatenate([ds_f, _profile(gap, t)[0]])
+    ds_f = _profile_ds(*_keys(fixed, t))
+    ds_all = np.concatenate([ds_f, _profile_ds(*_keys(gap, t))])
     paths = _lane_paths(net, o_lane[poses_t0], -float(ds_all[:, 0].min()) + 1.0,
                         float(ds_all[:, -1].max()) + 1.0, rng,
                         (-float(ds_f[:, 0].min()) + 1.0, float(ds_f[:, -1].max()) + 1.0))
