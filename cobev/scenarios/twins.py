@@ -783,32 +783,41 @@ def _crossing_passes(recording, roadmap, net, local, sc, frames, n_obs, ego_stat
     t = np.arange(-(n_obs - 1), n_plan + 1) * DT_S
     area = drivable_with_shoulder(roadmap) if roadmap is not None and len(roadmap.lanelets) \
         else None
-    # Stage 1, t = 0 only: every (occluder pose, pedestrian walk on its side) pair.
+    # Stage 1, t = 0 only: every (occluder pose, pedestrian walk on its side) pair; corner by
+    # corner, each on the pairs still standing.
     peds = _pedestrians(ego_states, n_obs, n_plan, ego_size, ped_size, xcfg)
     poses_live = np.arange(len(o_xy))
-    pairs = []  # (pose, side, pedestrian option)
+    pair_q, pair_side, pair_ip = [], [], []
     for side, pk in peds.items():
         qo = poses_live[o_side[poses_live] == side]
         if not len(qo):
             continue
         io, ip = np.repeat(qo, len(pk["k"])), np.tile(np.arange(len(pk["k"])), len(qo))
-        p0 = pk["p_0"][ip]
-        yaw_p = np.arctan2(pk["w"][ip, 1], pk["w"][ip, 0])
-        corners = box_corners(p0, yaw_p, ped_size, ped_size)  # Shape: (M, 4, 2)
+        yaw_u = np.arctan2(pk["w"][:, 1], pk["w"][:, 0])  # Shape: (walks,)
+        corners = box_corners(pk["p_0"], yaw_u, ped_size, ped_size)  # Shape: (walks, 4, 2)
         phl, phw = 0.5 * sizes[o_si[io], 0], 0.5 * sizes[o_si[io], 1]
-        ok = np.ones(len(io), bool)
+        live = np.arange(len(io))
         for s in sensors:
-            ok &= segments_hit_box(s[n_obs - 1][None, None], corners, o_xy[io, None],
-                                   o_yaw[io, None], phl[:, None], phw[:, None]).all(axis=1)
-        ok &= ~obb_overlap(o_xy[io], o_yaw[io], 2 * phl + 2 * xcfg.margin_m,
-                           2 * phw + 2 * xcfg.margin_m, p0, yaw_p, ped_size, ped_size)
-        pairs.extend((int(a), side, int(b)) for a, b in zip(io[ok], ip[ok], strict=True))
-    counts["hidden_t0"] = len(pairs)
-    if not pairs:
+            for c in range(4):
+                if len(live):
+                    live = live[segments_hit_box(s[n_obs - 1][None], corners[ip[live], c],
+                                                 o_xy[io[live]], o_yaw[io[live]], phl[live],
+                                                 phw[live])]
+        if len(live):
+            live = live[~obb_overlap(o_xy[io[live]], o_yaw[io[live]],
+                                     2 * phl[live] + 2 * xcfg.margin_m,
+                                     2 * phw[live] + 2 * xcfg.margin_m, pk["p_0"][ip[live]],
+                                     yaw_u[ip[live]], ped_size, ped_size)]
+        pair_q.append(io[live]), pair_ip.append(ip[live])
+        pair_side.append(np.full(len(live), side))
+    pair_q = np.concatenate(pair_q) if pair_q else np.zeros(0, np.int64)
+    counts["hidden_t0"] = len(pair_q)
+    if not len(pair_q):
         return [], counts
+    pair_side, pair_ip = np.concatenate(pair_side), np.concatenate(pair_ip)
     # Stage 2: the tracks (pose x speed profile) of the poses that hide some pedestrian at t = 0,
     # and the tests that need no pedestrian.
-    poses_t0 = np.unique([q for q, _, _ in pairs])
+    poses_t0 = np.unique(pair_q)
     fixed = _fixed_profiles(xcfg)
     gap = _gap_profile_rows(xcfg, n_obs) if xcfg.gap_timing else np.zeros((0, 6))
     ds_f = _profile_ds(*_keys(fixed, t))
@@ -842,33 +851,50 @@ def _crossing_passes(recording, roadmap, net, local, sc, frames, n_obs, ego_stat
     if not len(keep):
         return [], counts
     occ, tq, tp, hl, hw = occ[keep], tq[keep], tp[keep], hl[keep], hw[keep]
-    poses_live = set(np.unique(tq).tolist())
-    pairs = [pr for pr in pairs if pr[0] in poses_live]
+    alive = np.isin(pair_q, tq)
+    pair_q, pair_side, pair_ip = pair_q[alive], pair_side[alive], pair_ip[alive]
     # Stage 3: each pair with every track of its pose, gait and approach (longer approaches
     # first, each in the seeded order), built and tested in chunks until enough pass.
-    by_pose: dict[int, np.ndarray] = {int(q): np.flatnonzero(tq == q) for q in poses_live}
+    by_track = np.argsort(tq, kind="stable")  # tracks grouped by pose, in index order
+    t_first = np.searchsorted(tq[by_track], pair_q)
+    n_tr = np.searchsorted(tq[by_track], pair_q, side="right") - t_first
+    e_pair = np.repeat(np.arange(len(pair_q)), n_tr)
+    e_tr = by_track[np.repeat(t_first, n_tr) + np.arange(len(e_pair))
+                    - np.repeat(np.cumsum(n_tr) - n_tr, n_tr)]
     max_follow = max(xcfg.pedestrian_speeds_mps) + 1e-9
-    expand = []
+    n_g = len(xcfg.gaits)
+    blocks = []
     for approach in xcfg.approach_s:
-        block = [(pi, int(tr), gait) for pi, (q, _, _) in enumerate(pairs)
-                 for tr in by_pose[q] for gait in xcfg.gaits
-                 if gait == "wait" or (approach < (n_obs - 1) * DT_S and np.hypot(
-                     *occ[tr, n_obs - 1 - round(approach / DT_S), 3:5]) <= max_follow)]
-        expand.extend((*block[i], approach) for i in rng.permutation(len(block)))
+        j = n_obs - 1 - round(approach / DT_S)
+        can_follow = (approach < (n_obs - 1) * DT_S
+                      and np.hypot(occ[:, j, 3], occ[:, j, 4]) <= max_follow)
+        allowed = np.stack([np.ones(len(e_tr), bool) if gait == "wait"
+                            else np.asarray(can_follow, bool)[e_tr] if np.ndim(can_follow)
+                            else np.full(len(e_tr), bool(can_follow)) for gait in xcfg.gaits],
+                           axis=1).ravel()
+        flat = np.flatnonzero(allowed)  # (pair-track, gait) in the nested order
+        flat = flat[rng.permutation(len(flat))]
+        blocks.append((e_pair[flat // n_g], e_tr[flat // n_g],
+                       np.array([g == "follow" for g in xcfg.gaits], bool)[flat % n_g],
+                       np.full(len(flat), float(approach))))
+    x_pair, x_tr, x_follow, x_app = (np.concatenate([b[i] for b in blocks]) for i in range(4))
+    walk_key = ("k", "v", "beta", "w", "p_k", "p_0", "stop")
+    sides = list(peds)
+    all_walks = {key: np.concatenate([peds[s][key] for s in sides]) for key in walk_key}
+    n_walks = len(peds[sides[0]]["k"])  # the same walks on either side
+    walk_of = pair_ip + np.where(pair_side == sides[0], 0, n_walks)  # into all_walks
     passing: list = []
     ego_local = local.index_of(sc.ego_id)
     bounds = [0]
-    while bounds[-1] < min(len(expand), xcfg.chunk * xcfg.max_chunks):
+    while bounds[-1] < min(len(x_pair), xcfg.chunk * xcfg.max_chunks):
         bounds.append(bounds[-1] + (xcfg.chunk // 3 if len(bounds) == 1 else xcfg.chunk))
     for c0, c1 in itertools.pairwise(bounds):
-        chunk = expand[c0:c1]
-        side = np.array([pairs[c[0]][1] for c in chunk])
-        ip = np.array([pairs[c[0]][2] for c in chunk])
-        tr = np.array([c[1] for c in chunk])
-        follow = np.array([c[2] == "follow" for c in chunk])
-        approach = np.array([c[3] for c in chunk], dtype=np.float64)
-        pk = {key: np.stack([peds[s][key][j] for s, j in zip(side, ip, strict=True)])
-              for key in ("k", "v", "beta", "w", "p_k", "p_0", "stop")}
+        sel = slice(c0, min(c1, len(x_pair)))
+        side = pair_side[x_pair[sel]]
+        tr = x_tr[sel]
+        follow = x_follow[sel]
+        approach = x_app[sel]
+        pk = {key: all_walks[key][walk_of[x_pair[sel]]] for key in walk_key}
         oc = occ[tr]
         ped = _pedestrian_tracks(pk, oc, t, n_obs, approach, follow)
         idx = np.flatnonzero(_hidden(sensors, oc, ped, np.arange(n_obs - 1), ped_size, hl[tr],
