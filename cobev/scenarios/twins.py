@@ -594,19 +594,35 @@ def _near_rows(local, frames, xy, r_box):
 _GROUP_FRAMES = 5
 
 
-def _static_hits(local, frames, xy, yaw, length, width, margin) -> np.ndarray:
-    """(N, F) bool: the box (centre ``xy`` (N, 2), heading (N,), sizes (N,)) held still, grown
-    by ``margin``, overlaps some agent of the window recording ``local`` at window frame j."""
-    F = len(frames)
-    hits = np.zeros((len(xy), F), bool)
+def _static_pairs(local, frames, xy, length, width, margin):
+    """The (box, agent row) pairs of a static-box clearance test whose bounding circles meet:
+    (box (M,), row (M,), the row's agent (M,), its window frame (M,)); boxes of centres ``xy``
+    (N, 2) and sizes (N,) grown by ``margin`` (:func:`_static_hits` tests them exactly)."""
     r_box = 0.5 * np.hypot(length, width) + margin
     ni, row, a, j_row = _near_rows(local, frames, xy, r_box)
-    if not len(ni):
-        return hits
-    r_row = 0.5 * np.hypot(local.length[a], local.width[a])
-    d = np.hypot(xy[ni, 0] - local.state[row, 0], xy[ni, 1] - local.state[row, 1])
-    near = d <= r_box[ni] + r_row
-    ni, row, a, j_row = ni[near], row[near], a[near], j_row[near]
+    if len(ni):
+        r_row = 0.5 * np.hypot(local.length[a], local.width[a])
+        d = np.hypot(xy[ni, 0] - local.state[row, 0], xy[ni, 1] - local.state[row, 1])
+        near = d <= r_box[ni] + r_row
+        ni, row, a, j_row = ni[near], row[near], a[near], j_row[near]
+    return ni, row, a, j_row
+
+
+def _static_hits(local, frames, xy, yaw, length, width, margin, pairs=None, need=None,
+                 hits=None) -> np.ndarray:
+    """(N, F) bool: the box (centre ``xy`` (N, 2), heading (N,), sizes (N,)) held still, grown
+    by ``margin``, overlaps some agent of the window recording ``local`` at window frame j.
+    ``pairs``: :func:`_static_pairs` of these boxes when the caller has them; ``need`` (N, F):
+    only those (box, frame) cells are tested (the others are left as in ``hits``, False when
+    not given)."""
+    F = len(frames)
+    if hits is None:
+        hits = np.zeros((len(xy), F), bool)
+    ni, row, a, j_row = (_static_pairs(local, frames, xy, length, width, margin)
+                         if pairs is None else pairs)
+    if need is not None and len(ni):
+        sel = need[ni, j_row]
+        ni, row, a, j_row = ni[sel], row[sel], a[sel], j_row[sel]
     if len(ni):
         ov = obb_overlap(xy[ni], yaw[ni], length[ni] + 2 * margin, width[ni] + 2 * margin,
                          local.state[row, :2], local.state[row, 2], local.length[a],
@@ -670,10 +686,6 @@ def _gap_timed(paths, pose_xy, pose_yaw, lane, hl, hw, prof, t, local, frames, e
     valid = ~np.isnan(yaw)
     if area is not None:
         valid[valid] = shapely.contains_xy(area, xy[valid, 0], xy[valid, 1])
-    # Free (s, frame) cells: on the drivable area and clear of every recorded agent.
-    xy_v = np.where(valid[:, None], xy, np.nan)
-    free = valid[:, None] & ~_static_hits(local, frames, xy_v, yaw, 2 * hl_c, 2 * hw_c,
-                                          xcfg.margin_m)
     # Off the ego's path: at planning frame a clear of its recorded boxes at frames a.. .
     m = xcfg.path_margin_m
     ego = ego_states[n_obs:]
@@ -692,7 +704,28 @@ def _gap_timed(paths, pose_xy, pose_yaw, lane, hl, hw, prof, t, local, frames, e
         on[ci, bi] = obb_overlap(xy[ci], yaw[ci], 2 * hl_c[ci] + 2 * m, 2 * hw_c[ci] + 2 * m,
                                  ego[bi, :2], ego[bi, 2], L, W)
     blocked = np.flip(np.logical_or.accumulate(np.flip(on, axis=1), axis=1), axis=1)
+    free = np.repeat(valid[:, None], F, axis=1)  # on the drivable area
     free[:, n_obs:] &= ~blocked
+    # Clear of every recorded agent, tested on the cells still free: every fifth frame (from
+    # t = the last) first, for every cell; then the other frames only on the cells that the
+    # profiles still clear occupy.
+    xy_v = np.where(valid[:, None], xy, np.nan)
+    pairs = _static_pairs(local, frames, xy_v, 2 * hl_c, 2 * hw_c, xcfg.margin_m)
+    first = np.arange(F - 1, -1, -5)
+    need = np.zeros_like(free)
+    need[:, first] = free[:, first]
+    hits = _static_hits(local, frames, xy_v, yaw, 2 * hl_c, 2 * hw_c, xcfg.margin_m, pairs,
+                        need)
+    ok = (free[:, first] & ~hits[:, first]).reshape(P, G, len(first))[
+        :, cu[:, first], np.arange(len(first))].all(axis=2)  # Shape: (P, U)
+    pi, ui = np.nonzero(ok)
+    need = np.zeros_like(free)
+    need[pi[:, None] * G + cu[ui], np.arange(F)] = True
+    need[:, first] = False
+    need &= free
+    hits = _static_hits(local, frames, xy_v, yaw, 2 * hl_c, 2 * hw_c, xcfg.margin_m, pairs,
+                        need, hits)
+    free &= ~hits
     # Each profile against each pose's cells: clear of everything at every frame.
     free = free.reshape(P, G, F)
     ok = free[:, cu, np.arange(F)].all(axis=2)  # Shape: (P, U)
