@@ -105,7 +105,8 @@ _CON = ConstructiveConfig()
 
 def segments_hit_box(p0, p1, centre, yaw, hl, hw) -> np.ndarray:
     """(...) bool: does segment p0 -> p1 (..., 2) meet the box (centre (..., 2), yaw (...))?
-    Slab test in the box frame; every argument broadcasts."""
+    Slab test in the box frame; every argument broadcasts. A segment (nearly) parallel to a
+    slab (``|d| < 1e-12``) meets it where its start lies inside the slab."""
     c, s = np.cos(yaw), np.sin(yaw)
 
     def local(p):
@@ -113,16 +114,21 @@ def segments_hit_box(p0, p1, centre, yaw, hl, hw) -> np.ndarray:
         return d[..., 0] * c + d[..., 1] * s, -d[..., 0] * s + d[..., 1] * c
 
     (ax, ay), (bx, by) = local(p0), local(p1)
-    tmin, tmax = np.zeros(np.broadcast(ax, bx).shape), np.ones(np.broadcast(ax, bx).shape)
-    for a, b, h in ((ax, bx, hl), (ay, by, hw)):
-        d = b - a
-        flat = np.abs(d) < 1e-12
-        safe = np.where(flat, 1.0, d)
-        t1, t2 = (-h - a) / safe, (h - a) / safe
-        inside = np.abs(a) <= h
-        lo = np.where(flat, np.where(inside, -np.inf, np.inf), np.minimum(t1, t2))
-        hi = np.where(flat, np.where(inside, np.inf, -np.inf), np.maximum(t1, t2))
-        tmin, tmax = np.maximum(tmin, lo), np.minimum(tmax, hi)
+    tmin = tmax = None
+    with np.errstate(divide="ignore", invalid="ignore"):
+        for a, b, h in ((ax, bx, hl), (ay, by, hw)):
+            d = b - a
+            t1, t2 = (-h - a) / d, (h - a) / d
+            lo, hi = np.minimum(t1, t2), np.maximum(t1, t2)
+            flat = np.abs(d) < 1e-12
+            if flat.any():
+                inside = np.abs(a) <= h
+                lo = np.where(flat, np.where(inside, -np.inf, np.inf), lo)
+                hi = np.where(flat, np.where(inside, np.inf, -np.inf), hi)
+            if tmin is None:
+                tmin, tmax = np.maximum(lo, 0.0), np.minimum(hi, 1.0)
+            else:
+                tmin, tmax = np.maximum(tmin, lo), np.minimum(tmax, hi)
     return tmin <= tmax
 
 
@@ -462,8 +468,11 @@ def resimulate_first(recording, roadmap, local, sc, placements, helpers, seed, n
         ped_i = rec2.index_of(ped_id)
         local_helpers = np.array([rec2.index_of(recording.track_ids[a]) for a in helpers],
                                  np.int64)
-        seen = any(seen_during(rec2, int(h), frames[:n_obs], sim_cfg.lidar)[ped_i]
-                   for h in local_helpers)  # any observed frame (the truth forecaster's rule)
+        # Any observed frame (the truth forecaster's rule): the last five first, where a
+        # helper that sees it mostly does, the rest only when those do not.
+        seen = any(seen_during(rec2, int(h), part, sim_cfg.lidar)[ped_i]
+                   for h in local_helpers for part in (frames[max(0, n_obs - 5):n_obs],
+                                                       frames[:max(0, n_obs - 5)]) if len(part))
         checks["pedestrian_seen_by_supporter"] = bool(seen)
         aug = aug.with_checks(checks)
         # A supporter that sees the danger is required when the window has one to ask.
