@@ -575,15 +575,24 @@ def _near_rows(local, frames, xy, r_box):
     g_lo = np.minimum.reduceat(gxy, starts, axis=0)
     g_hi = np.maximum.reduceat(gxy, starts, axis=0)
     g_r = np.maximum.reduceat(r_row, starts)
+    # Boxes sorted by x: each group's x range (grown by the largest radii) is a run of them.
     bi = np.flatnonzero(ok)
-    grow = (r_box[bi, None] + g_r[None] + 1e-6)[..., None]  # Shape: (B, Gr, 1)
-    bxy = xy[bi, None, :]
-    meet = np.all((bxy >= g_lo[None] - grow) & (bxy <= g_hi[None] + grow), axis=2)
-    ni, gi = np.nonzero(meet)
+    bi = bi[np.argsort(xy[bi, 0], kind="stable")]
+    bx = xy[bi, 0]
+    r_max = float(r_box[bi].max()) + 1e-6
+    a0 = np.searchsorted(bx, g_lo[:, 0] - g_r - r_max, side="left")
+    a1 = np.searchsorted(bx, g_hi[:, 0] + g_r + r_max, side="right")
+    n_b = a1 - a0
+    gi = np.repeat(np.arange(len(starts)), n_b)
+    ni = bi[np.repeat(a0, n_b) + np.arange(len(gi)) - np.repeat(np.cumsum(n_b) - n_b, n_b)]
+    grow = r_box[ni] + g_r[gi] + 1e-6
+    meet = np.all((xy[ni] >= g_lo[gi] - grow[:, None]) & (xy[ni] <= g_hi[gi] + grow[:, None]),
+                  axis=1)
+    ni, gi = ni[meet], gi[meet]
     if not len(ni):
         return empty
     n_rows = counts[gi]
-    box = np.repeat(bi[ni], n_rows)
+    box = np.repeat(ni, n_rows)
     first = np.repeat(starts[gi], n_rows)
     offset = np.arange(len(box)) - np.repeat(np.cumsum(n_rows) - n_rows, n_rows)
     r = first + offset  # positions into the sorted rows
@@ -726,9 +735,8 @@ def _gap_timed(paths, pose_xy, pose_yaw, lane, hl, hw, prof, t, local, frames, e
     hits = _static_hits(local, frames, xy_v, yaw, 2 * hl_c, 2 * hw_c, xcfg.margin_m, pairs,
                         need, hits)
     free &= ~hits
-    # Each profile against each pose's cells: clear of everything at every frame.
-    free = free.reshape(P, G, F)
-    ok = free[:, cu, np.arange(F)].all(axis=2)  # Shape: (P, U)
+    # Each profile still standing against its pose's cells: clear of everything at every frame.
+    ok[pi, ui] = free[pi[:, None] * G + cu[ui], np.arange(F)].all(axis=1)
     # Meeting the forward sight line at an observed frame, tested on the (cell, frame) pairs
     # that the profiles clear so far occupy.
     pi, ui = np.nonzero(ok)
@@ -975,10 +983,14 @@ def _crossing_passes(recording, roadmap, net, local, sc, frames, n_obs, ego_stat
         phl = np.array([0.5 * pl[2][0] for pl in passing])
         phw = np.array([0.5 * pl[2][1] for pl in passing])
         helped = np.zeros(len(passing), bool)
+        c = box_corners(p[:, js, :2], p[:, js, 2], ped_size, ped_size)  # Shape: (P, J, 4, 2)
+        oj = o[:, js]
         for h in h_xy:
-            for j in js:
-                near = np.linalg.norm(h[j] - p[:, j, :2], axis=1) < range_m
-                helped |= near & ~_hidden([h], o, p, np.array([j]), ped_size, phl, phw)
+            near = np.linalg.norm(h[js][None] - p[:, js, :2], axis=2) < range_m  # Shape: (P, J)
+            hid = segments_hit_box(h[js][None, :, None, :], c, oj[:, :, None, :2],
+                                   oj[:, :, None, 2], phl[:, None, None],
+                                   phw[:, None, None]).all(axis=2)
+            helped |= (near & ~hid).any(axis=1)
         order = np.argsort(~helped, kind="stable")  # helped ones first
         passing = [passing[i] for i in order]
     return passing[: xcfg.max_checks], counts
