@@ -727,41 +727,62 @@ def _gap_timed(paths, pose_xy, pose_yaw, lane, hl, hw, prof, t, local, frames, e
                         need)
     ok = (free[:, first] & ~hits[:, first]).reshape(P, G, len(first))[
         :, cu[:, first], np.arange(len(first))].all(axis=2)  # Shape: (P, U)
-    pi, ui = np.nonzero(ok)
-    need = np.zeros_like(free)
-    need[pi[:, None] * G + cu[ui], np.arange(F)] = True
-    need[:, first] = False
-    need &= free
-    hits = _static_hits(local, frames, xy_v, yaw, 2 * hl_c, 2 * hw_c, xcfg.margin_m, pairs,
-                        need, hits)
-    free &= ~hits
-    # Each profile still standing against its pose's cells: clear of everything at every frame.
-    ok[pi, ui] = free[pi[:, None] * G + cu[ui], np.arange(F)].all(axis=1)
-    # Meeting the forward sight line at an observed frame, tested on the (cell, frame) pairs
-    # that the profiles clear so far occupy.
-    pi, ui = np.nonzero(ok)
+    src, dst = forward_sight_lines(ego_states, n_obs, L)
+    tested = np.zeros_like(free)
+    tested[:, first] = True
+    frames_f, frames_o = np.arange(F), np.arange(n_obs)
+
+    def exact(pi, ui):
+        """(len(pi),) bool: profile ui on pose pi's cells keeps every test at every frame."""
+        nonlocal hits
+        cell = pi[:, None] * G + cu[ui]  # Shape: (tried, F)
+        need = np.zeros_like(free)
+        need[cell, frames_f] = True
+        need &= free & ~tested
+        hits = _static_hits(local, frames, xy_v, yaw, 2 * hl_c, 2 * hw_c, xcfg.margin_m, pairs,
+                            need, hits)
+        tested[need] = True
+        keep = (free[cell, frames_f] & ~hits[cell, frames_f]).all(axis=1)
+        # Meeting the forward sight line at an observed frame, each (cell, frame) once.
+        fi = np.flatnonzero(keep)
+        if len(fi):
+            c_o = cell[fi, :n_obs]
+            need = np.zeros((P * G, n_obs), bool)
+            need[c_o, frames_o] = True
+            ci, ji = np.nonzero(need)
+            back = np.zeros((P * G, n_obs), np.int64)
+            back[ci, ji] = np.arange(len(ci))
+            seg, rel = dst[ji] - src[ji], xy[ci] - src[ji]
+            u = np.clip((rel * seg).sum(-1) / np.maximum((seg * seg).sum(-1), 1e-12), 0.0,
+                        1.0)
+            near = np.hypot(*(rel - u[..., None] * seg).T) <= np.hypot(hl_c[ci], hw_c[ci])
+            near &= valid[ci]
+            view = np.zeros(len(ci), bool)
+            nz = np.flatnonzero(near)
+            if len(nz):
+                view[nz] = segments_hit_box(src[ji[nz]], dst[ji[nz]], xy[ci[nz]],
+                                            yaw[ci[nz]], hl_c[ci[nz]], hw_c[ci[nz]])
+            keep[fi] = view[back[c_o, frames_o]].any(axis=1)
+        return keep
+
+    # Then, per pose, the first 2 K profiles still standing in the order tried; every profile
+    # still standing only on the poses where fewer than K of those pass. The first K that
+    # pass are the same as if every profile had been tested.
+    cand = ok[:, inv]  # Shape: (P, N)
+    rank = np.cumsum(cand, axis=1)
+    res = np.zeros_like(cand)
+    pi, ni = np.nonzero(cand & (rank <= 2 * K))
     if len(pi):
-        src, dst = forward_sight_lines(ego_states, n_obs, L)
-        cell = pi[:, None] * G + cu[ui, :n_obs]  # Shape: (pairs, n_obs)
-        need = np.zeros((P * G, n_obs), bool)
-        need[cell, np.arange(n_obs)] = True
-        ci, ji = np.nonzero(need)
-        back = np.zeros((P * G, n_obs), np.int64)
-        back[ci, ji] = np.arange(len(ci))
-        seg, rel = dst[ji] - src[ji], xy[ci] - src[ji]
-        u = np.clip((rel * seg).sum(-1) / np.maximum((seg * seg).sum(-1), 1e-12), 0.0, 1.0)
-        near = np.hypot(*(rel - u[..., None] * seg).T) <= np.hypot(hl_c[ci], hw_c[ci])
-        near &= valid[ci]
-        view = np.zeros(len(ci), bool)
-        nz = np.flatnonzero(near)
-        if len(nz):
-            view[nz] = segments_hit_box(src[ji[nz]], dst[ji[nz]], xy[ci[nz]], yaw[ci[nz]],
-                                        hl_c[ci[nz]], hw_c[ci[nz]])
-        ok[pi, ui] = view[back[cell, np.arange(n_obs)]].any(axis=1)
-    ok = ok[:, inv]  # Shape: (P, N)
+        res[pi, ni] = exact(pi, inv[ni])
+    more = (res.sum(axis=1) < K) & (rank[:, -1] > 2 * K)
+    if more.any():
+        pi, ui = np.nonzero(ok & more[:, None])
+        ok[:] = False
+        ok[pi, ui] = exact(pi, ui)
+        res[more] = ok[more][:, inv]
     out = np.full((P, K), -1)
-    for p in np.flatnonzero(ok.any(axis=1)):
-        first = np.flatnonzero(ok[p])[:K]
+    for p in np.flatnonzero(res.any(axis=1)):
+        first = np.flatnonzero(res[p])[:K]
         out[p, :len(first)] = first
     return out
 
