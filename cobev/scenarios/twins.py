@@ -542,7 +542,7 @@ def _track_tests(occ, hl, hw, ego_states, ego_size, n_obs, area, xcfg):
     return idx, counts
 
 
-def _near_rows(local, frames, xy, r_box):
+def _near_rows(local, frames, xy, r_box, frame_ok=None):
     """Candidate (box, row) pairs for a static-box test against the window recording ``local``:
     (box index (M,), row (M,), the rows' agents (M,), their window frames (M,)), every pair
     whose centres are within ``r_box`` (N,) + the row's bounding radius and more (a superset:
@@ -550,7 +550,7 @@ def _near_rows(local, frames, xy, r_box):
     ``_GROUP_FRAMES`` frames and a box meets a group only inside the group's bounding
     rectangle grown by the two radii, so a box is paired with the few rows near it instead of
     every row of the window (the cost of the clearance grids). Boxes with a NaN centre meet
-    nothing."""
+    nothing; ``frame_ok`` (F,) bool: only the rows of those window frames."""
     rows = slice(local.rows_at(int(frames[0])).start, local.rows_at(int(frames[-1])).stop)
     empty = (np.zeros(0, np.int64),) * 4
     ok = ~np.isnan(xy).any(axis=1)
@@ -559,7 +559,10 @@ def _near_rows(local, frames, xy, r_box):
     reach = float(r_box[ok].max()) + 0.5 * float(np.hypot(local.length, local.width).max())
     lo, hi = xy[ok].min(axis=0) - reach, xy[ok].max(axis=0) + reach
     row_xy = local.state[rows, :2]
-    keep = np.flatnonzero(np.all((row_xy >= lo) & (row_xy <= hi), axis=1)) + rows.start
+    inside = np.all((row_xy >= lo) & (row_xy <= hi), axis=1)
+    if frame_ok is not None:
+        inside &= frame_ok[local.frame_ids[rows] - int(frames[0])]
+    keep = np.flatnonzero(inside) + rows.start
     if not len(keep):
         return empty
     j_row = local.frame_ids[keep] - int(frames[0])
@@ -603,12 +606,20 @@ def _near_rows(local, frames, xy, r_box):
 _GROUP_FRAMES = 5
 
 
-def _static_pairs(local, frames, xy, length, width, margin):
+def _static_pairs(local, frames, xy, length, width, margin, need=None):
     """The (box, agent row) pairs of a static-box clearance test whose bounding circles meet:
     (box (M,), row (M,), the row's agent (M,), its window frame (M,)); boxes of centres ``xy``
-    (N, 2) and sizes (N,) grown by ``margin`` (:func:`_static_hits` tests them exactly)."""
+    (N, 2) and sizes (N,) grown by ``margin`` (:func:`_static_hits` tests them exactly);
+    ``need`` (N, F): only the pairs of those (box, frame) cells."""
     r_box = 0.5 * np.hypot(length, width) + margin
-    ni, row, a, j_row = _near_rows(local, frames, xy, r_box)
+    frame_ok = None
+    if need is not None:
+        xy = np.where(need.any(axis=1)[:, None], xy, np.nan)
+        frame_ok = need.any(axis=0)
+    ni, row, a, j_row = _near_rows(local, frames, xy, r_box, frame_ok)
+    if need is not None and len(ni):
+        sel = need[ni, j_row]
+        ni, row, a, j_row = ni[sel], row[sel], a[sel], j_row[sel]
     if len(ni):
         r_row = 0.5 * np.hypot(local.length[a], local.width[a])
         d = np.hypot(xy[ni, 0] - local.state[row, 0], xy[ni, 1] - local.state[row, 1])
@@ -627,7 +638,7 @@ def _static_hits(local, frames, xy, yaw, length, width, margin, pairs=None, need
     F = len(frames)
     if hits is None:
         hits = np.zeros((len(xy), F), bool)
-    ni, row, a, j_row = (_static_pairs(local, frames, xy, length, width, margin)
+    ni, row, a, j_row = (_static_pairs(local, frames, xy, length, width, margin, need)
                          if pairs is None else pairs)
     if need is not None and len(ni):
         sel = need[ni, j_row]
@@ -719,7 +730,7 @@ def _gap_timed(paths, pose_xy, pose_yaw, lane, hl, hw, prof, t, local, frames, e
     # t = the last) first, for every cell; then the other frames only on the cells that the
     # profiles still clear occupy.
     xy_v = np.where(valid[:, None], xy, np.nan)
-    pairs = _static_pairs(local, frames, xy_v, 2 * hl_c, 2 * hw_c, xcfg.margin_m)
+    pairs = None  # found per pass, for the (cell, frame) cells it tests
     first = np.arange(F - 1, -1, -5)
     need = np.zeros_like(free)
     need[:, first] = free[:, first]
