@@ -112,21 +112,27 @@ def seen_during(
         ValueError: ``agent`` is absent at one of ``frames``.
     """
     frames = np.atleast_1d(np.asarray(frames, dtype=np.int64))
-    rows_list, sensors = [], np.empty((len(frames), 3))
-    for j, f in enumerate(frames):
-        recording.check_frame(int(f))
-        rows = recording.rows_at(int(f))
-        idx = recording.agent_index[rows]
-        here = np.flatnonzero(idx == agent)
-        if here.size == 0:
-            raise ValueError(
-                f"agent {agent} (track {recording.track_ids[agent]}) is not present at frame "
-                f"{int(f)} of {recording.scene}/{recording.name}"
-            )
-        sensors[j] = recording.state[rows.start + int(here[0]), :3]
-        rows_list.append(np.arange(rows.start, rows.stop))
-    rows = np.concatenate(rows_list)  # Shape: (P,) every (frame, agent) row
-    query = np.repeat(np.arange(len(frames)), [len(r) for r in rows_list])
+    # Every frame's rows at once (the recording's frame pointer), in frame order.
+    f0, f1 = recording.frame_range
+    inside = (frames >= f0) & (frames <= f1)
+    fi = np.where(inside, frames - f0, 0)
+    start = recording._frame_ptr[fi]
+    count = np.where(inside, recording._frame_ptr[fi + 1] - start, 0)
+    query = np.repeat(np.arange(len(frames)), count)
+    rows = np.repeat(start - np.cumsum(count) + count, count) + np.arange(int(count.sum()))
+    mine = np.flatnonzero(recording.agent_index[rows] == agent)
+    where = np.full(len(frames), -1)
+    at, first = np.unique(query[mine], return_index=True)
+    where[at] = rows[mine[first]]  # the agent's row at each frame where it is present
+    bad = np.flatnonzero(~inside | (where < 0))
+    if len(bad):  # the first offending frame, as a frame-by-frame check would report it
+        f = int(frames[bad[0]])
+        recording.check_frame(f)
+        raise ValueError(
+            f"agent {agent} (track {recording.track_ids[agent]}) is not present at frame "
+            f"{f} of {recording.scene}/{recording.name}"
+        )
+    sensors = recording.state[where, :3]
     ag = recording.agent_index[rows]
     vis = _visible_matrix(
         sensors,
