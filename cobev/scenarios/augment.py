@@ -10,8 +10,9 @@ default a 10 m x 2.5 m truck, track id ``A<n>``, type ``truck``) and a pedestria
 
 from __future__ import annotations
 
+import copy
 import json
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -156,7 +157,13 @@ class Augmentation:
         return all(bool(self.checks.get(k, False)) for k in REQUIRED_CHECKS)
 
     def with_checks(self, checks: dict) -> Augmentation:
-        return replace(self, checks=dict(checks))
+        """A copy with ``checks`` (a mapping); the rest was validated when this one was made,
+        so it is not validated again (a window's re-simulation builds one per placement)."""
+        if not isinstance(checks, dict):
+            raise ValueError("Augmentation.checks must be a mapping")
+        out = copy.copy(self)
+        object.__setattr__(out, "checks", dict(checks))
+        return out
 
     # ------------------------------------------------------------------ construction
     @classmethod

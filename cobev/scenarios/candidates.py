@@ -8,6 +8,7 @@ centre, +x along the heading; docs/conventions.md).
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -143,4 +144,13 @@ def make_candidates(speed_mps: float, cfg: CandidateConfig = _CAND) -> np.ndarra
         (N, steps, 3) = (64, 10, 3) by default: (x m, y m, yaw rad) of the ego's box centre at
         t = 1..steps in the ego's frame at t = 0; identical for every agent with that speed.
     """
-    return rollout(speed_mps, cfg.accelerations(), cfg.dt_s, cfg.steps, cfg.substeps)
+    return _candidates(float(speed_mps), cfg).copy()
+
+
+@functools.lru_cache(maxsize=256)
+def _candidates(speed_mps: float, cfg: CandidateConfig) -> np.ndarray:
+    """:func:`make_candidates`, computed once per (speed, config): a window's re-simulated
+    checks ask for the same ego's set once per placement tried."""
+    out = rollout(speed_mps, cfg.accelerations(), cfg.dt_s, cfg.steps, cfg.substeps)
+    out.flags.writeable = False
+    return out
