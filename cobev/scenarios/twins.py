@@ -243,9 +243,14 @@ def _hidden(sensors, occ, ped, frames, ped_size, hl, hw) -> np.ndarray:
         live = np.flatnonzero(first)
         if len(live):
             rest = np.delete(frames, np.arange(len(frames) - 1, -1, -5))  # sorted frames
-            out[live] = _hidden(sensors, occ[live], ped[live], rest, ped_size, hl[live],
-                                hw[live])
+            out[live] = _hidden_at(sensors, occ[live], ped[live], rest, ped_size, hl[live],
+                                   hw[live])
         return out
+    return _hidden_at(sensors, occ, ped, frames, ped_size, hl, hw)
+
+
+def _hidden_at(sensors, occ, ped, frames, ped_size, hl, hw) -> np.ndarray:
+    """:func:`_hidden` at ``frames``, all of them in one test."""
     o, p = occ[:, frames], ped[:, frames]
     c = box_corners(p[..., :2], p[..., 2], ped_size, ped_size)  # Shape: (P, F, 4, 2)
     ok = np.ones(len(occ), bool)
