@@ -132,6 +132,11 @@ class CrossingConfig:
         gap_cell_m: the grid's arc spacing; gap_per_pose: candidates kept per pose.
         chunk: placements built and tested together; max_chunks: at most this many chunks.
         max_checks: re-simulations tried before giving up.
+        rescue: where every placement above fails, search again (:func:`_rescue`): up to
+            ``rescue_per_pose`` gap-timed profiles per pose and ``rescue_chunks`` chunks, a
+            pool of at most ``rescue_pool`` placements that pass the geometry, of which the
+            ones that pass the cheap forms of the re-simulated checks are re-simulated
+            (``max_checks`` more at most). Windows the first search serves are unchanged.
     """
 
     occluder_sizes_m: tuple[tuple[float, float], ...] = ((10.0, 2.5), (6.0, 2.2), (4.6, 1.9))
@@ -162,6 +167,10 @@ class CrossingConfig:
     chunk: int = 96
     max_chunks: int = 4
     max_checks: int = 6
+    rescue: bool = True
+    rescue_per_pose: int = 9
+    rescue_chunks: int = 16
+    rescue_pool: int = 96
 
 
 _SIM = SimConfig()
@@ -1033,6 +1042,121 @@ def _crossing_passes(recording, roadmap, net, local, sc, frames, n_obs, ego_stat
     return passing[: xcfg.max_checks], counts
 
 
+def _placement_key(pl) -> bytes:
+    """Identity of a placement (occluder, pedestrian, size, type, parameters): its two tracks."""
+    return np.ascontiguousarray(pl[0]).tobytes() + np.ascontiguousarray(pl[1]).tobytes()
+
+
+def _sight_free(src, dst, boxes_xy, boxes_yaw, boxes_hl, boxes_hw) -> np.ndarray:
+    """(...) bool: segments ``src`` -> ``dst`` (..., 2) that meet none of the boxes (B,)."""
+    if not len(boxes_xy):
+        return np.ones(np.broadcast(src[..., 0], dst[..., 0]).shape, bool)
+    hit = segments_hit_box(src[..., None, :], dst[..., None, :], boxes_xy, boxes_yaw, boxes_hl,
+                           boxes_hw)
+    return ~hit.any(axis=-1)
+
+
+def _rescue_order(local, roadmap, ego_local, frame0, n_obs, frames, ego_size, ped_size, pool,
+                  helpers, range_m, cand_cfg):
+    """The placements of ``pool`` worth a re-simulation, best first: those whose occluder stays
+    on the drivable area at every frame and whose pedestrian meets some candidate of the ego
+    (the re-simulated ``occluder_on_drivable_area`` and ``pedestrian_collides``, exact), those
+    that some helper (agent indices of ``local``) sees at an observed frame first: a sight line
+    from it to the pedestrian's centre or a corner, within lidar range, that crosses no other
+    box (the occluder, the ego, every recorded agent), at every second observed frame; an
+    estimate of the lidar's view, which the re-simulation decides."""
+    from cobev.geometry import se2_matrix, transform_poses
+    from cobev.scenarios.candidates import make_candidates
+
+    occ = np.stack([pl[0] for pl in pool])  # Shape: (M, F, 5)
+    ped = np.stack([pl[1] for pl in pool])
+    ohl = np.array([0.5 * pl[2][0] for pl in pool])
+    ohw = np.array([0.5 * pl[2][1] for pl in pool])
+    ok = np.ones(len(pool), bool)
+    if roadmap is not None and len(roadmap.lanelets):
+        area = drivable_with_shoulder(roadmap)
+        ok &= shapely.contains_xy(area, occ[..., 0].ravel(), occ[..., 1].ravel()).reshape(
+            len(pool), -1).all(axis=1)
+    # The pedestrian against the ego's candidates at the planning steps.
+    st = local.state_at(ego_local, int(frame0))
+    cands = transform_poses(se2_matrix(*st[:3]), make_candidates(float(np.hypot(st[3], st[4])),
+                                                                 cand_cfg))  # (N, T, 3)
+    p_plan = ped[:, n_obs:n_obs + cands.shape[1]]  # Shape: (M, T, 5)
+    L, W = ego_size
+    ov = obb_overlap(cands[None, :, :, :2], cands[None, :, :, 2], L, W,
+                     p_plan[:, None, :, :2], p_plan[:, None, :, 2], ped_size, ped_size)
+    ok &= ov.any(axis=(1, 2))
+    keep = np.flatnonzero(ok)
+    if not len(keep):
+        return []
+    seen = np.zeros(len(keep), bool)
+    js = np.arange(n_obs - 1, -1, -2)
+    pk, o = ped[keep][:, js], occ[keep][:, js]
+    pts = np.concatenate([pk[:, :, None, :2], box_corners(pk[..., :2], pk[..., 2], ped_size,
+                                                          ped_size)], axis=2)  # (K, J, 5, 2)
+    for h in helpers:
+        fa, sa = local.track(h)
+        h_xy = sa[np.searchsorted(fa, frames[js]), :2]
+        for jj, j in enumerate(js):
+            rows = local.rows_at(int(frames[j]))
+            ag, sr = local.agent_index[rows], local.state[rows]
+            other = ag != h
+            src, dst = h_xy[jj], pts[:, jj]  # Shape: (2,), (K, 5, 2)
+            free = np.linalg.norm(dst - src, axis=-1) <= range_m
+            free &= ~segments_hit_box(src, dst, o[:, jj, None, :2], o[:, jj, None, 2],
+                                      ohl[keep, None], ohw[keep, None])
+            free &= _sight_free(src, dst, sr[other, :2], sr[other, 2],
+                                0.5 * local.length[ag[other]], 0.5 * local.width[ag[other]])
+            seen |= free.any(axis=1)
+    order = np.argsort(~seen, kind="stable")
+    return [pool[i] for i in keep[order]]
+
+
+def _rescue(recording, roadmap, net, local, sc, frames, n_obs, ego_states, ego_size, ped_size,
+            blindable, blocks, seed, resimulated, where, sim_cfg, cand_cfg, wcfg, xcfg):
+    """A second search where every placement of the first failed (``CrossingConfig.rescue``):
+    more gap-timed profiles per pose and more chunks give a pool of placements that pass the
+    geometry; those not re-simulated yet that pass the cheap forms of the re-simulated checks
+    (:func:`_rescue_order`) are re-simulated, helper-visible ones first, at most
+    ``max_checks``. Its own seeded stream (``"crossing-rescue"``). None when none passes."""
+    import dataclasses
+
+    wide = dataclasses.replace(xcfg, gap_per_pose=xcfg.rescue_per_pose,
+                               max_chunks=xcfg.rescue_chunks, max_checks=xcfg.rescue_pool)
+    rng = scenario_rng(seed, sc.key, "crossing-rescue")
+    ego_local = local.index_of(sc.ego_id)
+    for blocked in blindable:
+        sensors = [ego_states[:n_obs, :2]]
+        if blocked is not None:
+            fs, ss = recording.track(blocked)
+            sensors.append(ss[np.searchsorted(fs, frames[:n_obs]), :2])
+        helpers = [int(a) for a in sc.comm if int(a) != blocked]
+        local_helpers = [local.index_of(recording.track_ids[a]) for a in helpers]
+        for straight in (False, True):
+            pool, _ = _crossing_passes(
+                recording, roadmap, net, local, sc, frames, n_obs, ego_states, ego_size,
+                ped_size, sensors, helpers, wide, rng, straight, sim_cfg.lidar.range_m)
+            pool = [pl for pl in pool if _placement_key(pl) not in resimulated]
+            if not pool:
+                continue
+            order = _rescue_order(local, roadmap, ego_local, sc.frame0, n_obs, frames,
+                                  ego_size, ped_size, pool, local_helpers,
+                                  sim_cfg.lidar.range_m, cand_cfg)
+            if not order:
+                continue
+            for _, _, _, _, prm in order:
+                prm.update(blocks=blocks, blocked_supporter=None if blocked is None
+                           else str(recording.track_ids[blocked]), rescue=True)
+            resimulated.update(_placement_key(pl) for pl in order[:xcfg.max_checks])
+            try:
+                return resimulate_first(recording, roadmap, local, sc, order, helpers, seed,
+                                        len(order), xcfg.max_checks, where, sim_cfg, cand_cfg,
+                                        wcfg)
+            except AugmentationError:
+                continue
+    return None
+
+
 def construct_crossing(
     recording: Recording,
     roadmap: RoadMap | None,
@@ -1085,6 +1209,7 @@ def construct_crossing(
         blindable = [int(a) for a in np.asarray(sc.comm)[rng_s.permutation(len(sc.comm))]]
     tried: list[dict] = []
     last_error = None
+    resimulated: set[bytes] = set()  # the placements re-simulated, for the rescue to skip
     for blocked in blindable:
         sensors = [ego_states[:n_obs, :2]]
         if blocked is not None:
@@ -1101,12 +1226,19 @@ def construct_crossing(
             for _, _, _, _, prm in passing:
                 prm.update(blocks=blocks, blocked_supporter=None if blocked is None
                            else str(recording.track_ids[blocked]))
+            resimulated.update(_placement_key(pl) for pl in passing[:xcfg.max_checks])
             try:
                 return resimulate_first(recording, roadmap, local, sc, passing, helpers, seed,
                                         len(passing), xcfg.max_checks, where, sim_cfg, cand_cfg,
                                         wcfg)
             except AugmentationError as err:
                 last_error = err
+    if xcfg.rescue:
+        found = _rescue(recording, roadmap, net, local, sc, frames, n_obs, ego_states, ego_size,
+                        ped_size, blindable, blocks, seed, resimulated, where, sim_cfg, cand_cfg,
+                        wcfg, xcfg)
+        if found is not None:
+            return found
     if last_error is not None:
         raise last_error
     # The test that removed the last placements, over lane and straight tries together.
