@@ -244,3 +244,64 @@ def test_the_gap_timed_occluder_waits_for_the_lead_to_pass(make_recording):
     track = chosen[0]
     assert track[0, 1] == pytest.approx(-3.7 + 1.5 * 1.0 ** 2)  # 1 s before its stop
     assert np.allclose(track[10:30, :2], [6.0, -3.7]) and np.allclose(track[10:30, 3:], 0.0)
+
+
+def test_the_rescue_keeps_placements_the_checks_can_pass_helper_seen_first(make_recording):
+    """``_rescue_order`` on hand-made placements. The ego "7" drives east at 8 m/s (x = 8 t);
+    its straight candidate covers x = 1.75 .. 10.25 over the planning steps 5 .. 10, so a
+    pedestrian standing on the path at (6, 0) or (7, 0) then is hit, one at (6, 8) is not
+    (after 1 s the sharpest candidate has turned 0.3 rad, its centre 1.2 m from the axis).
+    Helper "20" stands at (6, 15); a parked car "30" (4.5 x 2) at (6, 9) blocks its sight of a
+    pedestrian observed at (6, 3.5) (every line to x in 5.5 .. 6.5 crosses x 5.7 .. 6.3 at
+    y = 9, inside the car's 3.75 .. 8.25) but not of one observed at (16, 3.5) (that line is
+    at x = 11.2 at y = 9), 15.3 m away (lidar range 40 m). The occluder is far off (50, 50).
+    So of [blocked, never on the path, seen] the rescue keeps [seen, blocked]."""
+    import cobev.scenarios.twins as tw
+    from cobev.scenarios.candidates import CandidateConfig
+    from cobev.scenarios.constructive import window_recording
+
+    f = np.arange(1, 81)
+    t = (f - 40) * 0.1
+    ego = np.stack([8 * t, 0 * t, 0 * t, 8 + 0 * t, 0 * t], axis=1)
+    still = lambda x, y, yaw=0.0: np.tile([x, y, yaw, 0.0, 0.0], (len(f), 1))  # noqa: E731
+    rec = make_recording([
+        {"id": "7", "type": "car", "length": 4.5, "width": 1.9, "frames": f, "state": ego},
+        {"id": "20", "type": "car", "length": 4.5, "width": 1.9, "frames": f,
+         "state": still(6.0, 15.0, -np.pi / 2)},
+        {"id": "30", "type": "car", "length": 4.5, "width": 2.0, "frames": f,
+         "state": still(6.0, 9.0)}], scene="ROAD")
+    frames = np.arange(11, 51)
+    local = window_recording(rec, 11, 50)
+
+    def ped(obs_xy, plan_xy):
+        p = np.zeros((40, 5))
+        p[:N_OBS, :2], p[N_OBS:, :2] = obs_xy, plan_xy
+        return p
+
+    occ = np.tile([50.0, 50.0, 0.0, 0.0, 0.0], (40, 1))
+    blocked = (occ, ped((6.0, 3.5), (6.0, 0.0)), (4.6, 1.9), "car", {"name": "blocked"})
+    off_path = (occ, ped((6.0, 8.0), (6.0, 8.0)), (4.6, 1.9), "car", {"name": "off"})
+    seen = (occ, ped((16.0, 3.5), (7.0, 0.0)), (4.6, 1.9), "car", {"name": "seen"})
+    order = tw._rescue_order(local, None, local.index_of("7"), 40, N_OBS, frames, (4.5, 1.9),
+                             1.0, [blocked, off_path, seen], [local.index_of("20")], 40.0,
+                             CandidateConfig())
+    assert [pl[4]["name"] for pl in order] == ["seen", "blocked"]
+
+
+def test_the_rescue_changes_no_twin_the_first_search_finds(make_recording):
+    """The crossing twin of the crossroads window is built by the first search; with the rescue
+    switched off it is the same twin (tracks and parameters)."""
+    import dataclasses
+
+    import cobev.scenarios.twins as tw
+
+    rec = _scene(make_recording)
+    road = _cross_road()
+    sc = make_scenario(rec, 40, 0, WindowConfig(), seed=0)
+    seed = twin_seed(0, *sc.key)
+    a = tw.construct_crossing(rec, road, sc, "ego", seed)
+    b = tw.construct_crossing(rec, road, sc, "ego", seed,
+                              xcfg=dataclasses.replace(tw.CrossingConfig(), rescue=False))
+    assert "rescue" not in a.parameters and a.parameters == b.parameters
+    assert np.array_equal(a.occluder_state, b.occluder_state)
+    assert np.array_equal(a.pedestrian_state, b.pedestrian_state)

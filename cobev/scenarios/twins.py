@@ -48,7 +48,15 @@ a named family, reported on its own:
   4. the passing placements, in the seeded order (those a helping supporter in lidar range can
      see past first), get one re-simulation each (``constructive.resimulate_first``), at most
      ``max_checks``: the checks of ``check_augmentation`` and "a supporter sees the pedestrian
-     at some observed frame".
+     at some observed frame";
+  5. where every placement of 1-4 fails, a rescue search (:func:`_rescue`,
+     ``CrossingConfig.rescue``, its own seeded stream): up to ``rescue_per_pose`` gap-timed
+     profiles per pose and ``rescue_chunks`` chunks give a pool of placements passing 3; the
+     ones not re-simulated yet whose occluder stays on the drivable area at every frame and
+     whose pedestrian meets one of the ego's candidates get re-simulated (``max_checks`` more),
+     those a supporter sees past every box (occluder, ego, recorded agents) first
+     (``parameters["rescue"]`` is True on its twins). A window 1-4 serves gets the same twin
+     with or without it; the error of a window neither serves is that of 1-4.
 
 - ``parallel``: a truck (or van) beside the path with the pedestrian stepping out past its front
   (the Euro NCAP obstructed-pedestrian layout; ``constructive.construct_augmentation``). Beside
@@ -921,6 +929,7 @@ def _crossing_passes(recording, roadmap, net, local, sc, frames, n_obs, ego_stat
                           gap, t, local, frames, ego_states, ego_size, n_obs, area, xcfg)
         pi, ki = np.nonzero(pick >= 0)
         gq, gp = poses_t0[pi], gap[pick[pi, ki]]
+        counts["gap_full"] = int((pick >= 0).all(axis=1).sum())  # poses that kept K profiles
         if xcfg.gap_first:
             tq, tp = np.concatenate([gq, tq]), np.concatenate([gp, tp])
         else:
@@ -975,6 +984,7 @@ def _crossing_passes(recording, roadmap, net, local, sc, frames, n_obs, ego_stat
     bounds = [0]
     while bounds[-1] < min(len(x_pair), xcfg.chunk * xcfg.max_chunks):
         bounds.append(bounds[-1] + (xcfg.chunk // 3 if len(bounds) == 1 else xcfg.chunk))
+    counts["unexplored"] = max(0, len(x_pair) - bounds[-1])  # beyond the last chunk
     for c0, c1 in itertools.pairwise(bounds):
         sel = slice(c0, min(c1, len(x_pair)))
         side = pair_side[x_pair[sel]]
@@ -1233,7 +1243,11 @@ def construct_crossing(
                                         wcfg)
             except AugmentationError as err:
                 last_error = err
-    if xcfg.rescue:
+    # The rescue can only help where the first search had something to widen: placements that
+    # passed the geometry or were left untested (more chunks, more re-simulations), or a pose
+    # that kept as many gap-timed profiles as it may (more profiles per pose).
+    if xcfg.rescue and any(c["clearance"] or c.get("unexplored", 0) or c.get("gap_full", 0)
+                           for c in tried):
         found = _rescue(recording, roadmap, net, local, sc, frames, n_obs, ego_states, ego_size,
                         ped_size, blindable, blocks, seed, resimulated, where, sim_cfg, cand_cfg,
                         wcfg, xcfg)
