@@ -1123,12 +1123,13 @@ def _rescue_order(local, roadmap, ego_local, frame0, n_obs, frames, ego_size, pe
 
 
 def _rescue(recording, roadmap, net, local, sc, frames, n_obs, ego_states, ego_size, ped_size,
-            blindable, blocks, seed, resimulated, where, sim_cfg, cand_cfg, wcfg, xcfg):
+            blindable, blocks, seed, resimulated, where, sim_cfg, cand_cfg, wcfg, xcfg, widen):
     """A second search where every placement of the first failed (``CrossingConfig.rescue``):
     more gap-timed profiles per pose and more chunks give a pool of placements that pass the
     geometry; those not re-simulated yet that pass the cheap forms of the re-simulated checks
     (:func:`_rescue_order`) are re-simulated, helper-visible ones first, at most
-    ``max_checks``. Its own seeded stream (``"crossing-rescue"``). None when none passes."""
+    ``max_checks``. Its own seeded stream (``"crossing-rescue"``); only the (blinded sensor,
+    lanes / straight) searches flagged in ``widen`` are repeated. None when none passes."""
     import dataclasses
 
     wide = dataclasses.replace(xcfg, gap_per_pose=xcfg.rescue_per_pose,
@@ -1143,6 +1144,8 @@ def _rescue(recording, roadmap, net, local, sc, frames, n_obs, ego_states, ego_s
         helpers = [int(a) for a in sc.comm if int(a) != blocked]
         local_helpers = [local.index_of(recording.track_ids[a]) for a in helpers]
         for straight in (False, True):
+            if not widen[2 * blindable.index(blocked) + straight]:
+                continue
             pool, _ = _crossing_passes(
                 recording, roadmap, net, local, sc, frames, n_obs, ego_states, ego_size,
                 ped_size, sensors, helpers, wide, rng, straight, sim_cfg.lidar.range_m)
@@ -1246,11 +1249,12 @@ def construct_crossing(
     # The rescue can only help where the first search had something to widen: placements that
     # passed the geometry or were left untested (more chunks, more re-simulations), or a pose
     # that kept as many gap-timed profiles as it may (more profiles per pose).
-    if xcfg.rescue and any(c["clearance"] or c.get("unexplored", 0) or c.get("gap_full", 0)
-                           for c in tried):
+    widen = [bool(c["clearance"] or c.get("unexplored", 0) or c.get("gap_full", 0))
+             for c in tried]  # per (blinded sensor, lanes / straight) tried above
+    if xcfg.rescue and any(widen):
         found = _rescue(recording, roadmap, net, local, sc, frames, n_obs, ego_states, ego_size,
                         ped_size, blindable, blocks, seed, resimulated, where, sim_cfg, cand_cfg,
-                        wcfg, xcfg)
+                        wcfg, xcfg, widen)
         if found is not None:
             return found
     if last_error is not None:
