@@ -70,6 +70,7 @@ Eligible windows (Table 1's twins): the ego is present throughout, drives at lea
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import itertools
 from dataclasses import dataclass
@@ -857,9 +858,12 @@ _REASONS = {
 
 
 def _crossing_passes(recording, roadmap, net, local, sc, frames, n_obs, ego_states, ego_size,
-                     ped_size, sensors, helpers, xcfg, rng, straight, range_m=50.0):
+                     ped_size, sensors, helpers, xcfg, rng, straight, range_m=50.0, memo=None):
     """Placements of one kind (lane or straight) that pass every geometric test, in the seeded
-    order, at most ``max_checks``: (list of (occ, ped, size, type, params), counts per test)."""
+    order, at most ``max_checks``: (list of (occ, ped, size, type, params), counts per test).
+    ``memo``: a dict kept between the first search and the rescue of one (blinded sensor, kind):
+    the lane paths and the gap-timed profiles, found once for up to ``memo["K"]`` profiles a
+    pose (the first ``gap_per_pose`` of them are those a search for that many finds)."""
     F = len(frames)
     n_plan = F - n_obs
     L, W = ego_size
@@ -917,16 +921,26 @@ def _crossing_passes(recording, roadmap, net, local, sc, frames, n_obs, ego_stat
     gap = _gap_profile_rows(xcfg, n_obs) if xcfg.gap_timing else np.zeros((0, 6))
     ds_f = _profile_ds(*_keys(fixed, t))
     ds_all = np.concatenate([ds_f, _profile_ds(*_keys(gap, t))])
-    paths = _lane_paths(net, o_lane[poses_t0], -float(ds_all[:, 0].min()) + 1.0,
-                        float(ds_all[:, -1].max()) + 1.0, rng,
-                        (-float(ds_f[:, 0].min()) + 1.0, float(ds_f[:, -1].max()) + 1.0))
+    if memo is not None and "pick" in memo and np.array_equal(memo["poses"], poses_t0):
+        paths, pick_all = memo["paths"], memo["pick"]
+    else:
+        paths = _lane_paths(net, o_lane[poses_t0], -float(ds_all[:, 0].min()) + 1.0,
+                            float(ds_all[:, -1].max()) + 1.0, rng,
+                            (-float(ds_f[:, 0].min()) + 1.0, float(ds_f[:, -1].max()) + 1.0))
+        pick_all = None
+        if len(gap):
+            # Per pose, the profiles timed to the gaps in the recorded traffic.
+            k_all = max(xcfg.gap_per_pose, memo.get("K", 0) if memo is not None else 0)
+            pick_all = _gap_timed(paths, o_xy[poses_t0], o_yaw[poses_t0], o_lane[poses_t0],
+                                  0.5 * sizes[o_si[poses_t0], 0], 0.5 * sizes[o_si[poses_t0], 1],
+                                  gap, t, local, frames, ego_states, ego_size, n_obs, area,
+                                  dataclasses.replace(xcfg, gap_per_pose=k_all))
+        if memo is not None:
+            memo.update(poses=poses_t0, paths=paths, pick=pick_all)
     tq = np.repeat(poses_t0, len(fixed))
     tp = np.tile(fixed, (len(poses_t0), 1))
     if len(gap):
-        # Per pose, the profiles timed to the gaps in the recorded traffic.
-        pick = _gap_timed(paths, o_xy[poses_t0], o_yaw[poses_t0], o_lane[poses_t0],
-                          0.5 * sizes[o_si[poses_t0], 0], 0.5 * sizes[o_si[poses_t0], 1],
-                          gap, t, local, frames, ego_states, ego_size, n_obs, area, xcfg)
+        pick = pick_all[:, :xcfg.gap_per_pose]
         pi, ki = np.nonzero(pick >= 0)
         gq, gp = poses_t0[pi], gap[pick[pi, ki]]
         counts["gap_full"] = int((pick >= 0).all(axis=1).sum())  # poses that kept K profiles
@@ -1123,15 +1137,15 @@ def _rescue_order(local, roadmap, ego_local, frame0, n_obs, frames, ego_size, pe
 
 
 def _rescue(recording, roadmap, net, local, sc, frames, n_obs, ego_states, ego_size, ped_size,
-            blindable, blocks, seed, resimulated, where, sim_cfg, cand_cfg, wcfg, xcfg, widen):
+            blindable, blocks, seed, resimulated, where, sim_cfg, cand_cfg, wcfg, xcfg, widen,
+            memos=None):
     """A second search where every placement of the first failed (``CrossingConfig.rescue``):
     more gap-timed profiles per pose and more chunks give a pool of placements that pass the
     geometry; those not re-simulated yet that pass the cheap forms of the re-simulated checks
     (:func:`_rescue_order`) are re-simulated, helper-visible ones first, at most
     ``max_checks``. Its own seeded stream (``"crossing-rescue"``); only the (blinded sensor,
-    lanes / straight) searches flagged in ``widen`` are repeated. None when none passes."""
-    import dataclasses
-
+    lanes / straight) searches flagged in ``widen`` are repeated, on the lane paths and
+    gap-timed profiles the first search found (``memos``). None when none passes."""
     wide = dataclasses.replace(xcfg, gap_per_pose=xcfg.rescue_per_pose,
                                max_chunks=xcfg.rescue_chunks, max_checks=xcfg.rescue_pool)
     rng = scenario_rng(seed, sc.key, "crossing-rescue")
@@ -1148,7 +1162,8 @@ def _rescue(recording, roadmap, net, local, sc, frames, n_obs, ego_states, ego_s
                 continue
             pool, _ = _crossing_passes(
                 recording, roadmap, net, local, sc, frames, n_obs, ego_states, ego_size,
-                ped_size, sensors, helpers, wide, rng, straight, sim_cfg.lidar.range_m)
+                ped_size, sensors, helpers, wide, rng, straight, sim_cfg.lidar.range_m,
+                (memos or {}).get((blindable.index(blocked), straight)))
             pool = [pl for pl in pool if _placement_key(pl) not in resimulated]
             if not pool:
                 continue
@@ -1223,6 +1238,8 @@ def construct_crossing(
     tried: list[dict] = []
     last_error = None
     resimulated: set[bytes] = set()  # the placements re-simulated, for the rescue to skip
+    memos: dict = {}  # per (blinded sensor, lanes / straight), shared with the rescue
+    k_memo = max(xcfg.gap_per_pose, xcfg.rescue_per_pose) if xcfg.rescue else 0
     for blocked in blindable:
         sensors = [ego_states[:n_obs, :2]]
         if blocked is not None:
@@ -1230,9 +1247,10 @@ def construct_crossing(
             sensors.append(ss[np.searchsorted(fs, frames[:n_obs]), :2])
         helpers = [int(a) for a in sc.comm if int(a) != blocked]
         for straight in (False, True):  # lanes first; straight crossings where none passes
+            memo = memos.setdefault((blindable.index(blocked), straight), {"K": k_memo})
             passing, counts = _crossing_passes(
                 recording, roadmap, net, local, sc, frames, n_obs, ego_states, ego_size,
-                ped_size, sensors, helpers, xcfg, rng, straight, sim_cfg.lidar.range_m)
+                ped_size, sensors, helpers, xcfg, rng, straight, sim_cfg.lidar.range_m, memo)
             tried.append(counts)
             if not passing:
                 continue
@@ -1254,7 +1272,7 @@ def construct_crossing(
     if xcfg.rescue and any(widen):
         found = _rescue(recording, roadmap, net, local, sc, frames, n_obs, ego_states, ego_size,
                         ped_size, blindable, blocks, seed, resimulated, where, sim_cfg, cand_cfg,
-                        wcfg, xcfg, widen)
+                        wcfg, xcfg, widen, memos)
         if found is not None:
             return found
     if last_error is not None:
