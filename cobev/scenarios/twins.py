@@ -48,7 +48,15 @@ a named family, reported on its own:
   4. the passing placements, in the seeded order (those a helping supporter in lidar range can
      see past first), get one re-simulation each (``constructive.resimulate_first``), at most
      ``max_checks``: the checks of ``check_augmentation`` and "a supporter sees the pedestrian
-     at some observed frame".
+     at some observed frame";
+  5. where every placement of 1-4 fails, a rescue search (:func:`_rescue`,
+     ``CrossingConfig.rescue``, its own seeded stream): up to ``rescue_per_pose`` gap-timed
+     profiles per pose and ``rescue_chunks`` chunks give a pool of placements passing 3; the
+     ones not re-simulated yet whose occluder stays on the drivable area at every frame and
+     whose pedestrian meets one of the ego's candidates get re-simulated (``max_checks`` more),
+     those a supporter sees past every box (occluder, ego, recorded agents) first
+     (``parameters["rescue"]`` is True on its twins). A window 1-4 serves gets the same twin
+     with or without it; the error of a window neither serves is that of 1-4.
 
 - ``parallel``: a truck (or van) beside the path with the pedestrian stepping out past its front
   (the Euro NCAP obstructed-pedestrian layout; ``constructive.construct_augmentation``). Beside
@@ -62,6 +70,7 @@ Eligible windows (Table 1's twins): the ego is present throughout, drives at lea
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import itertools
 from dataclasses import dataclass
@@ -132,6 +141,11 @@ class CrossingConfig:
         gap_cell_m: the grid's arc spacing; gap_per_pose: candidates kept per pose.
         chunk: placements built and tested together; max_chunks: at most this many chunks.
         max_checks: re-simulations tried before giving up.
+        rescue: where every placement above fails, search again (:func:`_rescue`): up to
+            ``rescue_per_pose`` gap-timed profiles per pose and ``rescue_chunks`` chunks, a
+            pool of at most ``rescue_pool`` placements that pass the geometry, of which the
+            ones that pass the cheap forms of the re-simulated checks are re-simulated
+            (``max_checks`` more at most). Windows the first search serves are unchanged.
     """
 
     occluder_sizes_m: tuple[tuple[float, float], ...] = ((10.0, 2.5), (6.0, 2.2), (4.6, 1.9))
@@ -162,6 +176,10 @@ class CrossingConfig:
     chunk: int = 96
     max_chunks: int = 4
     max_checks: int = 6
+    rescue: bool = True
+    rescue_per_pose: int = 9
+    rescue_chunks: int = 16
+    rescue_pool: int = 96
 
 
 _SIM = SimConfig()
@@ -242,10 +260,15 @@ def _hidden(sensors, occ, ped, frames, ped_size, hl, hw) -> np.ndarray:
         out = np.zeros(len(occ), bool)
         live = np.flatnonzero(first)
         if len(live):
-            rest = np.setdiff1d(frames, frames[::-5])
-            out[live] = _hidden(sensors, occ[live], ped[live], rest, ped_size, hl[live],
-                                hw[live])
+            rest = np.delete(frames, np.arange(len(frames) - 1, -1, -5))  # sorted frames
+            out[live] = _hidden_at(sensors, occ[live], ped[live], rest, ped_size, hl[live],
+                                   hw[live])
         return out
+    return _hidden_at(sensors, occ, ped, frames, ped_size, hl, hw)
+
+
+def _hidden_at(sensors, occ, ped, frames, ped_size, hl, hw) -> np.ndarray:
+    """:func:`_hidden` at ``frames``, all of them in one test."""
     o, p = occ[:, frames], ped[:, frames]
     c = box_corners(p[..., :2], p[..., 2], ped_size, ped_size)  # Shape: (P, F, 4, 2)
     ok = np.ones(len(occ), bool)
@@ -542,36 +565,145 @@ def _track_tests(occ, hl, hw, ego_states, ego_size, n_obs, area, xcfg):
     return idx, counts
 
 
-def _static_hits(local, frames, xy, yaw, length, width, margin) -> np.ndarray:
-    """(N, F) bool: the box (centre ``xy`` (N, 2), heading (N,), sizes (N,)) held still, grown
-    by ``margin``, overlaps some agent of the window recording ``local`` at window frame j."""
-    F = len(frames)
-    hits = np.zeros((len(xy), F), bool)
+def _near_rows(local, frames, xy, r_box, frame_ok=None):
+    """Candidate (box, row) pairs for a static-box test against the window recording ``local``:
+    (box index (M,), row (M,), the rows' agents (M,), their window frames (M,)), every pair
+    whose centres are within ``r_box`` (N,) + the row's bounding radius and more (a superset:
+    the caller keeps its own exact distance test). The rows are grouped by agent and every
+    ``_GROUP_FRAMES`` frames and a box meets a group only inside the group's bounding
+    rectangle grown by the two radii, so a box is paired with the few rows near it instead of
+    every row of the window (the cost of the clearance grids). Boxes with a NaN centre meet
+    nothing; ``frame_ok`` (F,) bool: only the rows of those window frames."""
+    rows = slice(local.rows_at(int(frames[0])).start, local.rows_at(int(frames[-1])).stop)
+    empty = (np.zeros(0, np.int64),) * 4
     ok = ~np.isnan(xy).any(axis=1)
     if not ok.any():
-        return hits
-    rows = slice(local.rows_at(int(frames[0])).start, local.rows_at(int(frames[-1])).stop)
-    r_box = 0.5 * np.hypot(length, width) + margin
-    reach = float(r_box.max()) + 0.5 * float(np.hypot(local.length, local.width).max())
+        return empty
+    reach = float(r_box[ok].max()) + 0.5 * float(np.hypot(local.length, local.width).max())
     lo, hi = xy[ok].min(axis=0) - reach, xy[ok].max(axis=0) + reach
     row_xy = local.state[rows, :2]
-    keep = np.flatnonzero(np.all((row_xy >= lo) & (row_xy <= hi), axis=1)) + rows.start
+    inside = np.all((row_xy >= lo) & (row_xy <= hi), axis=1)
+    if frame_ok is not None:
+        inside &= frame_ok[local.frame_ids[rows] - int(frames[0])]
+    keep = np.flatnonzero(inside) + rows.start
     if not len(keep):
-        return hits
+        return empty
     j_row = local.frame_ids[keep] - int(frames[0])
     agent = local.agent_index[keep]
     r_row = 0.5 * np.hypot(local.length[agent], local.width[agent])
-    bx = np.where(ok[:, None], xy, 1e9)
-    d = np.hypot(bx[:, None, 0] - local.state[keep, 0][None], bx[:, None, 1]
-                 - local.state[keep, 1][None])
-    ni, ri = np.nonzero(d <= r_box[:, None] + r_row[None])
+    # Groups: (agent, frame block); rows sorted by group, each group's rectangle.
+    gkey = agent * (len(frames) // _GROUP_FRAMES + 1) + j_row // _GROUP_FRAMES
+    order = np.argsort(gkey, kind="stable")
+    keep, j_row, agent, r_row, gkey = (a[order] for a in (keep, j_row, agent, r_row, gkey))
+    starts = np.flatnonzero(np.r_[True, gkey[1:] != gkey[:-1]])
+    counts = np.diff(np.r_[starts, len(gkey)])
+    gxy = local.state[keep, :2]
+    g_lo = np.minimum.reduceat(gxy, starts, axis=0)
+    g_hi = np.maximum.reduceat(gxy, starts, axis=0)
+    g_r = np.maximum.reduceat(r_row, starts)
+    # Boxes sorted by x: each group's x range (grown by the largest radii) is a run of them.
+    bi = np.flatnonzero(ok)
+    bi = bi[np.argsort(xy[bi, 0], kind="stable")]
+    bx = xy[bi, 0]
+    r_max = float(r_box[bi].max()) + 1e-6
+    a0 = np.searchsorted(bx, g_lo[:, 0] - g_r - r_max, side="left")
+    a1 = np.searchsorted(bx, g_hi[:, 0] + g_r + r_max, side="right")
+    n_b = a1 - a0
+    gi = np.repeat(np.arange(len(starts)), n_b)
+    ni = bi[np.repeat(a0, n_b) + np.arange(len(gi)) - np.repeat(np.cumsum(n_b) - n_b, n_b)]
+    grow = r_box[ni] + g_r[gi] + 1e-6
+    meet = np.all((xy[ni] >= g_lo[gi] - grow[:, None]) & (xy[ni] <= g_hi[gi] + grow[:, None]),
+                  axis=1)
+    ni, gi = ni[meet], gi[meet]
+    if not len(ni):
+        return empty
+    n_rows = counts[gi]
+    box = np.repeat(ni, n_rows)
+    first = np.repeat(starts[gi], n_rows)
+    offset = np.arange(len(box)) - np.repeat(np.cumsum(n_rows) - n_rows, n_rows)
+    r = first + offset  # positions into the sorted rows
+    return box, keep[r], agent[r], j_row[r]
+
+
+#: Rows of one agent over this many window frames form one group of :func:`_near_rows`.
+_GROUP_FRAMES = 5
+
+
+def _static_pairs(local, frames, xy, length, width, margin, need=None):
+    """The (box, agent row) pairs of a static-box clearance test whose bounding circles meet:
+    (box (M,), row (M,), the row's agent (M,), its window frame (M,)); boxes of centres ``xy``
+    (N, 2) and sizes (N,) grown by ``margin`` (:func:`_static_hits` tests them exactly);
+    ``need`` (N, F): only the pairs of those (box, frame) cells."""
+    r_box = 0.5 * np.hypot(length, width) + margin
+    frame_ok = None
+    if need is not None:
+        xy = np.where(need.any(axis=1)[:, None], xy, np.nan)
+        frame_ok = need.any(axis=0)
+    ni, row, a, j_row = _near_rows(local, frames, xy, r_box, frame_ok)
+    if need is not None and len(ni):
+        sel = need[ni, j_row]
+        ni, row, a, j_row = ni[sel], row[sel], a[sel], j_row[sel]
     if len(ni):
-        a = agent[ri]
+        r_row = 0.5 * np.hypot(local.length[a], local.width[a])
+        d = np.hypot(xy[ni, 0] - local.state[row, 0], xy[ni, 1] - local.state[row, 1])
+        near = d <= r_box[ni] + r_row
+        ni, row, a, j_row = ni[near], row[near], a[near], j_row[near]
+    return ni, row, a, j_row
+
+
+def _static_hits(local, frames, xy, yaw, length, width, margin, pairs=None, need=None,
+                 hits=None) -> np.ndarray:
+    """(N, F) bool: the box (centre ``xy`` (N, 2), heading (N,), sizes (N,)) held still, grown
+    by ``margin``, overlaps some agent of the window recording ``local`` at window frame j.
+    ``pairs``: :func:`_static_pairs` of these boxes when the caller has them; ``need`` (N, F):
+    only those (box, frame) cells are tested (the others are left as in ``hits``, False when
+    not given)."""
+    F = len(frames)
+    if hits is None:
+        hits = np.zeros((len(xy), F), bool)
+    ni, row, a, j_row = (_static_pairs(local, frames, xy, length, width, margin, need)
+                         if pairs is None else pairs)
+    if need is not None and len(ni):
+        sel = need[ni, j_row]
+        ni, row, a, j_row = ni[sel], row[sel], a[sel], j_row[sel]
+    if len(ni):
         ov = obb_overlap(xy[ni], yaw[ni], length[ni] + 2 * margin, width[ni] + 2 * margin,
-                         local.state[keep[ri], :2], local.state[keep[ri], 2], local.length[a],
+                         local.state[row, :2], local.state[row, 2], local.length[a],
                          local.width[a])
-        hits[ni[ov], j_row[ri[ov]]] = True
+        hits[ni[ov], j_row[ov]] = True
     return hits
+
+
+def _keys(prof, t):
+    """Hashable keys of a profile table (N, 6) and times (F,) for the caches below."""
+    return (np.ascontiguousarray(prof, np.float64).tobytes(), len(prof),
+            np.ascontiguousarray(t, np.float64).tobytes())
+
+
+@functools.lru_cache(maxsize=16)
+def _profile_ds(prof_key: bytes, n_prof: int, t_key: bytes) -> np.ndarray:
+    """(N, F) read-only arc displacements of :func:`_profile`, computed once per (profiles,
+    times): the gap-timed table is the same for every window."""
+    prof = np.frombuffer(prof_key).reshape(n_prof, 6)
+    ds = _profile(prof, np.frombuffer(t_key))[0]
+    ds.flags.writeable = False
+    return ds
+
+
+@functools.lru_cache(maxsize=16)
+def _grid_table(prof_key: bytes, n_prof: int, t_key: bytes, h: float):
+    """The profiles' cells on the arc grid of :func:`_gap_timed`, computed once per (profiles,
+    times, cell size): (arc positions of the cells (G,), cell of each profile at each frame
+    (N, F), the distinct cell sequences (U, F), the sequence of each profile (N,))."""
+    ds = _profile_ds(prof_key, n_prof, t_key)  # Shape: (N, F)
+    s_lo = np.floor(ds.min() / h) * h
+    cells = s_lo + h * np.arange(int(np.ceil((ds.max() - s_lo) / h)) + 1)
+    G = len(cells)
+    c_idx = np.clip(np.round((ds - s_lo) / h).astype(np.int64), 0, G - 1)  # Shape: (N, F)
+    cu, inv = np.unique(c_idx, axis=0, return_inverse=True)
+    for a in (cells, c_idx, cu, inv):
+        a.flags.writeable = False
+    return cells, c_idx, cu, inv.reshape(-1)
 
 
 def _gap_timed(paths, pose_xy, pose_yaw, lane, hl, hw, prof, t, local, frames, ego_states,
@@ -584,59 +716,107 @@ def _gap_timed(paths, pose_xy, pose_yaw, lane, hl, hw, prof, t, local, frames, e
     ego's recorded boxes still ahead in the planning window (``path_margin_m``), the ego's
     forward sight line at the observed frames (met at one or more) and the drivable area. A
     profile keeps a test when its track, rounded to the nearest cell at each frame, keeps it
-    on every cell it occupies: the traffic decides when the occluder goes."""
+    on every cell it occupies: the traffic decides when the occluder goes. The sight-line
+    test is made only on the cells that profiles clear of everything else occupy."""
     L, W = ego_size
     F = len(t)
     P, K = len(pose_xy), xcfg.gap_per_pose
-    ds, _ = _profile(prof, t)  # Shape: (N, F)
-    h = xcfg.gap_cell_m
-    s_lo = np.floor(ds.min() / h) * h
-    cells = s_lo + h * np.arange(int(np.ceil((ds.max() - s_lo) / h)) + 1)
+    cells, c_idx, cu, inv = _grid_table(*_keys(prof, t), float(xcfg.gap_cell_m))
     G = len(cells)
-    c_idx = np.clip(np.round((ds - s_lo) / h).astype(np.int64), 0, G - 1)  # Shape: (N, F)
     xy, yaw = _place(paths, pose_xy, pose_yaw, lane, np.broadcast_to(cells, (P, G)))
     xy, yaw = xy.reshape(-1, 2), yaw.reshape(-1)
     hl_c, hw_c = np.repeat(hl, G), np.repeat(hw, G)
     valid = ~np.isnan(yaw)
     if area is not None:
         valid[valid] = shapely.contains_xy(area, xy[valid, 0], xy[valid, 1])
-    # Free (s, frame) cells: on the drivable area and clear of every recorded agent.
-    free = valid[:, None] & ~_static_hits(local, frames, xy, yaw, 2 * hl_c, 2 * hw_c,
-                                          xcfg.margin_m)
     # Off the ego's path: at planning frame a clear of its recorded boxes at frames a.. .
     m = xcfg.path_margin_m
     ego = ego_states[n_obs:]
     reach = np.hypot(hl_c, hw_c) + m + 0.5 * float(np.hypot(L, W))
     on = np.zeros((len(xy), len(ego)), bool)
-    sel = valid[:, None] & (np.hypot(xy[:, None, 0] - ego[None, :, 0], xy[:, None, 1]
-                                     - ego[None, :, 1]) <= reach[:, None])
+    vi = np.flatnonzero(valid)
+    # Cells outside the ego's planning boxes' bounding rectangle grown by the reach meet none.
+    e_lo, e_hi = ego[:, :2].min(axis=0), ego[:, :2].max(axis=0)
+    vi = vi[np.all((xy[vi] >= e_lo - reach[vi, None] - 1e-6)
+                   & (xy[vi] <= e_hi + reach[vi, None] + 1e-6), axis=1)]
+    sel = np.hypot(xy[vi, None, 0] - ego[None, :, 0], xy[vi, None, 1]
+                   - ego[None, :, 1]) <= reach[vi, None]
     ci, bi = np.nonzero(sel)
+    ci = vi[ci]
     if len(ci):
         on[ci, bi] = obb_overlap(xy[ci], yaw[ci], 2 * hl_c[ci] + 2 * m, 2 * hw_c[ci] + 2 * m,
                                  ego[bi, :2], ego[bi, 2], L, W)
     blocked = np.flip(np.logical_or.accumulate(np.flip(on, axis=1), axis=1), axis=1)
+    free = np.repeat(valid[:, None], F, axis=1)  # on the drivable area
     free[:, n_obs:] &= ~blocked
-    # Meeting the forward sight line at an observed frame.
+    # Clear of every recorded agent, tested on the cells still free: every fifth frame (from
+    # t = the last) first, for every cell; then the other frames only on the cells that the
+    # profiles still clear occupy.
+    xy_v = np.where(valid[:, None], xy, np.nan)
+    pairs = None  # found per pass, for the (cell, frame) cells it tests
+    first = np.arange(F - 1, -1, -5)
+    need = np.zeros_like(free)
+    need[:, first] = free[:, first]
+    hits = _static_hits(local, frames, xy_v, yaw, 2 * hl_c, 2 * hw_c, xcfg.margin_m, pairs,
+                        need)
+    ok = (free[:, first] & ~hits[:, first]).reshape(P, G, len(first))[
+        :, cu[:, first], np.arange(len(first))].all(axis=2)  # Shape: (P, U)
     src, dst = forward_sight_lines(ego_states, n_obs, L)
-    seg, rel = dst - src, xy[:, None] - src[None]  # Shape: (n_obs, 2), (C, n_obs, 2)
-    u = np.clip((rel * seg).sum(-1) / np.maximum((seg * seg).sum(-1), 1e-12), 0.0, 1.0)
-    near = np.hypot(*(rel - u[..., None] * seg).transpose(2, 0, 1)) <= np.hypot(hl_c, hw_c)[
-        :, None]
-    near &= valid[:, None]
-    view = np.zeros((len(xy), n_obs), bool)
-    ci, ji = np.nonzero(near)
-    if len(ci):
-        view[ci, ji] = segments_hit_box(src[ji], dst[ji], xy[ci], yaw[ci], hl_c[ci], hw_c[ci])
-    # Each profile against each pose's cells, then the first K that keep every test.
-    free, view = free.reshape(P, G, F), view.reshape(P, G, n_obs)
-    # Profiles that occupy the same cells at every frame are tested once.
-    cu, inv = np.unique(c_idx, axis=0, return_inverse=True)
-    ok = free[:, cu, np.arange(F)].all(axis=2)  # Shape: (P, U)
-    ok &= view[:, cu[:, :n_obs], np.arange(n_obs)].any(axis=2)
-    ok = ok[:, inv.reshape(-1)]  # Shape: (P, N)
+    tested = np.zeros_like(free)
+    tested[:, first] = True
+    frames_f, frames_o = np.arange(F), np.arange(n_obs)
+
+    def exact(pi, ui):
+        """(len(pi),) bool: profile ui on pose pi's cells keeps every test at every frame."""
+        nonlocal hits
+        cell = pi[:, None] * G + cu[ui]  # Shape: (tried, F)
+        need = np.zeros_like(free)
+        need[cell, frames_f] = True
+        need &= free & ~tested
+        hits = _static_hits(local, frames, xy_v, yaw, 2 * hl_c, 2 * hw_c, xcfg.margin_m, pairs,
+                            need, hits)
+        tested[need] = True
+        keep = (free[cell, frames_f] & ~hits[cell, frames_f]).all(axis=1)
+        # Meeting the forward sight line at an observed frame, each (cell, frame) once.
+        fi = np.flatnonzero(keep)
+        if len(fi):
+            c_o = cell[fi, :n_obs]
+            need = np.zeros((P * G, n_obs), bool)
+            need[c_o, frames_o] = True
+            ci, ji = np.nonzero(need)
+            back = np.zeros((P * G, n_obs), np.int64)
+            back[ci, ji] = np.arange(len(ci))
+            seg, rel = dst[ji] - src[ji], xy[ci] - src[ji]
+            u = np.clip((rel * seg).sum(-1) / np.maximum((seg * seg).sum(-1), 1e-12), 0.0,
+                        1.0)
+            near = np.hypot(*(rel - u[..., None] * seg).T) <= np.hypot(hl_c[ci], hw_c[ci])
+            near &= valid[ci]
+            view = np.zeros(len(ci), bool)
+            nz = np.flatnonzero(near)
+            if len(nz):
+                view[nz] = segments_hit_box(src[ji[nz]], dst[ji[nz]], xy[ci[nz]],
+                                            yaw[ci[nz]], hl_c[ci[nz]], hw_c[ci[nz]])
+            keep[fi] = view[back[c_o, frames_o]].any(axis=1)
+        return keep
+
+    # Then, per pose, the first 2 K profiles still standing in the order tried; every profile
+    # still standing only on the poses where fewer than K of those pass. The first K that
+    # pass are the same as if every profile had been tested.
+    cand = ok[:, inv]  # Shape: (P, N)
+    rank = np.cumsum(cand, axis=1)
+    res = np.zeros_like(cand)
+    pi, ni = np.nonzero(cand & (rank <= 2 * K))
+    if len(pi):
+        res[pi, ni] = exact(pi, inv[ni])
+    more = (res.sum(axis=1) < K) & (rank[:, -1] > 2 * K)
+    if more.any():
+        pi, ui = np.nonzero(ok & more[:, None])
+        ok[:] = False
+        ok[pi, ui] = exact(pi, ui)
+        res[more] = ok[more][:, inv]
     out = np.full((P, K), -1)
-    for p in np.flatnonzero(ok.any(axis=1)):
-        first = np.flatnonzero(ok[p])[:K]
+    for p in np.flatnonzero(res.any(axis=1)):
+        first = np.flatnonzero(res[p])[:K]
         out[p, :len(first)] = first
     return out
 
@@ -678,9 +858,12 @@ _REASONS = {
 
 
 def _crossing_passes(recording, roadmap, net, local, sc, frames, n_obs, ego_states, ego_size,
-                     ped_size, sensors, helpers, xcfg, rng, straight, range_m=50.0):
+                     ped_size, sensors, helpers, xcfg, rng, straight, range_m=50.0, memo=None):
     """Placements of one kind (lane or straight) that pass every geometric test, in the seeded
-    order, at most ``max_checks``: (list of (occ, ped, size, type, params), counts per test)."""
+    order, at most ``max_checks``: (list of (occ, ped, size, type, params), counts per test).
+    ``memo``: a dict kept between the first search and the rescue of one (blinded sensor, kind):
+    the lane paths and the gap-timed profiles, found once for up to ``memo["K"]`` profiles a
+    pose (the first ``gap_per_pose`` of them are those a search for that many finds)."""
     F = len(frames)
     n_plan = F - n_obs
     L, W = ego_size
@@ -699,48 +882,68 @@ def _crossing_passes(recording, roadmap, net, local, sc, frames, n_obs, ego_stat
     t = np.arange(-(n_obs - 1), n_plan + 1) * DT_S
     area = drivable_with_shoulder(roadmap) if roadmap is not None and len(roadmap.lanelets) \
         else None
-    # Stage 1, t = 0 only: every (occluder pose, pedestrian walk on its side) pair.
+    # Stage 1, t = 0 only: every (occluder pose, pedestrian walk on its side) pair; corner by
+    # corner, each on the pairs still standing.
     peds = _pedestrians(ego_states, n_obs, n_plan, ego_size, ped_size, xcfg)
     poses_live = np.arange(len(o_xy))
-    pairs = []  # (pose, side, pedestrian option)
+    pair_q, pair_side, pair_ip = [], [], []
     for side, pk in peds.items():
         qo = poses_live[o_side[poses_live] == side]
         if not len(qo):
             continue
         io, ip = np.repeat(qo, len(pk["k"])), np.tile(np.arange(len(pk["k"])), len(qo))
-        p0 = pk["p_0"][ip]
-        yaw_p = np.arctan2(pk["w"][ip, 1], pk["w"][ip, 0])
-        corners = box_corners(p0, yaw_p, ped_size, ped_size)  # Shape: (M, 4, 2)
+        yaw_u = np.arctan2(pk["w"][:, 1], pk["w"][:, 0])  # Shape: (walks,)
+        corners = box_corners(pk["p_0"], yaw_u, ped_size, ped_size)  # Shape: (walks, 4, 2)
         phl, phw = 0.5 * sizes[o_si[io], 0], 0.5 * sizes[o_si[io], 1]
-        ok = np.ones(len(io), bool)
+        live = np.arange(len(io))
         for s in sensors:
-            ok &= segments_hit_box(s[n_obs - 1][None, None], corners, o_xy[io, None],
-                                   o_yaw[io, None], phl[:, None], phw[:, None]).all(axis=1)
-        ok &= ~obb_overlap(o_xy[io], o_yaw[io], 2 * phl + 2 * xcfg.margin_m,
-                           2 * phw + 2 * xcfg.margin_m, p0, yaw_p, ped_size, ped_size)
-        pairs.extend((int(a), side, int(b)) for a, b in zip(io[ok], ip[ok], strict=True))
-    counts["hidden_t0"] = len(pairs)
-    if not pairs:
+            for c in range(4):
+                if len(live):
+                    live = live[segments_hit_box(s[n_obs - 1][None], corners[ip[live], c],
+                                                 o_xy[io[live]], o_yaw[io[live]], phl[live],
+                                                 phw[live])]
+        if len(live):
+            live = live[~obb_overlap(o_xy[io[live]], o_yaw[io[live]],
+                                     2 * phl[live] + 2 * xcfg.margin_m,
+                                     2 * phw[live] + 2 * xcfg.margin_m, pk["p_0"][ip[live]],
+                                     yaw_u[ip[live]], ped_size, ped_size)]
+        pair_q.append(io[live]), pair_ip.append(ip[live])
+        pair_side.append(np.full(len(live), side))
+    pair_q = np.concatenate(pair_q) if pair_q else np.zeros(0, np.int64)
+    counts["hidden_t0"] = len(pair_q)
+    if not len(pair_q):
         return [], counts
+    pair_side, pair_ip = np.concatenate(pair_side), np.concatenate(pair_ip)
     # Stage 2: the tracks (pose x speed profile) of the poses that hide some pedestrian at t = 0,
     # and the tests that need no pedestrian.
-    poses_t0 = np.unique([q for q, _, _ in pairs])
+    poses_t0 = np.unique(pair_q)
     fixed = _fixed_profiles(xcfg)
     gap = _gap_profile_rows(xcfg, n_obs) if xcfg.gap_timing else np.zeros((0, 6))
-    ds_f = _profile(fixed, t)[0]
-    ds_all = np.concatenate([ds_f, _profile(gap, t)[0]])
-    paths = _lane_paths(net, o_lane[poses_t0], -float(ds_all[:, 0].min()) + 1.0,
-                        float(ds_all[:, -1].max()) + 1.0, rng,
-                        (-float(ds_f[:, 0].min()) + 1.0, float(ds_f[:, -1].max()) + 1.0))
+    ds_f = _profile_ds(*_keys(fixed, t))
+    ds_all = np.concatenate([ds_f, _profile_ds(*_keys(gap, t))])
+    if memo is not None and "pick" in memo and np.array_equal(memo["poses"], poses_t0):
+        paths, pick_all = memo["paths"], memo["pick"]
+    else:
+        paths = _lane_paths(net, o_lane[poses_t0], -float(ds_all[:, 0].min()) + 1.0,
+                            float(ds_all[:, -1].max()) + 1.0, rng,
+                            (-float(ds_f[:, 0].min()) + 1.0, float(ds_f[:, -1].max()) + 1.0))
+        pick_all = None
+        if len(gap):
+            # Per pose, the profiles timed to the gaps in the recorded traffic.
+            k_all = max(xcfg.gap_per_pose, memo.get("K", 0) if memo is not None else 0)
+            pick_all = _gap_timed(paths, o_xy[poses_t0], o_yaw[poses_t0], o_lane[poses_t0],
+                                  0.5 * sizes[o_si[poses_t0], 0], 0.5 * sizes[o_si[poses_t0], 1],
+                                  gap, t, local, frames, ego_states, ego_size, n_obs, area,
+                                  dataclasses.replace(xcfg, gap_per_pose=k_all))
+        if memo is not None:
+            memo.update(poses=poses_t0, paths=paths, pick=pick_all)
     tq = np.repeat(poses_t0, len(fixed))
     tp = np.tile(fixed, (len(poses_t0), 1))
     if len(gap):
-        # Per pose, the profiles timed to the gaps in the recorded traffic.
-        pick = _gap_timed(paths, o_xy[poses_t0], o_yaw[poses_t0], o_lane[poses_t0],
-                          0.5 * sizes[o_si[poses_t0], 0], 0.5 * sizes[o_si[poses_t0], 1],
-                          gap, t, local, frames, ego_states, ego_size, n_obs, area, xcfg)
+        pick = pick_all[:, :xcfg.gap_per_pose]
         pi, ki = np.nonzero(pick >= 0)
         gq, gp = poses_t0[pi], gap[pick[pi, ki]]
+        counts["gap_full"] = int((pick >= 0).all(axis=1).sum())  # poses that kept K profiles
         if xcfg.gap_first:
             tq, tp = np.concatenate([gq, tq]), np.concatenate([gp, tp])
         else:
@@ -758,33 +961,51 @@ def _crossing_passes(recording, roadmap, net, local, sc, frames, n_obs, ego_stat
     if not len(keep):
         return [], counts
     occ, tq, tp, hl, hw = occ[keep], tq[keep], tp[keep], hl[keep], hw[keep]
-    poses_live = set(np.unique(tq).tolist())
-    pairs = [pr for pr in pairs if pr[0] in poses_live]
+    alive = np.isin(pair_q, tq)
+    pair_q, pair_side, pair_ip = pair_q[alive], pair_side[alive], pair_ip[alive]
     # Stage 3: each pair with every track of its pose, gait and approach (longer approaches
     # first, each in the seeded order), built and tested in chunks until enough pass.
-    by_pose: dict[int, np.ndarray] = {int(q): np.flatnonzero(tq == q) for q in poses_live}
+    by_track = np.argsort(tq, kind="stable")  # tracks grouped by pose, in index order
+    t_first = np.searchsorted(tq[by_track], pair_q)
+    n_tr = np.searchsorted(tq[by_track], pair_q, side="right") - t_first
+    e_pair = np.repeat(np.arange(len(pair_q)), n_tr)
+    e_tr = by_track[np.repeat(t_first, n_tr) + np.arange(len(e_pair))
+                    - np.repeat(np.cumsum(n_tr) - n_tr, n_tr)]
     max_follow = max(xcfg.pedestrian_speeds_mps) + 1e-9
-    expand = []
+    n_g = len(xcfg.gaits)
+    blocks = []
     for approach in xcfg.approach_s:
-        block = [(pi, int(tr), gait) for pi, (q, _, _) in enumerate(pairs)
-                 for tr in by_pose[q] for gait in xcfg.gaits
-                 if gait == "wait" or (approach < (n_obs - 1) * DT_S and np.hypot(
-                     *occ[tr, n_obs - 1 - round(approach / DT_S), 3:5]) <= max_follow)]
-        expand.extend((*block[i], approach) for i in rng.permutation(len(block)))
+        j = n_obs - 1 - round(approach / DT_S)
+        can_follow = (approach < (n_obs - 1) * DT_S
+                      and np.hypot(occ[:, j, 3], occ[:, j, 4]) <= max_follow)
+        allowed = np.stack([np.ones(len(e_tr), bool) if gait == "wait"
+                            else np.asarray(can_follow, bool)[e_tr] if np.ndim(can_follow)
+                            else np.full(len(e_tr), bool(can_follow)) for gait in xcfg.gaits],
+                           axis=1).ravel()
+        flat = np.flatnonzero(allowed)  # (pair-track, gait) in the nested order
+        flat = flat[rng.permutation(len(flat))]
+        blocks.append((e_pair[flat // n_g], e_tr[flat // n_g],
+                       np.array([g == "follow" for g in xcfg.gaits], bool)[flat % n_g],
+                       np.full(len(flat), float(approach))))
+    x_pair, x_tr, x_follow, x_app = (np.concatenate([b[i] for b in blocks]) for i in range(4))
+    walk_key = ("k", "v", "beta", "w", "p_k", "p_0", "stop")
+    sides = list(peds)
+    all_walks = {key: np.concatenate([peds[s][key] for s in sides]) for key in walk_key}
+    n_walks = len(peds[sides[0]]["k"])  # the same walks on either side
+    walk_of = pair_ip + np.where(pair_side == sides[0], 0, n_walks)  # into all_walks
     passing: list = []
     ego_local = local.index_of(sc.ego_id)
     bounds = [0]
-    while bounds[-1] < min(len(expand), xcfg.chunk * xcfg.max_chunks):
+    while bounds[-1] < min(len(x_pair), xcfg.chunk * xcfg.max_chunks):
         bounds.append(bounds[-1] + (xcfg.chunk // 3 if len(bounds) == 1 else xcfg.chunk))
+    counts["unexplored"] = max(0, len(x_pair) - bounds[-1])  # beyond the last chunk
     for c0, c1 in itertools.pairwise(bounds):
-        chunk = expand[c0:c1]
-        side = np.array([pairs[c[0]][1] for c in chunk])
-        ip = np.array([pairs[c[0]][2] for c in chunk])
-        tr = np.array([c[1] for c in chunk])
-        follow = np.array([c[2] == "follow" for c in chunk])
-        approach = np.array([c[3] for c in chunk], dtype=np.float64)
-        pk = {key: np.stack([peds[s][key][j] for s, j in zip(side, ip, strict=True)])
-              for key in ("k", "v", "beta", "w", "p_k", "p_0", "stop")}
+        sel = slice(c0, min(c1, len(x_pair)))
+        side = pair_side[x_pair[sel]]
+        tr = x_tr[sel]
+        follow = x_follow[sel]
+        approach = x_app[sel]
+        pk = {key: all_walks[key][walk_of[x_pair[sel]]] for key in walk_key}
         oc = occ[tr]
         ped = _pedestrian_tracks(pk, oc, t, n_obs, approach, follow)
         idx = np.flatnonzero(_hidden(sensors, oc, ped, np.arange(n_obs - 1), ped_size, hl[tr],
@@ -832,13 +1053,136 @@ def _crossing_passes(recording, roadmap, net, local, sc, frames, n_obs, ego_stat
         phl = np.array([0.5 * pl[2][0] for pl in passing])
         phw = np.array([0.5 * pl[2][1] for pl in passing])
         helped = np.zeros(len(passing), bool)
+        c = box_corners(p[:, js, :2], p[:, js, 2], ped_size, ped_size)  # Shape: (P, J, 4, 2)
+        oj = o[:, js]
         for h in h_xy:
-            for j in js:
-                near = np.linalg.norm(h[j] - p[:, j, :2], axis=1) < range_m
-                helped |= near & ~_hidden([h], o, p, np.array([j]), ped_size, phl, phw)
+            near = np.linalg.norm(h[js][None] - p[:, js, :2], axis=2) < range_m  # Shape: (P, J)
+            hid = segments_hit_box(h[js][None, :, None, :], c, oj[:, :, None, :2],
+                                   oj[:, :, None, 2], phl[:, None, None],
+                                   phw[:, None, None]).all(axis=2)
+            helped |= (near & ~hid).any(axis=1)
         order = np.argsort(~helped, kind="stable")  # helped ones first
         passing = [passing[i] for i in order]
     return passing[: xcfg.max_checks], counts
+
+
+def _placement_key(pl) -> bytes:
+    """Identity of a placement (occluder, pedestrian, size, type, parameters): its two tracks."""
+    return np.ascontiguousarray(pl[0]).tobytes() + np.ascontiguousarray(pl[1]).tobytes()
+
+
+def _sight_free(src, dst, boxes_xy, boxes_yaw, boxes_hl, boxes_hw) -> np.ndarray:
+    """(...) bool: segments ``src`` -> ``dst`` (..., 2) that meet none of the boxes (B,)."""
+    if not len(boxes_xy):
+        return np.ones(np.broadcast(src[..., 0], dst[..., 0]).shape, bool)
+    hit = segments_hit_box(src[..., None, :], dst[..., None, :], boxes_xy, boxes_yaw, boxes_hl,
+                           boxes_hw)
+    return ~hit.any(axis=-1)
+
+
+def _rescue_order(local, roadmap, ego_local, frame0, n_obs, frames, ego_size, ped_size, pool,
+                  helpers, range_m, cand_cfg):
+    """The placements of ``pool`` worth a re-simulation, best first: those whose occluder stays
+    on the drivable area at every frame and whose pedestrian meets some candidate of the ego
+    (the re-simulated ``occluder_on_drivable_area`` and ``pedestrian_collides``, exact), those
+    that some helper (agent indices of ``local``) sees at an observed frame first: a sight line
+    from it to the pedestrian's centre or a corner, within lidar range, that crosses no other
+    box (the occluder, the ego, every recorded agent), at every second observed frame; an
+    estimate of the lidar's view, which the re-simulation decides."""
+    from cobev.geometry import se2_matrix, transform_poses
+    from cobev.scenarios.candidates import make_candidates
+
+    occ = np.stack([pl[0] for pl in pool])  # Shape: (M, F, 5)
+    ped = np.stack([pl[1] for pl in pool])
+    ohl = np.array([0.5 * pl[2][0] for pl in pool])
+    ohw = np.array([0.5 * pl[2][1] for pl in pool])
+    ok = np.ones(len(pool), bool)
+    if roadmap is not None and len(roadmap.lanelets):
+        area = drivable_with_shoulder(roadmap)
+        ok &= shapely.contains_xy(area, occ[..., 0].ravel(), occ[..., 1].ravel()).reshape(
+            len(pool), -1).all(axis=1)
+    # The pedestrian against the ego's candidates at the planning steps.
+    st = local.state_at(ego_local, int(frame0))
+    cands = transform_poses(se2_matrix(*st[:3]), make_candidates(float(np.hypot(st[3], st[4])),
+                                                                 cand_cfg))  # (N, T, 3)
+    p_plan = ped[:, n_obs:n_obs + cands.shape[1]]  # Shape: (M, T, 5)
+    L, W = ego_size
+    ov = obb_overlap(cands[None, :, :, :2], cands[None, :, :, 2], L, W,
+                     p_plan[:, None, :, :2], p_plan[:, None, :, 2], ped_size, ped_size)
+    ok &= ov.any(axis=(1, 2))
+    keep = np.flatnonzero(ok)
+    if not len(keep):
+        return []
+    seen = np.zeros(len(keep), bool)
+    js = np.arange(n_obs - 1, -1, -2)
+    pk, o = ped[keep][:, js], occ[keep][:, js]
+    pts = np.concatenate([pk[:, :, None, :2], box_corners(pk[..., :2], pk[..., 2], ped_size,
+                                                          ped_size)], axis=2)  # (K, J, 5, 2)
+    for h in helpers:
+        fa, sa = local.track(h)
+        h_xy = sa[np.searchsorted(fa, frames[js]), :2]
+        for jj, j in enumerate(js):
+            rows = local.rows_at(int(frames[j]))
+            ag, sr = local.agent_index[rows], local.state[rows]
+            other = ag != h
+            src, dst = h_xy[jj], pts[:, jj]  # Shape: (2,), (K, 5, 2)
+            free = np.linalg.norm(dst - src, axis=-1) <= range_m
+            free &= ~segments_hit_box(src, dst, o[:, jj, None, :2], o[:, jj, None, 2],
+                                      ohl[keep, None], ohw[keep, None])
+            free &= _sight_free(src, dst, sr[other, :2], sr[other, 2],
+                                0.5 * local.length[ag[other]], 0.5 * local.width[ag[other]])
+            seen |= free.any(axis=1)
+    order = np.argsort(~seen, kind="stable")
+    return [pool[i] for i in keep[order]]
+
+
+def _rescue(recording, roadmap, net, local, sc, frames, n_obs, ego_states, ego_size, ped_size,
+            blindable, blocks, seed, resimulated, where, sim_cfg, cand_cfg, wcfg, xcfg, widen,
+            memos=None):
+    """A second search where every placement of the first failed (``CrossingConfig.rescue``):
+    more gap-timed profiles per pose and more chunks give a pool of placements that pass the
+    geometry; those not re-simulated yet that pass the cheap forms of the re-simulated checks
+    (:func:`_rescue_order`) are re-simulated, helper-visible ones first, at most
+    ``max_checks``. Its own seeded stream (``"crossing-rescue"``); only the (blinded sensor,
+    lanes / straight) searches flagged in ``widen`` are repeated, on the lane paths and
+    gap-timed profiles the first search found (``memos``). None when none passes."""
+    wide = dataclasses.replace(xcfg, gap_per_pose=xcfg.rescue_per_pose,
+                               max_chunks=xcfg.rescue_chunks, max_checks=xcfg.rescue_pool)
+    rng = scenario_rng(seed, sc.key, "crossing-rescue")
+    ego_local = local.index_of(sc.ego_id)
+    for blocked in blindable:
+        sensors = [ego_states[:n_obs, :2]]
+        if blocked is not None:
+            fs, ss = recording.track(blocked)
+            sensors.append(ss[np.searchsorted(fs, frames[:n_obs]), :2])
+        helpers = [int(a) for a in sc.comm if int(a) != blocked]
+        local_helpers = [local.index_of(recording.track_ids[a]) for a in helpers]
+        for straight in (False, True):
+            if not widen[2 * blindable.index(blocked) + straight]:
+                continue
+            pool, _ = _crossing_passes(
+                recording, roadmap, net, local, sc, frames, n_obs, ego_states, ego_size,
+                ped_size, sensors, helpers, wide, rng, straight, sim_cfg.lidar.range_m,
+                (memos or {}).get((blindable.index(blocked), straight)))
+            pool = [pl for pl in pool if _placement_key(pl) not in resimulated]
+            if not pool:
+                continue
+            order = _rescue_order(local, roadmap, ego_local, sc.frame0, n_obs, frames,
+                                  ego_size, ped_size, pool, local_helpers,
+                                  sim_cfg.lidar.range_m, cand_cfg)
+            if not order:
+                continue
+            for _, _, _, _, prm in order:
+                prm.update(blocks=blocks, blocked_supporter=None if blocked is None
+                           else str(recording.track_ids[blocked]), rescue=True)
+            resimulated.update(_placement_key(pl) for pl in order[:xcfg.max_checks])
+            try:
+                return resimulate_first(recording, roadmap, local, sc, order, helpers, seed,
+                                        len(order), xcfg.max_checks, where, sim_cfg, cand_cfg,
+                                        wcfg)
+            except AugmentationError:
+                continue
+    return None
 
 
 def construct_crossing(
@@ -893,6 +1237,9 @@ def construct_crossing(
         blindable = [int(a) for a in np.asarray(sc.comm)[rng_s.permutation(len(sc.comm))]]
     tried: list[dict] = []
     last_error = None
+    resimulated: set[bytes] = set()  # the placements re-simulated, for the rescue to skip
+    memos: dict = {}  # per (blinded sensor, lanes / straight), shared with the rescue
+    k_memo = max(xcfg.gap_per_pose, xcfg.rescue_per_pose) if xcfg.rescue else 0
     for blocked in blindable:
         sensors = [ego_states[:n_obs, :2]]
         if blocked is not None:
@@ -900,21 +1247,34 @@ def construct_crossing(
             sensors.append(ss[np.searchsorted(fs, frames[:n_obs]), :2])
         helpers = [int(a) for a in sc.comm if int(a) != blocked]
         for straight in (False, True):  # lanes first; straight crossings where none passes
+            memo = memos.setdefault((blindable.index(blocked), straight), {"K": k_memo})
             passing, counts = _crossing_passes(
                 recording, roadmap, net, local, sc, frames, n_obs, ego_states, ego_size,
-                ped_size, sensors, helpers, xcfg, rng, straight, sim_cfg.lidar.range_m)
+                ped_size, sensors, helpers, xcfg, rng, straight, sim_cfg.lidar.range_m, memo)
             tried.append(counts)
             if not passing:
                 continue
             for _, _, _, _, prm in passing:
                 prm.update(blocks=blocks, blocked_supporter=None if blocked is None
                            else str(recording.track_ids[blocked]))
+            resimulated.update(_placement_key(pl) for pl in passing[:xcfg.max_checks])
             try:
                 return resimulate_first(recording, roadmap, local, sc, passing, helpers, seed,
                                         len(passing), xcfg.max_checks, where, sim_cfg, cand_cfg,
                                         wcfg)
             except AugmentationError as err:
                 last_error = err
+    # The rescue can only help where the first search had something to widen: placements that
+    # passed the geometry or were left untested (more chunks, more re-simulations), or a pose
+    # that kept as many gap-timed profiles as it may (more profiles per pose).
+    widen = [bool(c["clearance"] or c.get("unexplored", 0) or c.get("gap_full", 0))
+             for c in tried]  # per (blinded sensor, lanes / straight) tried above
+    if xcfg.rescue and any(widen):
+        found = _rescue(recording, roadmap, net, local, sc, frames, n_obs, ego_states, ego_size,
+                        ped_size, blindable, blocks, seed, resimulated, where, sim_cfg, cand_cfg,
+                        wcfg, xcfg, widen, memos)
+        if found is not None:
+            return found
     if last_error is not None:
         raise last_error
     # The test that removed the last placements, over lane and straight tries together.
