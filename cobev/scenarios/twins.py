@@ -768,15 +768,16 @@ def _gap_timed(paths, pose_xy, pose_yaw, lane, hl, hw, prof, t, local, frames, e
 
     def exact(pi, ui):
         """(len(pi),) bool: profile ui on pose pi's cells keeps every test at every frame."""
-        nonlocal hits
+        nonlocal hits, tested
         cell = pi[:, None] * G + cu[ui]  # Shape: (tried, F)
+        flat = cell * F + frames_f  # into the (cell, frame) arrays, raveled
         need = np.zeros_like(free)
-        need[cell, frames_f] = True
+        need.ravel()[flat.ravel()] = True
         need &= free & ~tested
         hits = _static_hits(local, frames, xy_v, yaw, 2 * hl_c, 2 * hw_c, xcfg.margin_m, pairs,
                             need, hits)
-        tested[need] = True
-        keep = (free[cell, frames_f] & ~hits[cell, frames_f]).all(axis=1)
+        tested |= need
+        keep = ~np.take((~free | hits).ravel(), flat).any(axis=1)
         # Meeting the forward sight line at an observed frame, each (cell, frame) once.
         fi = np.flatnonzero(keep)
         if len(fi):
