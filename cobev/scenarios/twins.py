@@ -1137,6 +1137,16 @@ def _rescue_order(local, roadmap, ego_local, frame0, n_obs, frames, ego_size, pe
     return [pool[i] for i in keep[order]]
 
 
+def _sensors_and_helpers(recording, sc, blocked, ego_states, frames, n_obs):
+    """The sensors the crossing occluder must blind (the ego's observed positions, and those of
+    the supporter ``blocked`` unless None) and the supporters left to see the pedestrian."""
+    sensors = [ego_states[:n_obs, :2]]
+    if blocked is not None:
+        fs, ss = recording.track(blocked)
+        sensors.append(ss[np.searchsorted(fs, frames[:n_obs]), :2])
+    return sensors, [int(a) for a in sc.comm if int(a) != blocked]
+
+
 def _rescue(recording, roadmap, net, local, sc, frames, n_obs, ego_states, ego_size, ped_size,
             blindable, blocks, seed, resimulated, where, sim_cfg, cand_cfg, wcfg, xcfg, widen,
             memos=None):
@@ -1152,11 +1162,7 @@ def _rescue(recording, roadmap, net, local, sc, frames, n_obs, ego_states, ego_s
     rng = scenario_rng(seed, sc.key, "crossing-rescue")
     ego_local = local.index_of(sc.ego_id)
     for blocked in blindable:
-        sensors = [ego_states[:n_obs, :2]]
-        if blocked is not None:
-            fs, ss = recording.track(blocked)
-            sensors.append(ss[np.searchsorted(fs, frames[:n_obs]), :2])
-        helpers = [int(a) for a in sc.comm if int(a) != blocked]
+        sensors, helpers = _sensors_and_helpers(recording, sc, blocked, ego_states, frames, n_obs)
         local_helpers = [local.index_of(recording.track_ids[a]) for a in helpers]
         for straight in (False, True):
             if not widen[2 * blindable.index(blocked) + straight]:
@@ -1242,11 +1248,7 @@ def construct_crossing(
     memos: dict = {}  # per (blinded sensor, lanes / straight), shared with the rescue
     k_memo = max(xcfg.gap_per_pose, xcfg.rescue_per_pose) if xcfg.rescue else 0
     for blocked in blindable:
-        sensors = [ego_states[:n_obs, :2]]
-        if blocked is not None:
-            fs, ss = recording.track(blocked)
-            sensors.append(ss[np.searchsorted(fs, frames[:n_obs]), :2])
-        helpers = [int(a) for a in sc.comm if int(a) != blocked]
+        sensors, helpers = _sensors_and_helpers(recording, sc, blocked, ego_states, frames, n_obs)
         for straight in (False, True):  # lanes first; straight crossings where none passes
             memo = memos.setdefault((blindable.index(blocked), straight), {"K": k_memo})
             passing, counts = _crossing_passes(
