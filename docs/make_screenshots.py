@@ -293,7 +293,7 @@ def run(dash, page, out: Path, class_label) -> None:
     page.get_by_label("Playlist", exact=True).click()
     story = class_label(STORY_CLASS, FUSED)
     page.get_by_role("option", name=story).click()
-    wait_until(lambda: dash.outcomes.finished, 900, "the outcome classes")
+    wait_until(lambda: dash.outcomes.job.finished, 900, "the outcome classes")
     tab = app.panels.scenarios
     total = len(dash.catalog.entries())
     wait_until(lambda: f"{total} of {total} classified" in str(tab.scenario.hint), 60, "the list")
@@ -309,7 +309,7 @@ def run(dash, page, out: Path, class_label) -> None:
 
     # --- the Paper tab's full-size window: Table 1 and Figure 4
     if dash.table1 is not None:
-        wait_until(lambda: dash.table1.finished, 900, "the live Table 1")
+        wait_until(lambda: dash.table1.job.finished, 900, "the live Table 1")
     page.get_by_role("tab", name="Paper").click()
     page.get_by_role("button", name="Open Table 1 and Figure 4 full size").click()
     dialog = page.get_by_role("dialog")

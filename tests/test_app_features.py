@@ -362,7 +362,7 @@ def test_the_playlist_classifies_every_scenario_and_counts_each_class():
     cat = demo_catalog()
     rows = cat.entries()
     out = OutcomeIndex(cat, TEST_SETTINGS).start()
-    assert out.wait_finished(300) and out.error == ""
+    assert out.job.wait_finished(300) and out.job.error == ""
     got = out.snapshot()
     assert set(got) | out.skipped == set(rows)
     from cobev_app.model.session import Session

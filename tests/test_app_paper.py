@@ -17,8 +17,8 @@ from cobev_app.testing.headless import HeadlessClient
 def test_live_table1_aggregates_the_first_critical_scenarios():
     cat = demo_catalog()
     live = LiveTable1(cat, TEST_SETTINGS, n=2).start()
-    live.thread.join(120)
-    assert live.finished and live.error == ""
+    live.job.thread.join(120)
+    assert live.job.finished and live.job.error == ""
     critical = [e for e in cat.entries() if e.n_collide_unseen > 0]
     assert live.total == min(2, len(critical)) and live.done == live.total >= 1
     assert critical[0].scene == STORY  # the story scene ranks first
@@ -44,8 +44,8 @@ def test_paper_tab_shows_the_table_and_its_progress():
     try:
         app = dash.wait_for_new_app(set(), timeout_s=60)
         assert app.table1 is dash.table1
-        dash.table1.thread.join(120)
-        assert dash.table1.finished and dash.table1.error == ""
+        dash.table1.job.thread.join(120)
+        assert dash.table1.job.finished and dash.table1.job.error == ""
         t0 = time.monotonic()
         while "complete" not in app.panels.paper.table1.content:
             assert time.monotonic() - t0 < 10, app.panels.paper.table1.content

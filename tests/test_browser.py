@@ -710,7 +710,7 @@ def test_paper_tab_shows_the_background_table(demo):
     page.get_by_role("cell", name="ego+all", exact=True).wait_for(timeout=10_000)
     text = page.inner_text("body")
     assert "forecaster truth" in text and "top-1 % (95% CI)" in text
-    assert dash.table1.error == "" and app.errors == []
+    assert dash.table1.job.error == "" and app.errors == []
     page.get_by_role("tab", name="Scenario").click()
 
 

@@ -166,7 +166,7 @@ def test_the_playlist_filters_by_outcome_with_counts(demo):
     page.get_by_role("tab", name="Scenario").click()
     page.get_by_label("Playlist", exact=True).click()
     page.get_by_role("option", name="ego hits, uncertainty safe, talks").click()
-    wait_until(lambda: app.outcomes.finished, timeout_s=300, what="the outcome classes")
+    wait_until(lambda: app.outcomes.job.finished, timeout_s=300, what="the outcome classes")
     tab = app.panels.scenarios
     total = len(dash.catalog.entries())
     wait_until(lambda: f"{total} of {total} classified" in str(tab.scenario.hint),

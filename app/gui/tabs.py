@@ -294,11 +294,11 @@ class ScenarioTab:
         version = -1
         try:
             while not self.app.closed:
-                version = outcomes.wait_change(version, timeout_s=2.0)
+                version = outcomes.job.wait_change(version, timeout_s=2.0)
                 if self.app.closed:
                     return
                 self.refresh_list()
-                if outcomes.finished:
+                if outcomes.job.finished:
                     return
                 time.sleep(0.5)  # a few list refreshes a second at most
         except Exception as exc:  # noqa: BLE001 - a background thread ends with word
@@ -351,10 +351,10 @@ class ScenarioTab:
                  f"page), Next / Previous critical walk all {len(matching)}"
                  if len(matching) > MAX_LIST else "")
         classes = ""
-        if f.outcome != ALL or self.app.outcomes.started:
+        if f.outcome != ALL or self.app.outcomes.job.started:
             known = sum(e in outcomes for e in base)
             classes = (f"; outcome classes: {known} of {len(base)} classified"
-                       + ("" if self.app.outcomes.finished else " so far"))
+                       + ("" if self.app.outcomes.job.finished else " so far"))
         self.scenario.hint = (
             f"{len(matching)} of {len(rows)} scenarios pass the filters{paged}{classes}"
             + ("" if cat.ready else " (index still building)")
@@ -739,7 +739,7 @@ class PaperTab:
         live = app.table1
         with tab:
             self.progress = gui.add_progress_bar(
-                0.0, animated=True, visible=live is not None and not live.finished
+                0.0, animated=True, visible=live is not None and not live.job.finished
             )
             self.table1 = add_markdown(gui, figures.table1_markdown(app.catalog, live))
             self.fig_folder = gui.add_folder("Figure 4", expand_by_default=True)
@@ -753,14 +753,14 @@ class PaperTab:
         its progress, until it is finished or the client leaves."""
         live, version = self.app.table1, -1
         while not self.app.closed:
-            version = live.wait_change(version, timeout_s=2.0)
+            version = live.job.wait_change(version, timeout_s=2.0)
             if self.app.closed:
                 return
             total = live.total
             self.progress.value = (100.0 * live.done / total if total
                                    else 100.0 * self.app.catalog.progress)
             set_markdown(self.table1, figures.table1_markdown(self.app.catalog, live))
-            if live.finished:
+            if live.job.finished:
                 self.progress.visible = False
                 return
             time.sleep(0.5)

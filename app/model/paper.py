@@ -26,10 +26,10 @@ from cobev_app.model.textsafe import md
 TABLE_SCENARIOS = 20
 
 
-class LiveTable1(BackgroundJob):
+class LiveTable1:
     """Table 1 on the first ``n`` critical scenarios of a catalog's index, in a background thread
-    (:class:`cobev_app.model.background.BackgroundJob`: ``started``, ``finished``, ``error``,
-    ``version``, :meth:`wait_change`).
+    (its ``job``, a :class:`cobev_app.model.background.BackgroundJob`: ``started``,
+    ``finished``, ``error``, ``version``, ``wait_change``).
 
     Args:
         catalog: the dashboard's catalog (its index is built by the dashboard).
@@ -44,12 +44,9 @@ class LiveTable1(BackgroundJob):
             ``"truth"``; several joined by ``+``), "" until the first scenario is scored.
     """
 
-    thread_name = "cobev-table1"
-    what = "background Table 1"
-
     def __init__(self, catalog, settings: PipelineSettings | None = None,
                  n: int = TABLE_SCENARIOS) -> None:
-        super().__init__()
+        self.job = BackgroundJob(self._work, "cobev-table1", "background Table 1")
         self.catalog = catalog
         self.settings = settings or PipelineSettings()
         self.n = max(0, int(n))
@@ -58,10 +55,15 @@ class LiveTable1(BackgroundJob):
         self.total: int | None = None
         self.forecaster = ""
 
+    def start(self) -> LiveTable1:
+        """Start the background computation (once); returns the table."""
+        self.job.start()
+        return self
+
     def _work(self) -> None:
         entries = self.catalog.entries()  # waits for the dashboard's index build
         critical = [e for e in entries if e.n_collide_unseen > 0][: self.n]
-        with self._change():
+        with self.job.change():
             self.total = len(critical)
         session = Session(self.catalog, self.settings)
         results, sources = [], set()
@@ -69,7 +71,7 @@ class LiveTable1(BackgroundJob):
             try:
                 session.load(e)
             except ValueError:  # a row naming what is not in the data: dropped and notified
-                with self._change():
+                with self.job.change():
                     self.total = self.total - 1 if self.total else 0
                 continue
             r = evaluate_scenario(session.recording, session.scenario0, self.settings,
@@ -80,7 +82,7 @@ class LiveTable1(BackgroundJob):
             rows = aggregate(results, seed=self.settings.seed, horizon=horizon,
                              tie_rule=self.settings.tie_rule,
                              grid=self.settings.sim.grid.size)
-            with self._change():
+            with self.job.change():
                 self.rows, self.done = rows, len(results)
                 self.forecaster = "+".join(sorted(sources))
 
@@ -88,9 +90,9 @@ class LiveTable1(BackgroundJob):
         """The table as the Paper tab shows it: what it was computed on, its progress, then one
         row per method (top-1 collision rate with its 95% bootstrap CI, the paper's number,
         top-10, mean links)."""
-        with self._cond:
+        with self.job.cond:
             rows, done, total = list(self.rows), self.done, self.total
-            forecaster, error, finished = self.forecaster, self.error, self.finished
+            forecaster, error, finished = self.forecaster, self.job.error, self.job.finished
         if total is None:
             state = (f"waiting for the scenario index ({100 * self.catalog.progress:.0f}%) to "
                      f"take its first {self.n} critical scenarios")

@@ -212,11 +212,11 @@ def page_index(label: str) -> int:
     return max(0, int(head) - 1) if head.isdigit() else 0
 
 
-class OutcomeIndex(BackgroundJob):
+class OutcomeIndex:
     """Every row of a catalog's index classified by outcome (:class:`Outcome`), in a background
     thread at the lowest CPU priority, started by the first :meth:`start`
-    (:class:`cobev_app.model.background.BackgroundJob`: ``started``, ``finished``, ``error``,
-    ``version``, :meth:`wait_change`, :meth:`wait_finished`).
+    (its ``job``, a :class:`cobev_app.model.background.BackgroundJob`: ``started``,
+    ``finished``, ``error``, ``version``, ``wait_change``, ``wait_finished``).
 
     Args:
         catalog: the dashboard's catalog.
@@ -227,18 +227,20 @@ class OutcomeIndex(BackgroundJob):
         skipped: rows that did not open (dropped from the catalog, which said why).
     """
 
-    thread_name = "cobev-outcomes"
-    what = "outcome classes"
-
     def __init__(self, catalog, settings: PipelineSettings | None = None) -> None:
-        super().__init__()
+        self.job = BackgroundJob(self._work, "cobev-outcomes", "outcome classes")
         self.catalog = catalog
         self.settings = settings or PipelineSettings()
         self.outcomes: dict[ScenarioEntry, Outcome] = {}
         self.skipped: set[ScenarioEntry] = set()
 
+    def start(self) -> OutcomeIndex:
+        """Start the classification (once); returns the index."""
+        self.job.start()
+        return self
+
     def snapshot(self) -> dict[ScenarioEntry, Outcome]:
-        with self._cond:
+        with self.job.cond:
             return dict(self.outcomes)
 
     def _work(self) -> None:
@@ -250,7 +252,7 @@ class OutcomeIndex(BackgroundJob):
                     if e not in self.outcomes and e not in self.skipped]
             for e in todo:
                 o = classify(session, e)
-                with self._change():
+                with self.job.change():
                     if o is None:
                         self.skipped.add(e)
                     else:
